@@ -1,0 +1,339 @@
+//! The cart with a double inverted pendulum: parameters, equations of motion, energies and the
+//! linearisation about upright.
+//!
+//! This module is the one source of truth for the physics. Conventions are those of
+//! [`bus_types`]: state `[x, x_dot, th1, th1_dot, th2, th2_dot]`, angles from upright, a positive
+//! cart acceleration tilts the rods towards positive angles, input `u = x_ddot` in m/s^2.
+//!
+//! Equations of motion, in the corrected form of the paper's eqs (7)-(8) (eq 8 has a sign typo
+//! in its `th1'^2` term, see `NOTES-paper.md`):
+//!
+//! ```text
+//! a th1'' + b cos(th1-th2) th2'' = p1 (u cos th1 + g sin th1) - b th2'^2 sin(th1-th2)
+//! b cos(th1-th2) th1'' + d th2'' = p2 (u cos th2 + g sin th2) + b th1'^2 sin(th1-th2)
+//! a = (4/3 m1 + 4 m2 + 4 m3) l1^2,  b = 2 m2 l1 l2,  d = 4/3 m2 l2^2
+//! p1 = (m1 + 2 m2 + 2 m3) l1,       p2 = m2 l2
+//! ```
+//!
+//! `l1`, `l2` are half-lengths (pivot to centre of mass); `m3` is a point mass at the joint.
+
+use std::path::Path;
+
+use nalgebra::{Matrix2, Matrix6, Vector2, Vector6};
+use serde::{Deserialize, Serialize};
+
+/// Full state `[x, x_dot, th1, th1_dot, th2, th2_dot]`.
+pub type StateVector = Vector6<f64>;
+
+/// Physical parameters of the cart and rods (SI units). Defaults are the paper's Table 1.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Params {
+    /// Cart mass, kg. Does not enter the dynamics (the input is the cart acceleration).
+    pub m0: f64,
+    /// Rod 1 mass, kg.
+    pub m1: f64,
+    /// Rod 1 half-length (pivot to centre of mass), m.
+    pub l1: f64,
+    /// Rod 2 mass, kg.
+    pub m2: f64,
+    /// Rod 2 half-length, m.
+    pub l2: f64,
+    /// Point mass at the joint between the rods, kg.
+    pub m3: f64,
+    /// Gravitational acceleration, m/s^2.
+    pub g: f64,
+}
+
+impl Default for Params {
+    fn default() -> Self {
+        Self::TABLE_1
+    }
+}
+
+/// Why a parameter set was refused.
+#[derive(Debug, thiserror::Error)]
+pub enum ParamsError {
+    #[error("cannot read parameter file {path}: {source}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("parameter file {path}: {message}")]
+    Parse { path: String, message: String },
+    #[error("parameter {name} = {value} is not physical: {why}")]
+    NotPhysical {
+        name: &'static str,
+        value: f64,
+        why: &'static str,
+    },
+}
+
+impl Params {
+    /// The paper's Table 1 (g = 9.8 as in the paper).
+    pub const TABLE_1: Self = Self {
+        m0: 1.32,
+        m1: 0.04,
+        l1: 0.0775,
+        m2: 0.132,
+        l2: 0.25,
+        m3: 0.208,
+        g: 9.8,
+    };
+
+    /// Parses a TOML table with any of the keys `m0, m1, l1, m2, l2, m3, g`; missing keys keep
+    /// their Table 1 value, unknown keys are refused. `origin` names the source in errors.
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ParamsError> {
+        let params: Self = toml::from_str(text).map_err(|e| ParamsError::Parse {
+            path: origin.to_owned(),
+            message: e.message().to_owned()
+                + &e.span()
+                    .map(|s| format!(" (at line {})", line_of(text, s.start)))
+                    .unwrap_or_default(),
+        })?;
+        params.validate()?;
+        Ok(params)
+    }
+
+    /// Reads and validates a parameter file (see [`Params::from_toml_str`]).
+    pub fn from_file(path: &Path) -> Result<Self, ParamsError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ParamsError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::from_toml_str(&text, &path.display().to_string())
+    }
+
+    /// Refuses non-finite, non-positive or implausible values.
+    pub fn validate(&self) -> Result<(), ParamsError> {
+        let fields = [
+            ("m0", self.m0, 1e3),
+            ("m1", self.m1, 1e3),
+            ("l1", self.l1, 1e2),
+            ("m2", self.m2, 1e3),
+            ("l2", self.l2, 1e2),
+            ("g", self.g, 1e3),
+        ];
+        for (name, value, upper) in fields {
+            if !value.is_finite() {
+                return Err(ParamsError::NotPhysical {
+                    name,
+                    value,
+                    why: "it must be a finite number",
+                });
+            }
+            if value <= 0.0 {
+                return Err(ParamsError::NotPhysical {
+                    name,
+                    value,
+                    why: "it must be positive",
+                });
+            }
+            if value > upper {
+                return Err(ParamsError::NotPhysical {
+                    name,
+                    value,
+                    why: "it is implausibly large for a laboratory cart",
+                });
+            }
+        }
+        // The joint mass may be absent, but not negative.
+        if !self.m3.is_finite() || self.m3 < 0.0 || self.m3 > 1e3 {
+            return Err(ParamsError::NotPhysical {
+                name: "m3",
+                value: self.m3,
+                why: "it must be a finite number in [0, 1000]",
+            });
+        }
+        Ok(())
+    }
+
+    /// The lumped coefficients of the equations of motion.
+    pub fn coefficients(&self) -> Coefficients {
+        let Self {
+            m1, l1, m2, l2, m3, g, ..
+        } = *self;
+        Coefficients {
+            a: (4.0 / 3.0 * m1 + 4.0 * m2 + 4.0 * m3) * l1 * l1,
+            b: 2.0 * m2 * l1 * l2,
+            d: 4.0 / 3.0 * m2 * l2 * l2,
+            p1: (m1 + 2.0 * m2 + 2.0 * m3) * l1,
+            p2: m2 * l2,
+            g,
+        }
+    }
+}
+
+fn line_of(text: &str, byte: usize) -> usize {
+    text[..byte.min(text.len())].matches('\n').count() + 1
+}
+
+/// Lumped coefficients of the equations of motion (see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Coefficients {
+    /// Inertia of rod 1 and what sits on its tip, about the pivot, kg m^2.
+    pub a: f64,
+    /// Coupling inertia between the rods, kg m^2.
+    pub b: f64,
+    /// Inertia of rod 2 about the joint, kg m^2.
+    pub d: f64,
+    /// First moment of rod 1 and what sits on its tip about the pivot, kg m.
+    pub p1: f64,
+    /// First moment of rod 2 about the joint, kg m.
+    pub p2: f64,
+    /// Gravitational acceleration, m/s^2.
+    pub g: f64,
+}
+
+/// The plant model: parameters with their coefficients computed once.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Model {
+    params: Params,
+    c: Coefficients,
+}
+
+impl Model {
+    /// A model for `params` (assumed validated).
+    pub fn new(params: Params) -> Self {
+        Self {
+            params,
+            c: params.coefficients(),
+        }
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &Params {
+        &self.params
+    }
+
+    /// The lumped coefficients.
+    pub fn coefficients(&self) -> &Coefficients {
+        &self.c
+    }
+
+    /// The mass matrix of the rod coordinates at angles `th1`, `th2`.
+    pub fn mass_matrix(&self, th1: f64, th2: f64) -> Matrix2<f64> {
+        let off = self.c.b * (th1 - th2).cos();
+        Matrix2::new(self.c.a, off, off, self.c.d)
+    }
+
+    /// Angular accelerations `(th1'', th2'')` at state `s` under cart acceleration `u`.
+    #[inline]
+    pub fn angular_accelerations(&self, s: &StateVector, u: f64) -> (f64, f64) {
+        let Coefficients { a, b, d, p1, p2, g } = self.c;
+        let (th1, w1, th2, w2) = (s[2], s[3], s[4], s[5]);
+        let (sin12, cos12) = (th1 - th2).sin_cos();
+        let (sin1, cos1) = th1.sin_cos();
+        let (sin2, cos2) = th2.sin_cos();
+        let f1 = p1 * (u * cos1 + g * sin1) - b * w2 * w2 * sin12;
+        let f2 = p2 * (u * cos2 + g * sin2) + b * w1 * w1 * sin12;
+        // Cramer's rule on the 2x2 mass matrix; its determinant a d - b^2 cos^2 > 0 always.
+        let off = b * cos12;
+        let det = a * d - off * off;
+        ((d * f1 - off * f2) / det, (a * f2 - off * f1) / det)
+    }
+
+    /// Time derivative of the state under cart acceleration `u`.
+    #[inline]
+    pub fn derivative(&self, s: &StateVector, u: f64) -> StateVector {
+        let (acc1, acc2) = self.angular_accelerations(s, u);
+        StateVector::new(s[1], u, s[3], acc1, s[5], acc2)
+    }
+
+    /// Change of the rod rates when the cart velocity jumps by `dv` (an end stop): the impulsive
+    /// form of the equations of motion, `M dq' = [p1 cos th1, p2 cos th2] dv`.
+    pub fn rate_jump(&self, s: &StateVector, dv: f64) -> (f64, f64) {
+        let rhs = Vector2::new(self.c.p1 * s[2].cos(), self.c.p2 * s[4].cos()) * dv;
+        let jump = self
+            .mass_matrix(s[2], s[4])
+            .lu()
+            .solve(&rhs)
+            .unwrap_or_else(Vector2::zeros);
+        (jump[0], jump[1])
+    }
+
+    /// Kinetic energy of the rods relative to the cart, J.
+    pub fn kinetic_energy(&self, s: &StateVector) -> f64 {
+        let Coefficients { a, b, d, .. } = self.c;
+        let (th1, w1, th2, w2) = (s[2], s[3], s[4], s[5]);
+        0.5 * a * w1 * w1 + b * (th1 - th2).cos() * w1 * w2 + 0.5 * d * w2 * w2
+    }
+
+    /// Potential energy of the rods, J, zero with both rods level with the pivot.
+    pub fn potential_energy(&self, s: &StateVector) -> f64 {
+        self.c.g * (self.c.p1 * s[2].cos() + self.c.p2 * s[4].cos())
+    }
+
+    /// Energy of the rods in the cart's frame, J. Conserved whenever `u = 0`.
+    pub fn energy(&self, s: &StateVector) -> f64 {
+        self.kinetic_energy(s) + self.potential_energy(s)
+    }
+
+    /// The upright linearisation of the rod dynamics, `th'' = H th + G u`.
+    pub fn upright_h_g(&self) -> (Matrix2<f64>, Vector2<f64>) {
+        let Coefficients { a, b, d, p1, p2, g } = self.c;
+        let inv = Matrix2::new(a, b, b, d)
+            .try_inverse()
+            .expect("upright mass matrix is positive definite");
+        let h = inv * Matrix2::new(p1 * g, 0.0, 0.0, p2 * g);
+        let gv = inv * Vector2::new(p1, p2);
+        (h, gv)
+    }
+
+    /// The full upright linearisation `s' = A s + B u` of the six-state model.
+    pub fn upright_linearisation(&self) -> (Matrix6<f64>, Vector6<f64>) {
+        let (h, gv) = self.upright_h_g();
+        let mut a = Matrix6::zeros();
+        a[(0, 1)] = 1.0;
+        a[(2, 3)] = 1.0;
+        a[(4, 5)] = 1.0;
+        for (row, i) in [(3, 0), (5, 1)] {
+            a[(row, 2)] = h[(i, 0)];
+            a[(row, 4)] = h[(i, 1)];
+        }
+        let b = Vector6::new(0.0, 1.0, 0.0, gv[0], 0.0, gv[1]);
+        (a, b)
+    }
+}
+
+impl Default for Model {
+    fn default() -> Self {
+        Self::new(Params::TABLE_1)
+    }
+}
+
+/// Wraps an angle to (-pi, pi].
+pub fn wrap_angle(theta: f64) -> f64 {
+    use std::f64::consts::{PI, TAU};
+    let w = (theta + PI).rem_euclid(TAU) - PI;
+    if w <= -PI { w + TAU } else { w }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn coefficients_match_the_notes() {
+        let (h, g) = Model::default().upright_h_g();
+        let expected_h = Matrix2::new(89.494, -24.611, -41.615, 40.844);
+        assert!((h - expected_h).abs().max() < 1e-3, "H = {h}");
+        assert!((g[0] - 6.6207).abs() < 1e-4 && (g[1] + 0.07864).abs() < 1e-5, "G = {g}");
+    }
+
+    #[test]
+    fn wrap_angle_maps_into_half_open_interval() {
+        use std::f64::consts::PI;
+        assert_eq!(wrap_angle(PI), PI);
+        assert!((wrap_angle(-PI) - PI).abs() < 1e-15);
+        assert!((wrap_angle(3.0 * PI + 0.1) - (-PI + 0.1)).abs() < 1e-12);
+        assert!((wrap_angle(-0.2) + 0.2).abs() < 1e-15);
+    }
+
+    #[test]
+    fn partial_parameter_file_keeps_table_1_for_missing_keys() {
+        let p = Params::from_toml_str("m2 = 0.15\n", "test").unwrap();
+        assert_eq!(p.m2, 0.15);
+        assert_eq!(p.l1, Params::TABLE_1.l1);
+    }
+}
