@@ -46,6 +46,8 @@ impl StateFlags {
     pub const LOCKSTEP: u32 = 1 << 5;
     /// The last tick had no fresh command; the plant held the previous one.
     pub const COMMAND_MISSED: u32 = 1 << 6;
+    /// The plant ends the run after this sample; the controller answers it and exits.
+    pub const END_OF_RUN: u32 = 1 << 7;
 }
 
 /// Bit flags carried in [`Command::flags`].

@@ -41,3 +41,6 @@ impl Controller {
         }
     }
 }
+
+pub mod runner;
+pub mod simulate_cli;

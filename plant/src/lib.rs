@@ -10,3 +10,5 @@ pub mod simulator;
 
 pub use model::{Model, Params, ParamsError, StateVector};
 pub use simulator::{Limits, Simulator};
+pub mod offline;
+pub mod runner;

@@ -1,1 +1,33 @@
-fn main() {}
+//! The `plant` command line.
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(name = "plant", version, about = "Cart with a double inverted pendulum: simulator and plant process")]
+struct Cli {
+    #[command(subcommand)]
+    command: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Integrate an open-loop input file offline and write the trajectory.
+    Simulate(plant::offline::SimulateArgs),
+    /// Run the plant process on the iceoryx2 bus.
+    Run(plant::runner::RunArgs),
+}
+
+fn main() -> std::process::ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Cmd::Simulate(args) => plant::offline::run(args),
+        Cmd::Run(args) => plant::runner::run(args),
+    };
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("plant: error: {e:#}");
+            std::process::ExitCode::from(2)
+        }
+    }
+}
