@@ -28,7 +28,10 @@ impl fmt::Display for LoopNameError {
         match self {
             Self::Empty => write!(f, "loop name is empty"),
             Self::TooLong(len) => {
-                write!(f, "loop name is {len} bytes long, at most {MAX_LOOP_NAME_LEN} allowed")
+                write!(
+                    f,
+                    "loop name is {len} bytes long, at most {MAX_LOOP_NAME_LEN} allowed"
+                )
             }
             Self::BadCharacter(c) => write!(
                 f,
@@ -134,6 +137,11 @@ mod tests {
             LoopName::new(&"x".repeat(65)),
             Err(LoopNameError::TooLong(65))
         );
-        assert!(LoopName::new("a b").unwrap_err().to_string().contains("' '"));
+        assert!(
+            LoopName::new("a b")
+                .unwrap_err()
+                .to_string()
+                .contains("' '")
+        );
     }
 }

@@ -151,7 +151,13 @@ impl Params {
     /// The lumped coefficients of the equations of motion.
     pub fn coefficients(&self) -> Coefficients {
         let Self {
-            m1, l1, m2, l2, m3, g, ..
+            m1,
+            l1,
+            m2,
+            l2,
+            m3,
+            g,
+            ..
         } = *self;
         Coefficients {
             a: (4.0 / 3.0 * m1 + 4.0 * m2 + 4.0 * m3) * l1 * l1,
@@ -222,9 +228,11 @@ impl Model {
     pub fn angular_accelerations(&self, s: &StateVector, u: f64) -> (f64, f64) {
         let Coefficients { a, b, d, p1, p2, g } = self.c;
         let (th1, w1, th2, w2) = (s[2], s[3], s[4], s[5]);
-        let (sin12, cos12) = (th1 - th2).sin_cos();
         let (sin1, cos1) = th1.sin_cos();
         let (sin2, cos2) = th2.sin_cos();
+        // Angle-difference identities: two sin_cos calls instead of three on the hot path.
+        let sin12 = sin1 * cos2 - cos1 * sin2;
+        let cos12 = cos1 * cos2 + sin1 * sin2;
         let f1 = p1 * (u * cos1 + g * sin1) - b * w2 * w2 * sin12;
         let f2 = p2 * (u * cos2 + g * sin2) + b * w1 * w1 * sin12;
         // Cramer's rule on the 2x2 mass matrix; its determinant a d - b^2 cos^2 > 0 always.
@@ -318,7 +326,10 @@ mod tests {
         let (h, g) = Model::default().upright_h_g();
         let expected_h = Matrix2::new(89.494, -24.611, -41.615, 40.844);
         assert!((h - expected_h).abs().max() < 1e-3, "H = {h}");
-        assert!((g[0] - 6.6207).abs() < 1e-4 && (g[1] + 0.07864).abs() < 1e-5, "G = {g}");
+        assert!(
+            (g[0] - 6.6207).abs() < 1e-4 && (g[1] + 0.07864).abs() < 1e-5,
+            "G = {g}"
+        );
     }
 
     #[test]
