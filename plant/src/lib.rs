@@ -12,3 +12,4 @@ pub use model::{Model, Params, ParamsError, StateVector};
 pub use simulator::{Limits, Simulator};
 pub mod offline;
 pub mod runner;
+pub mod timing;
