@@ -3,7 +3,11 @@
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
-#[command(name = "plant", version, about = "Cart with a double inverted pendulum: simulator and plant process")]
+#[command(
+    name = "plant",
+    version,
+    about = "Cart with a double inverted pendulum: simulator and plant process"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Cmd,

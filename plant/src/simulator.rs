@@ -109,7 +109,11 @@ impl Simulator {
     /// Advances by `dt` with the command `u` held, clamped to the actuator limit.
     pub fn step(&mut self, u: f64, dt: f64) -> StepReport {
         let u_max = self.limits.u_max;
-        let clamped = if u.is_finite() { u.clamp(-u_max, u_max) } else { 0.0 };
+        let clamped = if u.is_finite() {
+            u.clamp(-u_max, u_max)
+        } else {
+            0.0
+        };
         let mut report = StepReport {
             saturated: clamped != u,
             hit_end_stop: false,
