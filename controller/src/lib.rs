@@ -27,20 +27,149 @@ pub struct ControlOutput {
     pub velocities_estimated: bool,
 }
 
-/// The swing-up controller (placeholder until issue 3's laws land).
-#[derive(Debug, Default)]
-pub struct Controller;
+/// The swing-up controller: supervisor, laws and (when the plant measures only positions)
+/// the velocity observer, all on the controller's own model.
+#[derive(Debug, Clone)]
+pub struct Controller {
+    config: Config,
+    model: Model,
+    lqr: [f64; 6],
+    supervisor: Supervisor,
+    stage2: Stage2State,
+    estimator: Estimator,
+    last_u: f64,
+    last_state: StateVector,
+}
+
+impl Default for Controller {
+    fn default() -> Self {
+        Self::from_preset("default").expect("the embedded default preset is valid")
+    }
+}
 
 impl Controller {
-    /// Computes the command for one measurement. Allocation-free.
-    pub fn step(&mut self, _m: &Measurement) -> ControlOutput {
+    /// A controller for `config` (the LQR gains are computed here, once).
+    pub fn new(config: Config) -> Result<Self, LqrError> {
+        let model = Model::new(config.model);
+        let lqr = laws::lqr_gain(&model, config.period_s, &config.stage3.q, config.stage3.r)?;
+        Ok(Self {
+            supervisor: Supervisor::new(config.supervisor),
+            estimator: Estimator::new(model, config.period_s, &config.estimator),
+            stage2: Stage2State::default(),
+            model,
+            lqr,
+            last_u: 0.0,
+            last_state: StateVector::zeros(),
+            config,
+        })
+    }
+
+    /// A controller for a shipped preset (`default`, `paper`) or a preset file (`*.toml`).
+    pub fn from_preset(name: &str) -> anyhow::Result<Self> {
+        Ok(Self::new(Config::load(name)?)?)
+    }
+
+    /// Back to the state of a new controller (same configuration).
+    pub fn reset(&mut self) {
+        self.supervisor.reset();
+        self.stage2 = Stage2State::default();
+        self.estimator.reset();
+        self.last_u = 0.0;
+        self.last_state = StateVector::zeros();
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+
+    /// The stage-3 LQR gain `K` (`u = -K s`).
+    pub fn lqr_gain(&self) -> &[f64; 6] {
+        &self.lqr
+    }
+
+    /// The supervisor (active stage, transition log).
+    pub fn supervisor(&self) -> &Supervisor {
+        &self.supervisor
+    }
+
+    /// The state the last command was computed from (angles wrapped; velocities estimated or
+    /// measured).
+    pub fn last_state(&self) -> &StateVector {
+        &self.last_state
+    }
+
+    /// Computes the command for one measurement. Allocation-free, lock-free, no I/O.
+    pub fn step(&mut self, m: &Measurement) -> ControlOutput {
+        let estimated = !m.velocities_valid;
+        let mut s = if estimated {
+            self.estimator.update([m.x[0], m.x[2], m.x[4]], self.last_u)
+        } else {
+            StateVector::from_column_slice(&m.x)
+        };
+        s[2] = wrap_angle(s[2]);
+        s[4] = wrap_angle(s[4]);
+        if !s.iter().all(|v| v.is_finite()) {
+            // A bad measurement: command nothing rather than something unsafe.
+            self.last_u = 0.0;
+            return ControlOutput {
+                u: 0.0,
+                stage: Stage::Idle,
+                velocities_estimated: estimated,
+            };
+        }
+        let (stage, changed) = self.supervisor.decide(m.t, &s);
+        if changed && stage == Stage::SwingRod2 {
+            self.stage2.reset(s[2]);
+        }
+        let cfg = &self.config;
+        let u = match stage {
+            Stage::Idle => 0.0,
+            Stage::SwingRod1 => laws::stage1(&self.model, &cfg.stage1, &s),
+            Stage::SwingRod2 => {
+                laws::stage2(
+                    &self.model,
+                    &cfg.stage2,
+                    cfg.supervisor.sigma,
+                    &mut self.stage2,
+                    &s,
+                    cfg.period_s,
+                )
+                .u
+            }
+            Stage::Balance => laws::stage3(&cfg.stage3, &self.lqr, &s),
+            Stage::RailGuard => self.supervisor.guard_command(s[1]),
+        };
+        let u = if u.is_finite() {
+            u.clamp(-cfg.u_max, cfg.u_max)
+        } else {
+            0.0
+        };
+        self.last_u = u;
+        self.last_state = s;
         ControlOutput {
-            u: 0.0,
-            stage: Stage::Idle,
-            velocities_estimated: false,
+            u,
+            stage,
+            velocities_estimated: estimated,
         }
     }
 }
+
+pub mod campaign;
+pub mod closed_loop;
+pub mod estimator;
+pub mod laws;
+pub mod operator;
+pub mod preset;
+pub mod supervisor;
+
+pub use preset::Config;
+
+use estimator::Estimator;
+use laws::{LqrError, Stage2State};
+use plant::model::wrap_angle;
+use plant::{Model, StateVector};
+use supervisor::Supervisor;
 
 pub mod runner;
 pub mod simulate_cli;

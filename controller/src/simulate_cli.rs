@@ -1,10 +1,176 @@
-//! `controller simulate`: the in-process closed loop (placeholder until issue 3 lands).
+//! `controller simulate`: the in-process closed loop from hanging at rest.
+//!
+//! Prints a one-line summary, optionally writes the JSON summary and the trajectory CSV. Exit
+//! code 0 when the run completed (whether or not it succeeded: `success` says that), 2 on bad
+//! input (one-line error).
+
+use std::io::Write;
+use std::path::PathBuf;
+
+use anyhow::{Context, bail};
+use plant::Params;
+
+use crate::Config;
+use crate::closed_loop::{self, Kick, RunConfig, RunResult};
 
 /// Arguments of `controller simulate`.
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Controller preset: `default`, `paper`, or a preset file ending in `.toml`.
+    #[arg(long, default_value = "default")]
+    pub preset: String,
+    /// The plant's true parameters (TOML with keys m0, m1, l1, m2, l2, m3, g); default Table 1.
+    #[arg(long, value_name = "FILE")]
+    pub plant_params: Option<PathBuf>,
+    /// Pure command delay, ms (rounded to whole control periods).
+    #[arg(long, value_name = "MS", default_value_t = 0.0)]
+    pub delay_ms: f64,
+    /// Standard deviation of the angle measurement noise, rad.
+    #[arg(long, value_name = "SD", default_value_t = 0.0)]
+    pub noise_rad: f64,
+    /// Measure positions only; the controller estimates the velocities.
+    #[arg(long)]
+    pub estimate_velocities: bool,
+    /// An impulse on a rod's rate: time s, rod (1 or 2), added rate rad/s.
+    #[arg(long, value_name = "T,ROD,RATE")]
+    pub kick: Option<String>,
+    /// Seed of the noise generator.
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    pub seed: u64,
+    /// Simulated time, s.
+    #[arg(long, value_name = "S", default_value_t = 20.0)]
+    pub duration: f64,
+    /// Write the summary as JSON.
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
+    /// Write the trajectory as CSV.
+    #[arg(long, value_name = "FILE")]
+    pub csv: Option<PathBuf>,
+}
+
+/// Parses `T,ROD,RATE`.
+pub fn parse_kick(text: &str) -> anyhow::Result<Kick> {
+    let parts: Vec<&str> = text.split(',').map(str::trim).collect();
+    let [t, rod, rate] = parts[..] else {
+        bail!("--kick {text:?}: expected T,ROD,RATE (e.g. 12,2,2.0)");
+    };
+    let num = |name: &str, s: &str| -> anyhow::Result<f64> {
+        let v: f64 = s
+            .parse()
+            .map_err(|_| anyhow::anyhow!("--kick {text:?}: {name} {s:?} is not a number"))?;
+        if !v.is_finite() {
+            bail!("--kick {text:?}: {name} must be finite");
+        }
+        Ok(v)
+    };
+    let t = num("time", t)?;
+    if t < 0.0 {
+        bail!("--kick {text:?}: time must be >= 0");
+    }
+    let rod = match rod {
+        "1" => 1,
+        "2" => 2,
+        _ => bail!("--kick {text:?}: rod must be 1 or 2, not {rod:?}"),
+    };
+    Ok(Kick {
+        t,
+        rod,
+        rate: num("rate", rate)?,
+    })
+}
+
+/// Builds the run from the arguments, refusing bad input.
+pub fn run_config(args: &Args) -> anyhow::Result<RunConfig> {
+    let controller = Config::load(&args.preset)?;
+    let plant = match &args.plant_params {
+        Some(path) => Params::from_file(path)?,
+        None => Params::TABLE_1,
+    };
+    if !(args.delay_ms.is_finite() && (0.0..=1000.0).contains(&args.delay_ms)) {
+        bail!(
+            "--delay-ms {}: must be a number in [0, 1000]",
+            args.delay_ms
+        );
+    }
+    if !(args.noise_rad.is_finite() && (0.0..=1.0).contains(&args.noise_rad)) {
+        bail!("--noise-rad {}: must be a number in [0, 1]", args.noise_rad);
+    }
+    if !(args.duration.is_finite() && args.duration > 0.0 && args.duration <= 3600.0) {
+        bail!(
+            "--duration {}: must be a number in (0, 3600]",
+            args.duration
+        );
+    }
+    let mut cfg = RunConfig::new(controller).with_delay_ms(args.delay_ms);
+    cfg.plant = plant;
+    cfg.noise_rad = args.noise_rad;
+    cfg.estimate_velocities = args.estimate_velocities;
+    cfg.kick = args.kick.as_deref().map(parse_kick).transpose()?;
+    cfg.seed = args.seed;
+    cfg.duration_s = args.duration;
+    cfg.record = args.csv.is_some();
+    Ok(cfg)
+}
+
+/// Writes the trajectory CSV (`t,x,x_dot,theta1,theta1_dot,theta2,theta2_dot,u,stage`; angles
+/// not wrapped, stage as its wire value).
+pub fn write_csv(path: &std::path::Path, result: &RunResult) -> anyhow::Result<()> {
+    let file =
+        std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
+    let mut w = std::io::BufWriter::new(file);
+    writeln!(w, "t,x,x_dot,theta1,theta1_dot,theta2,theta2_dot,u,stage")?;
+    for r in &result.trajectory {
+        writeln!(
+            w,
+            "{},{},{},{},{},{},{},{},{}",
+            r.t, r.x[0], r.x[1], r.x[2], r.x[3], r.x[4], r.x[5], r.u, r.stage as u32
+        )?;
+    }
+    w.flush()
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(())
+}
 
 /// Runs `controller simulate`.
-pub fn run(_args: Args) -> anyhow::Result<std::process::ExitCode> {
-    anyhow::bail!("controller simulate is not implemented yet")
+pub fn run(args: Args) -> anyhow::Result<std::process::ExitCode> {
+    let cfg = run_config(&args)?;
+    let result = closed_loop::run(&cfg)?;
+    let s = &result.summary;
+    if let Some(path) = &args.json {
+        let text = serde_json::to_string_pretty(s)?;
+        std::fs::write(path, text + "\n")
+            .with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    if let Some(path) = &args.csv {
+        write_csv(path, &result)?;
+    }
+    let upright = s
+        .upright_time_s
+        .map_or_else(|| "never".to_owned(), |t| format!("{t:.3} s"));
+    println!(
+        "success: {}  upright: {upright}  max |x|: {:.3} m  max |u|: {:.2} m/s^2  rail touched: {}  transitions: {}",
+        s.success, s.max_abs_x_m, s.max_abs_u, s.rail_touched, s.transitions_total
+    );
+    Ok(std::process::ExitCode::SUCCESS)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn kick_parsing() {
+        assert_eq!(
+            parse_kick("12, 2, -2.5").unwrap(),
+            Kick {
+                t: 12.0,
+                rod: 2,
+                rate: -2.5
+            }
+        );
+        for bad in ["1,3,2", "x,1,2", "1,1", "1,1,inf", "-1,1,2"] {
+            let e = parse_kick(bad).unwrap_err().to_string();
+            assert!(e.starts_with("--kick") && !e.contains('\n'), "{e}");
+        }
+    }
 }

@@ -1,0 +1,345 @@
+//! The control laws of the three stages, each a small pure function of (state, parameters).
+//!
+//! State `s = [x, x', th1, th1', th2, th2']` with angles already wrapped to (-pi, pi]; all laws
+//! use the controller's own [`Model`], never the plant's.
+
+use nalgebra::{Matrix6, SMatrix, Vector6};
+use plant::Model;
+
+use crate::preset::{Stage1Config, Stage2Config, Stage2Hold, Stage3Config, Stage3Mode};
+
+/// `sign` with a boundary layer of half-width `band` (a pure relay when `band == 0`).
+/// `sign(0) = +1` so that a relay started at an exact rest still moves.
+#[inline]
+pub fn soft_sign(value: f64, band: f64) -> f64 {
+    if band > 0.0 {
+        (value / band).clamp(-1.0, 1.0)
+    } else if value >= 0.0 {
+        1.0
+    } else {
+        -1.0
+    }
+}
+
+/// Rod 1's energy (rod 2 lumped at the joint), normalised by `p1 g`: 0 upright at rest,
+/// -2 hanging at rest. `dE/dt = u th1' cos th1` (per `p1 g / g`), so the pump is in phase with
+/// `th1' cos th1` (the sign the paper's prose describes; eq 14 as printed drains energy).
+#[inline]
+pub fn rod1_energy(model: &Model, s: &Vector6<f64>) -> f64 {
+    let c = model.coefficients();
+    0.5 * c.a * s[3] * s[3] / (c.p1 * c.g) + s[2].cos() - 1.0
+}
+
+/// Rod 2's energy about the joint normalised by `p2 g` (0 upright at rest, -2 hanging).
+#[inline]
+pub fn rod2_energy(model: &Model, s: &Vector6<f64>) -> f64 {
+    let c = model.coefficients();
+    0.5 * c.d * s[5] * s[5] / (c.p2 * c.g) + s[4].cos() - 1.0
+}
+
+/// Stage 1: `u = lambda1 sat((E* - E1)/band) sign(th1' cos th1) - kx x - kv x'`.
+#[inline]
+pub fn stage1(model: &Model, cfg: &Stage1Config, s: &Vector6<f64>) -> f64 {
+    let e = rod1_energy(model, s);
+    let pump = cfg.lambda
+        * soft_sign(cfg.energy_target - e, cfg.energy_band)
+        * soft_sign(s[3] * s[2].cos(), cfg.rate_band);
+    pump - cfg.kx * s[0] - cfg.kv * s[1]
+}
+
+/// The cart acceleration that gives rod 1 the angular acceleration `v` (exact partial feedback
+/// linearisation of the controller's model); `None` where rod 1 is near horizontal.
+#[inline]
+pub fn pfl_input(model: &Model, s: &Vector6<f64>, v: f64) -> Option<f64> {
+    let c = model.coefficients();
+    let (th1, w1, th2, w2) = (s[2], s[3], s[4], s[5]);
+    let (s12, c12) = (th1 - th2).sin_cos();
+    let (s1, c1) = th1.sin_cos();
+    let (s2, c2) = th2.sin_cos();
+    let coef = c.p1 * c1 - c.b * c12 * c.p2 * c2 / c.d;
+    if coef.abs() < 1e-3 * c.p1 {
+        return None;
+    }
+    let rhs = (c.a - c.b * c.b * c12 * c12 / c.d) * v
+        + c.b * c12 * (c.p2 * c.g * s2 + c.b * w1 * w1 * s12) / c.d
+        - c.p1 * c.g * s1
+        + c.b * w2 * w2 * s12;
+    Some(rhs / coef)
+}
+
+/// The quasi-car coordinate `xi = x - (a/p1) th1 - (b/p1) sin th2` and its rate: with rod 1
+/// held, `xi'' = -g tan th1`, so centring `xi` (not `x`) leaves rod 2's reaction alone.
+#[inline]
+pub fn quasi_car(model: &Model, s: &Vector6<f64>) -> (f64, f64) {
+    let c = model.coefficients();
+    let xi = s[0] - c.a / c.p1 * s[2] - c.b / c.p1 * s[4].sin();
+    let xi_dot = s[1] - c.a / c.p1 * s[3] - c.b / c.p1 * s[4].cos() * s[5];
+    (xi, xi_dot)
+}
+
+/// Memory of stage 2: rod 2's last apex energy and the filtered tilt reference.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Stage2State {
+    /// `cos th2 - 1` at the last turning point of rod 2 (model-independent energy).
+    pub apex_energy: Option<f64>,
+    /// Sign of th2' at the previous step, to detect turning points.
+    pub last_rate_sign: f64,
+    /// Low-passed tilt reference of rod 1, rad.
+    pub tilt_ref: f64,
+}
+
+impl Stage2State {
+    /// Restarts the memory with the filtered reference at `tilt` (bumpless entry).
+    pub fn reset(&mut self, tilt: f64) {
+        *self = Self {
+            apex_energy: None,
+            last_rate_sign: 0.0,
+            tilt_ref: tilt,
+        };
+    }
+}
+
+/// What stage 2 computed (for logs and tests).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Stage2Output {
+    pub u: f64,
+    /// Commanded quasi-car (joint) acceleration, m/s^2.
+    pub joint_accel: f64,
+    /// Rod 2 energy estimate used by the pump.
+    pub energy: f64,
+}
+
+/// Stage 2: hold rod 1 at a tilt reference that makes the joint (the quasi-car) accelerate as
+/// the rod-2 energy pump (24) asks, plus centring of the quasi-car; the pump fades when the
+/// quasi-car would stop near the rail.
+pub fn stage2(
+    model: &Model,
+    cfg: &Stage2Config,
+    sigma: f64,
+    st: &mut Stage2State,
+    s: &Vector6<f64>,
+    dt: f64,
+) -> Stage2Output {
+    let g = model.params().g;
+    let (th2, w2) = (s[4], s[5]);
+    // Rod 2's energy: at a turning point it is pure potential, independent of l2 and inertia.
+    let rate_sign = if w2 >= 0.0 { 1.0 } else { -1.0 };
+    if st.last_rate_sign != 0.0 && rate_sign != st.last_rate_sign {
+        st.apex_energy = Some(th2.cos() - 1.0);
+    }
+    st.last_rate_sign = rate_sign;
+    let near_top = th2.abs() < cfg.near_top;
+    if near_top {
+        // Passing the top: the rod may go over, so the old apex says nothing any more.
+        st.apex_energy = None;
+    }
+    let energy = match st.apex_energy {
+        Some(e) if !near_top => e,
+        _ => rod2_energy(model, s),
+    };
+    let phase = w2 * th2.cos();
+    let pump = if cfg.paper_lower_law && th2.abs() > sigma {
+        // Eq (23): kept as an option; it removes energy where cos th2 > 0.
+        -cfg.beta2 * soft_sign(w2, cfg.rate_band)
+    } else {
+        let band = if near_top {
+            cfg.rate_band_top
+        } else {
+            cfg.rate_band
+        };
+        cfg.beta2 * soft_sign(cfg.energy_target - energy, cfg.energy_band) * soft_sign(phase, band)
+    };
+    let (xi, xi_dot) = quasi_car(model, s);
+    let stop = xi + xi_dot * xi_dot.abs() / (2.0 * cfg.stop_decel);
+    let fade = if pump * stop > 0.0 {
+        ((cfg.fade_end - stop.abs()) / (cfg.fade_end - cfg.fade_start)).clamp(0.0, 1.0)
+    } else {
+        1.0
+    };
+    let joint_accel = fade * pump - cfg.kxi * xi - cfg.kxi_dot * xi_dot;
+    // Holding rod 1 at tilt th1r makes the joint accelerate by about -g tan th1r.
+    let tilt = (-joint_accel / g).atan().clamp(-cfg.tilt_max, cfg.tilt_max);
+    let alpha = if cfg.tilt_tau > 0.0 {
+        (dt / cfg.tilt_tau).min(1.0)
+    } else {
+        1.0
+    };
+    st.tilt_ref += alpha * (tilt - st.tilt_ref);
+    let u = match cfg.hold {
+        Stage2Hold::Pfl => {
+            let v = cfg.kp * (st.tilt_ref - s[2]) - cfg.kd * s[3];
+            pfl_input(model, s, v).unwrap_or(0.0)
+        }
+        Stage2Hold::PaperRelay => {
+            // u21 = beta1 sign(e1) with e1 the tilt error (sign so that it pushes under the rod)
+            // and u22 = -a the pump directly on the cart, as eq (27) adds them.
+            cfg.beta1 * soft_sign(s[2] - st.tilt_ref, 0.0) - joint_accel
+        }
+    };
+    Stage2Output {
+        u,
+        joint_accel,
+        energy,
+    }
+}
+
+/// ZOH discretisation of `s' = A s + B u` over `dt` (via the augmented matrix exponential).
+pub fn discretise(a: &Matrix6<f64>, b: &Vector6<f64>, dt: f64) -> (Matrix6<f64>, Vector6<f64>) {
+    let mut m = SMatrix::<f64, 7, 7>::zeros();
+    m.fixed_view_mut::<6, 6>(0, 0).copy_from(&(a * dt));
+    m.fixed_view_mut::<6, 1>(0, 6).copy_from(&(b * dt));
+    let e = m.exp();
+    (
+        e.fixed_view::<6, 6>(0, 0).into_owned(),
+        e.fixed_view::<6, 1>(0, 6).into_owned(),
+    )
+}
+
+/// Why the Riccati solution failed.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum LqrError {
+    #[error("the Riccati doubling iteration hit a singular matrix")]
+    Singular,
+    #[error("the Riccati doubling iteration did not converge")]
+    NoConvergence,
+}
+
+/// Solves the discrete algebraic Riccati equation
+/// `P = A'PA - A'PB (R + B'PB)^-1 B'PA + Q` by the structure-preserving doubling algorithm
+/// (quadratic convergence, so slow cart modes at 1 kHz cost no more than fast ones).
+pub fn solve_dare(
+    a: &Matrix6<f64>,
+    b: &Vector6<f64>,
+    q: &Matrix6<f64>,
+    r: f64,
+) -> Result<Matrix6<f64>, LqrError> {
+    let mut ak = *a;
+    let mut gk = b * b.transpose() / r;
+    let mut hk = *q;
+    let id = Matrix6::identity();
+    for _ in 0..100 {
+        let w = (id + gk * hk).try_inverse().ok_or(LqrError::Singular)?;
+        let a_next = ak * w * ak;
+        let g_next = gk + ak * w * gk * ak.transpose();
+        let h_next = hk + ak.transpose() * hk * w * ak;
+        let change = (h_next - hk).abs().max();
+        ak = a_next;
+        gk = g_next;
+        hk = h_next;
+        if change <= 1e-12 * hk.abs().max().max(1.0) {
+            return Ok(0.5 * (hk + hk.transpose()));
+        }
+    }
+    Err(LqrError::NoConvergence)
+}
+
+/// Discrete-time LQR gain `K` (so `u = -K s`) for the upright linearisation of `model` sampled
+/// at `dt` with state weight `diag(q)` and input weight `r`.
+pub fn lqr_gain(model: &Model, dt: f64, q: &[f64; 6], r: f64) -> Result<[f64; 6], LqrError> {
+    let (a, b) = model.upright_linearisation();
+    let (ad, bd) = discretise(&a, &b, dt);
+    let qm = Matrix6::from_diagonal(&Vector6::from_column_slice(q));
+    let p = solve_dare(&ad, &bd, &qm, r)?;
+    let k = (bd.transpose() * p * ad) / (r + (bd.transpose() * p * bd)[0]);
+    Ok([k[0], k[1], k[2], k[3], k[4], k[5]])
+}
+
+/// Stage 3: hold both rods upright.
+#[inline]
+pub fn stage3(cfg: &Stage3Config, k: &[f64; 6], s: &Vector6<f64>) -> f64 {
+    let ks: f64 = (0..6).map(|i| k[i] * s[i]).sum();
+    match cfg.mode {
+        Stage3Mode::Lqr => -ks,
+        Stage3Mode::Sliding => -cfg.sliding_gain * soft_sign(ks, cfg.sliding_band),
+        // Eq (26) with e3i = th_i; the push goes under the rods (positive u tilts them positive,
+        // so a positive tilt is answered by a positive push).
+        Stage3Mode::PaperRelay => {
+            cfg.beta3[0] * soft_sign(s[2], 0.0) + cfg.beta3[1] * soft_sign(s[4], 0.0)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use plant::Params;
+
+    #[test]
+    fn pfl_gives_the_requested_rod1_acceleration() {
+        let model = Model::default();
+        for (i, v) in [-50.0, 0.0, 3.0, 120.0].into_iter().enumerate() {
+            let s = Vector6::new(0.1, -0.3, 0.1 * i as f64 - 0.15, 1.2, 2.0 - i as f64, -3.0);
+            let u = pfl_input(&model, &s, v).unwrap();
+            let (acc1, _) = model.angular_accelerations(&s, u);
+            assert!((acc1 - v).abs() < 1e-9, "v {v}: got {acc1}");
+        }
+    }
+
+    #[test]
+    fn quasi_car_obeys_its_reduced_dynamics_at_small_tilt() {
+        // xi'' = -g tan th1 exactly when th1 = 0 and th1'' = 0 (the PFL holding rod 1).
+        let model = Model::default();
+        let s = Vector6::new(0.0, 0.2, 0.0, 0.0, 1.0, 2.5);
+        let u = pfl_input(&model, &s, 0.0).unwrap();
+        let dt = 1e-6;
+        let next = plant::integrator::rk4_step(&model, &s, u, dt);
+        let prev = plant::integrator::rk4_step(&model, &s, u, -dt);
+        let xi_dd = (quasi_car(&model, &next).0 - 2.0 * quasi_car(&model, &s).0
+            + quasi_car(&model, &prev).0)
+            / (dt * dt);
+        assert!(xi_dd.abs() < 1e-3, "xi'' = {xi_dd}");
+    }
+
+    #[test]
+    fn dare_solution_satisfies_the_riccati_equation() {
+        let model = Model::new(Params::TABLE_1);
+        let (a, b) = model.upright_linearisation();
+        let (ad, bd) = discretise(&a, &b, 0.001);
+        let q = Matrix6::from_diagonal(&Vector6::new(20.0, 5.0, 100.0, 1.0, 200.0, 1.0));
+        let r = 0.1;
+        let p = solve_dare(&ad, &bd, &q, r).unwrap();
+        let pb = p * bd;
+        let rhs = ad.transpose() * p * ad
+            - ad.transpose() * pb * pb.transpose() * ad / (r + (bd.transpose() * pb)[0])
+            + q;
+        let rel = (rhs - p).abs().max() / p.abs().max();
+        assert!(rel < 1e-9, "residual {rel}");
+    }
+
+    #[test]
+    fn lqr_closed_loop_is_stable_and_continuous_limit_is_consistent() {
+        let model = Model::default();
+        let k = lqr_gain(&model, 0.001, &[20.0, 5.0, 100.0, 1.0, 200.0, 1.0], 0.1).unwrap();
+        let (a, b) = model.upright_linearisation();
+        let (ad, bd) = discretise(&a, &b, 0.001);
+        let kv = nalgebra::RowVector6::from_column_slice(&k);
+        let cl = ad - bd * kv;
+        let radius = cl
+            .complex_eigenvalues()
+            .iter()
+            .map(|z| z.norm())
+            .fold(0.0, f64::max);
+        assert!(radius < 1.0, "spectral radius {radius}");
+        // The rod gains have opposite signs with th2's larger (NOTES-paper.md).
+        assert!(k[2] * k[4] < 0.0 && k[4].abs() > k[2].abs(), "K = {k:?}");
+    }
+
+    #[test]
+    fn stage1_pumps_energy_in() {
+        let model = Model::default();
+        let cfg = Stage1Config {
+            kx: 0.0,
+            kv: 0.0,
+            ..Stage1Config::default()
+        };
+        // dE1/dt has the sign of u th1' cos th1: pumping means u th1' cos th1 > 0.
+        for s in [
+            Vector6::new(0.0, 0.0, 2.5, 1.0, 2.5, 0.0),
+            Vector6::new(0.0, 0.0, -2.5, 1.0, 2.5, 0.0),
+            Vector6::new(0.0, 0.0, 0.5, -2.0, 0.0, 0.0),
+        ] {
+            let u = stage1(&model, &cfg, &s);
+            assert!(u * s[3] * s[2].cos() > 0.0, "{s:?}");
+        }
+    }
+}

@@ -1,0 +1,486 @@
+//! Controller presets: the controller's own model parameters and every gain, loaded from TOML.
+//!
+//! The controller's model is separate from the plant's true parameters: a mismatch between the
+//! two is a fault case. Unknown keys are refused; missing keys keep the `default` preset's value.
+//! The shipped presets are embedded with `include_str!` so the binary works from any directory.
+
+use std::path::Path;
+
+use plant::Params;
+use serde::{Deserialize, Serialize};
+
+/// The shipped presets, by name.
+pub const PRESETS: [(&str, &str); 2] = [
+    ("default", include_str!("../presets/default.toml")),
+    ("paper", include_str!("../presets/paper.toml")),
+];
+
+/// Why a preset was refused.
+#[derive(Debug, thiserror::Error)]
+pub enum PresetError {
+    #[error("unknown preset {0:?} (known: default, paper)")]
+    Unknown(String),
+    #[error("cannot read preset file {path}: {source}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("preset {origin}: {message}")]
+    Parse { origin: String, message: String },
+    #[error("preset {origin}: {name} = {value} is invalid: {why}")]
+    Invalid {
+        origin: String,
+        name: &'static str,
+        value: f64,
+        why: &'static str,
+    },
+}
+
+/// Everything the controller needs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    /// A short description of the preset.
+    pub description: String,
+    /// Control period, s (the plant is stepped with zero-order hold at this period).
+    pub period_s: f64,
+    /// Actuator limit the controller respects, m/s^2.
+    pub u_max: f64,
+    /// The controller's model of the plant (keys of the plant parameter file).
+    pub model: Params,
+    pub stage1: Stage1Config,
+    pub stage2: Stage2Config,
+    pub stage3: Stage3Config,
+    pub supervisor: SupervisorConfig,
+    pub estimator: EstimatorConfig,
+}
+
+/// Stage 1: energy relay on rod 1 (eq 14 with the pumping sign) and weak cart centring.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Stage1Config {
+    /// Relay amplitude lambda1, m/s^2.
+    pub lambda: f64,
+    /// Target energy of rod 1 as a fraction of its hanging depth `2 p1 g` (0 = just reaches the top).
+    pub energy_target: f64,
+    /// Width of the boundary layer on the energy error, same units as `energy_target`.
+    pub energy_band: f64,
+    /// Boundary layer on `th1' cos th1`, rad/s (0 = pure relay).
+    pub rate_band: f64,
+    /// Cart centring stiffness, 1/s^2.
+    pub kx: f64,
+    /// Cart centring damping, 1/s.
+    pub kv: f64,
+}
+
+/// How stage 2 holds rod 1.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Stage2Hold {
+    /// Partial feedback linearisation `th1'' = v` with a PD on the tilt reference.
+    Pfl,
+    /// The paper's relay `u21 = beta1 sign(e1)` (too weak to hold rod 1: kept to show it).
+    PaperRelay,
+}
+
+/// Stage 2: hold rod 1, pump rod 2 through the quasi-car (rod 1's tilt reference).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Stage2Config {
+    pub hold: Stage2Hold,
+    /// PD stiffness on rod 1's tilt error, 1/s^2.
+    pub kp: f64,
+    /// PD damping on rod 1's rate, 1/s.
+    pub kd: f64,
+    /// The paper's beta1 (relay amplitude of `u21` in `paper_relay` hold), m/s^2.
+    pub beta1: f64,
+    /// Pump amplitude beta2 of the quasi-car acceleration, m/s^2 (the paper's beta21 = beta22).
+    pub beta2: f64,
+    /// Use the paper's lower-region law (23) `-beta21 sign(th2')` when `|th2| > sigma`.
+    pub paper_lower_law: bool,
+    /// Target energy of rod 2 as `(cos th2 - 1)` units (a little above 0 to creep over the top).
+    pub energy_target: f64,
+    /// Boundary layer on rod 2's energy error, same units.
+    pub energy_band: f64,
+    /// Boundary layer on `th2' cos th2` far from the top, rad/s.
+    pub rate_band: f64,
+    /// Boundary layer on `th2' cos th2` near the top (`|th2| < near_top`), rad/s.
+    pub rate_band_top: f64,
+    /// Below this |th2| the energy is estimated instantaneously; above, from the last apex, rad.
+    pub near_top: f64,
+    /// Quasi-car centring stiffness, 1/s^2.
+    pub kxi: f64,
+    /// Quasi-car centring damping, 1/s.
+    pub kxi_dot: f64,
+    /// Largest tilt reference of rod 1, rad.
+    pub tilt_max: f64,
+    /// Time constant of the low-pass on the tilt reference, s.
+    pub tilt_tau: f64,
+    /// Deceleration assumed when predicting where the quasi-car stops, m/s^2.
+    pub stop_decel: f64,
+    /// Predicted stop beyond which the outward pump starts to fade, m.
+    pub fade_start: f64,
+    /// Predicted stop at which the outward pump is off, m.
+    pub fade_end: f64,
+}
+
+/// How stage 3 balances.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Stage3Mode {
+    /// Discrete-time LQR on the upright linearisation.
+    Lqr,
+    /// Sign switching on the LQR sliding variable `s = K x` with a boundary layer.
+    Sliding,
+    /// The paper's eq (26): `beta31 sign(th1) + beta32 sign(th2)` (cannot stabilise: kept to show it).
+    PaperRelay,
+}
+
+/// Stage 3: hold both rods upright.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Stage3Config {
+    pub mode: Stage3Mode,
+    /// Diagonal of the LQR state weight over `[x, x', th1, th1', th2, th2']`.
+    pub q: [f64; 6],
+    /// LQR input weight.
+    pub r: f64,
+    /// Relay amplitude of the sliding mode, m/s^2.
+    pub sliding_gain: f64,
+    /// Boundary layer of the sliding mode on `K x`, m/s^2.
+    pub sliding_band: f64,
+    /// The paper's beta31, beta32, m/s^2.
+    pub beta3: [f64; 2],
+}
+
+/// The switching law (27) and what it needs to work.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SupervisorConfig {
+    /// Rod 1 "up" threshold eps1, rad.
+    pub eps1: f64,
+    /// Rod 2 "up" threshold eps2, rad.
+    pub eps2: f64,
+    /// Boundary between the lower and upper pump regions sigma, rad.
+    pub sigma: f64,
+    /// Stage 1 -> 2 only with |th1'| below this, rad/s.
+    pub catch1_rate: f64,
+    /// Stage 1 -> 2 only with |x| below this, m.
+    pub catch1_x: f64,
+    /// Stage 2 -> 3 only with |th2'| below this (the rate gate), rad/s.
+    pub catch2_rate: f64,
+    /// Stage 2 -> 3 only with |th1'| below this, rad/s.
+    pub catch2_rate1: f64,
+    /// Rod 1 is lost (stage 2 or 3 -> stage 1) beyond this |th1|, rad.
+    pub lost1: f64,
+    /// Rod 2 is lost (stage 3 -> stage 2) beyond this |th2|, rad.
+    pub lost2: f64,
+    /// The rail guard takes over when the cart would stop beyond this |x|, m.
+    pub guard_x: f64,
+    /// Braking deceleration of the rail guard, m/s^2.
+    pub guard_decel: f64,
+}
+
+/// The velocity observer.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EstimatorConfig {
+    /// Standard deviation of the position measurement noise `[x, th1, th2]`, m or rad.
+    pub measurement_sd: [f64; 3],
+    /// Standard deviation of the unmodelled acceleration `[x, th1, th2]`, m/s^2 or rad/s^2.
+    pub process_sd: [f64; 3],
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Self {
+            description: "built-in defaults".into(),
+            period_s: 0.001,
+            u_max: 15.0,
+            model: Params::TABLE_1,
+            stage1: Stage1Config::default(),
+            stage2: Stage2Config::default(),
+            stage3: Stage3Config::default(),
+            supervisor: SupervisorConfig::default(),
+            estimator: EstimatorConfig::default(),
+        }
+    }
+}
+
+impl Default for Stage1Config {
+    fn default() -> Self {
+        Self {
+            lambda: 3.0,
+            energy_target: 0.05,
+            energy_band: 0.05,
+            rate_band: 0.0,
+            kx: 1.0,
+            kv: 1.0,
+        }
+    }
+}
+
+impl Default for Stage2Config {
+    fn default() -> Self {
+        Self {
+            hold: Stage2Hold::Pfl,
+            kp: 625.0,
+            kd: 50.0,
+            beta1: 1.0 / 6.0,
+            beta2: 1.5,
+            paper_lower_law: false,
+            energy_target: 0.03,
+            energy_band: 0.05,
+            rate_band: 0.5,
+            rate_band_top: 2.0,
+            near_top: 0.8,
+            kxi: 1.0,
+            kxi_dot: 1.5,
+            tilt_max: 0.17,
+            tilt_tau: 0.02,
+            stop_decel: 1.0,
+            fade_start: 0.2,
+            fade_end: 0.35,
+        }
+    }
+}
+
+impl Default for Stage3Config {
+    fn default() -> Self {
+        Self {
+            mode: Stage3Mode::Lqr,
+            q: [20.0, 5.0, 100.0, 1.0, 200.0, 1.0],
+            r: 0.1,
+            sliding_gain: 15.0,
+            sliding_band: 15.0,
+            beta3: [1.0 / 6.0, 1.0 / 6.0],
+        }
+    }
+}
+
+impl Default for SupervisorConfig {
+    fn default() -> Self {
+        Self {
+            eps1: 0.19,
+            eps2: 0.113,
+            sigma: 1.049,
+            catch1_rate: 3.0,
+            catch1_x: 0.35,
+            catch2_rate: 2.0,
+            catch2_rate1: 3.0,
+            lost1: 0.6,
+            lost2: 0.6,
+            guard_x: 0.48,
+            guard_decel: 12.0,
+        }
+    }
+}
+
+impl Default for EstimatorConfig {
+    fn default() -> Self {
+        Self {
+            measurement_sd: [1e-4, 1e-3, 1e-3],
+            process_sd: [1.0, 30.0, 30.0],
+        }
+    }
+}
+
+impl Config {
+    /// A shipped preset by name (`default` or `paper`).
+    pub fn preset(name: &str) -> Result<Self, PresetError> {
+        let text = PRESETS
+            .iter()
+            .find(|(n, _)| *n == name)
+            .map(|(_, t)| *t)
+            .ok_or_else(|| PresetError::Unknown(name.to_owned()))?;
+        Self::from_toml_str(text, name)
+    }
+
+    /// A shipped preset by name, or a preset file when `name_or_path` ends in `.toml`.
+    pub fn load(name_or_path: &str) -> Result<Self, PresetError> {
+        if name_or_path.ends_with(".toml") {
+            Self::from_file(Path::new(name_or_path))
+        } else {
+            Self::preset(name_or_path)
+        }
+    }
+
+    /// Reads a preset file.
+    pub fn from_file(path: &Path) -> Result<Self, PresetError> {
+        let text = std::fs::read_to_string(path).map_err(|source| PresetError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::from_toml_str(&text, &path.display().to_string())
+    }
+
+    /// Parses and validates a preset; `origin` names it in errors.
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, PresetError> {
+        let config: Self = toml::from_str(text).map_err(|e| PresetError::Parse {
+            origin: origin.to_owned(),
+            message: one_line(e.message())
+                + &e.span()
+                    .map(|s| format!(" (at line {})", text[..s.start].matches('\n').count() + 1))
+                    .unwrap_or_default(),
+        })?;
+        config.validate(origin)?;
+        Ok(config)
+    }
+
+    /// Refuses values the laws cannot work with.
+    pub fn validate(&self, origin: &str) -> Result<(), PresetError> {
+        let invalid = |name, value, why| PresetError::Invalid {
+            origin: origin.to_owned(),
+            name,
+            value,
+            why,
+        };
+        self.model.validate().map_err(|e| PresetError::Parse {
+            origin: origin.to_owned(),
+            message: format!("[model]: {e}"),
+        })?;
+        let positive = [
+            ("period_s", self.period_s),
+            ("u_max", self.u_max),
+            ("stage3.r", self.stage3.r),
+            ("stage2.tilt_max", self.stage2.tilt_max),
+            ("stage2.stop_decel", self.stage2.stop_decel),
+            ("supervisor.guard_decel", self.supervisor.guard_decel),
+            ("stage3.sliding_band", self.stage3.sliding_band),
+        ];
+        for (name, value) in positive {
+            if !(value.is_finite() && value > 0.0) {
+                return Err(invalid(name, value, "it must be a positive number"));
+            }
+        }
+        let non_negative = [
+            ("stage1.lambda", self.stage1.lambda),
+            ("stage1.energy_band", self.stage1.energy_band),
+            ("stage1.rate_band", self.stage1.rate_band),
+            ("stage1.kx", self.stage1.kx),
+            ("stage1.kv", self.stage1.kv),
+            ("stage2.kp", self.stage2.kp),
+            ("stage2.kd", self.stage2.kd),
+            ("stage2.beta1", self.stage2.beta1),
+            ("stage2.beta2", self.stage2.beta2),
+            ("stage2.energy_band", self.stage2.energy_band),
+            ("stage2.rate_band", self.stage2.rate_band),
+            ("stage2.rate_band_top", self.stage2.rate_band_top),
+            ("stage2.kxi", self.stage2.kxi),
+            ("stage2.kxi_dot", self.stage2.kxi_dot),
+            ("stage2.tilt_tau", self.stage2.tilt_tau),
+            ("stage3.sliding_gain", self.stage3.sliding_gain),
+        ];
+        for (name, value) in non_negative {
+            if !(value.is_finite() && value >= 0.0) {
+                return Err(invalid(name, value, "it must be a finite number >= 0"));
+            }
+        }
+        if self.period_s > 0.05 {
+            return Err(invalid(
+                "period_s",
+                self.period_s,
+                "it must be at most 0.05 s",
+            ));
+        }
+        if !(self.stage2.fade_end > self.stage2.fade_start) {
+            return Err(invalid(
+                "stage2.fade_end",
+                self.stage2.fade_end,
+                "it must exceed stage2.fade_start",
+            ));
+        }
+        for (i, q) in self.stage3.q.iter().enumerate() {
+            if !(q.is_finite() && *q >= 0.0) {
+                let names = ["q[0]", "q[1]", "q[2]", "q[3]", "q[4]", "q[5]"];
+                return Err(invalid(names[i], *q, "LQR weights must be finite and >= 0"));
+            }
+        }
+        for sd in self
+            .estimator
+            .measurement_sd
+            .iter()
+            .chain(&self.estimator.process_sd)
+        {
+            if !(sd.is_finite() && *sd > 0.0) {
+                return Err(invalid(
+                    "estimator",
+                    *sd,
+                    "standard deviations must be positive numbers",
+                ));
+            }
+        }
+        let s = &self.supervisor;
+        for (name, value) in [
+            ("supervisor.eps1", s.eps1),
+            ("supervisor.eps2", s.eps2),
+            ("supervisor.sigma", s.sigma),
+            ("supervisor.catch1_rate", s.catch1_rate),
+            ("supervisor.catch1_x", s.catch1_x),
+            ("supervisor.catch2_rate", s.catch2_rate),
+            ("supervisor.catch2_rate1", s.catch2_rate1),
+            ("supervisor.lost1", s.lost1),
+            ("supervisor.lost2", s.lost2),
+            ("supervisor.guard_x", s.guard_x),
+        ] {
+            if !(value.is_finite() && value > 0.0) {
+                return Err(invalid(name, value, "it must be a positive number"));
+            }
+        }
+        if s.lost1 <= s.eps1 || s.lost2 <= s.eps2 {
+            return Err(invalid(
+                "supervisor.lost1/lost2",
+                s.lost1.min(s.lost2),
+                "a rod must be lost only beyond its catch threshold",
+            ));
+        }
+        Ok(())
+    }
+}
+
+fn one_line(s: &str) -> String {
+    s.split_whitespace().collect::<Vec<_>>().join(" ")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shipped_presets_parse() {
+        for (name, _) in PRESETS {
+            Config::preset(name).unwrap_or_else(|e| panic!("{e}"));
+        }
+    }
+
+    #[test]
+    fn default_toml_spells_out_the_built_in_defaults() {
+        // The file is the documentation of the working tuning: keep it complete.
+        let mut from_file = Config::preset("default").unwrap();
+        from_file.description = Config::default().description;
+        assert_eq!(from_file, Config::default());
+    }
+
+    #[test]
+    fn unknown_keys_are_refused_with_their_name() {
+        let err = Config::from_toml_str("[stage2]\nbeta = 1.0\n", "t").unwrap_err();
+        let msg = err.to_string();
+        assert!(msg.contains("beta") && msg.contains("line 2"), "{msg}");
+        let err = Config::from_toml_str("[model]\nmass = 1.0\n", "t").unwrap_err();
+        assert!(err.to_string().contains("mass"), "{err}");
+        let err = Config::from_toml_str("colour = 1\n", "t").unwrap_err();
+        assert!(err.to_string().contains("colour"), "{err}");
+    }
+
+    #[test]
+    fn bad_values_are_refused() {
+        let err = Config::from_toml_str("period_s = -1.0\n", "t").unwrap_err();
+        assert!(err.to_string().contains("period_s"), "{err}");
+        let err = Config::from_toml_str("[model]\nl1 = 0.0\n", "t").unwrap_err();
+        assert!(err.to_string().contains("l1"), "{err}");
+        assert!(matches!(
+            Config::preset("nope"),
+            Err(PresetError::Unknown(_))
+        ));
+    }
+}

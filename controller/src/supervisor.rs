@@ -1,0 +1,308 @@
+//! The switching law (27) with what it needs to work: hysteresis (a rod is "up" within eps but
+//! "lost" only beyond a wider threshold), a rate gate on each catch, fall-back to stage 2 (not
+//! stage 1) when rod 2 is lost, and a rail guard that brakes the cart when it would otherwise
+//! reach the rail end.
+//!
+//! Transitions are kept in a fixed-capacity log, so deciding never allocates.
+
+use bus_types::Stage;
+use nalgebra::Vector6;
+
+use crate::preset::SupervisorConfig;
+
+/// Why the supervisor switched.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Why {
+    /// First measurement.
+    Start,
+    /// Rod 1 inside eps1 with its rate and the cart inside their gates.
+    Rod1Up,
+    /// Both rods inside eps1, eps2 with the rates inside their gates.
+    Rod2Caught,
+    /// Rod 2 beyond `lost2` while balancing.
+    Rod2Lost,
+    /// Rod 1 beyond `lost1`.
+    Rod1Lost,
+    /// The cart would stop beyond `guard_x`.
+    RailGuard,
+    /// The cart no longer moves outwards.
+    RailClear,
+    /// `reset()` was called.
+    Reset,
+}
+
+impl Why {
+    /// A short name for logs.
+    pub const fn as_str(self) -> &'static str {
+        match self {
+            Self::Start => "start",
+            Self::Rod1Up => "rod 1 up",
+            Self::Rod2Caught => "rod 2 caught",
+            Self::Rod2Lost => "rod 2 lost",
+            Self::Rod1Lost => "rod 1 lost",
+            Self::RailGuard => "rail guard",
+            Self::RailClear => "rail clear",
+            Self::Reset => "reset",
+        }
+    }
+}
+
+/// One stage transition.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Transition {
+    /// Measurement time, s.
+    pub t: f64,
+    pub from: Stage,
+    pub to: Stage,
+    pub why: Why,
+}
+
+/// Capacity of the transition log.
+pub const LOG_CAPACITY: usize = 64;
+
+/// The first [`LOG_CAPACITY`] transitions, plus the total count.
+#[derive(Debug, Clone)]
+pub struct TransitionLog {
+    entries: [Transition; LOG_CAPACITY],
+    total: usize,
+}
+
+impl Default for TransitionLog {
+    fn default() -> Self {
+        Self {
+            entries: [Transition {
+                t: 0.0,
+                from: Stage::Idle,
+                to: Stage::Idle,
+                why: Why::Start,
+            }; LOG_CAPACITY],
+            total: 0,
+        }
+    }
+}
+
+impl TransitionLog {
+    fn push(&mut self, tr: Transition) {
+        if self.total < LOG_CAPACITY {
+            self.entries[self.total] = tr;
+        }
+        self.total += 1;
+    }
+
+    /// The recorded transitions (at most [`LOG_CAPACITY`]).
+    pub fn entries(&self) -> &[Transition] {
+        &self.entries[..self.total.min(LOG_CAPACITY)]
+    }
+
+    /// How many transitions happened (including those not recorded).
+    pub fn total(&self) -> usize {
+        self.total
+    }
+
+    /// The most recent recorded transition.
+    pub fn last(&self) -> Option<&Transition> {
+        self.entries().last()
+    }
+
+    fn clear(&mut self) {
+        self.total = 0;
+    }
+}
+
+/// The stage selector.
+#[derive(Debug, Clone)]
+pub struct Supervisor {
+    cfg: SupervisorConfig,
+    stage: Stage,
+    log: TransitionLog,
+}
+
+impl Supervisor {
+    pub fn new(cfg: SupervisorConfig) -> Self {
+        Self {
+            cfg,
+            stage: Stage::Idle,
+            log: TransitionLog::default(),
+        }
+    }
+
+    /// The active stage.
+    pub fn stage(&self) -> Stage {
+        self.stage
+    }
+
+    /// The transition log.
+    pub fn log(&self) -> &TransitionLog {
+        &self.log
+    }
+
+    /// Back to Idle with an empty log.
+    pub fn reset(&mut self) {
+        self.stage = Stage::Idle;
+        self.log.clear();
+    }
+
+    /// Where the cart would stop braking at the guard's deceleration from `(x, v)`.
+    fn stop_point(&self, x: f64, v: f64) -> f64 {
+        x + v * v.abs() / (2.0 * self.cfg.guard_decel)
+    }
+
+    /// Whether the rail guard must take over at cart state `(x, v)`.
+    pub fn guard_needed(&self, x: f64, v: f64) -> bool {
+        x * v > 0.0 && self.stop_point(x, v).abs() > self.cfg.guard_x
+    }
+
+    /// The braking command of the rail guard.
+    pub fn guard_command(&self, v: f64) -> f64 {
+        -self.cfg.guard_decel * v.signum()
+    }
+
+    fn rod1_up(&self, s: &Vector6<f64>) -> bool {
+        s[2].abs() <= self.cfg.eps1 && s[3].abs() <= self.cfg.catch1_rate
+    }
+
+    fn both_up(&self, s: &Vector6<f64>) -> bool {
+        s[2].abs() <= self.cfg.eps1
+            && s[4].abs() <= self.cfg.eps2
+            && s[5].abs() <= self.cfg.catch2_rate
+            && s[3].abs() <= self.cfg.catch2_rate1
+    }
+
+    /// The stage to enter from scratch (start, after the guard).
+    fn entry(&self, s: &Vector6<f64>) -> (Stage, Why) {
+        if self.both_up(s) {
+            (Stage::Balance, Why::Rod2Caught)
+        } else if self.rod1_up(s) && s[0].abs() <= self.cfg.catch1_x {
+            (Stage::SwingRod2, Why::Rod1Up)
+        } else {
+            (Stage::SwingRod1, Why::Start)
+        }
+    }
+
+    /// Picks the stage for state `s` (angles wrapped to (-pi, pi]) at time `t`; returns the stage
+    /// and whether it changed.
+    pub fn decide(&mut self, t: f64, s: &Vector6<f64>) -> (Stage, bool) {
+        let c = &self.cfg;
+        let (x, v) = (s[0], s[1]);
+        let next = match self.stage {
+            Stage::Idle => {
+                let (to, why) = self.entry(s);
+                Some((to, if why == Why::Start { Why::Start } else { why }))
+            }
+            Stage::RailGuard => {
+                if x * v <= 0.0 {
+                    let (to, _) = self.entry(s);
+                    Some((to, Why::RailClear))
+                } else {
+                    None
+                }
+            }
+            _ if self.guard_needed(x, v) => Some((Stage::RailGuard, Why::RailGuard)),
+            Stage::SwingRod1 => (self.rod1_up(s) && x.abs() <= c.catch1_x)
+                .then_some((Stage::SwingRod2, Why::Rod1Up)),
+            Stage::SwingRod2 => {
+                if s[2].abs() > c.lost1 {
+                    Some((Stage::SwingRod1, Why::Rod1Lost))
+                } else if self.both_up(s) {
+                    Some((Stage::Balance, Why::Rod2Caught))
+                } else {
+                    None
+                }
+            }
+            Stage::Balance => {
+                if s[2].abs() > c.lost1 {
+                    Some((Stage::SwingRod1, Why::Rod1Lost))
+                } else if s[4].abs() > c.lost2 {
+                    Some((Stage::SwingRod2, Why::Rod2Lost))
+                } else {
+                    None
+                }
+            }
+        };
+        match next {
+            Some((to, why)) if to != self.stage => {
+                self.log.push(Transition {
+                    t,
+                    from: self.stage,
+                    to,
+                    why,
+                });
+                self.stage = to;
+                (to, true)
+            }
+            _ => (self.stage, false),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sup() -> Supervisor {
+        Supervisor::new(SupervisorConfig::default())
+    }
+
+    #[test]
+    fn follows_the_switching_law_with_hysteresis_and_rate_gates() {
+        let mut s = sup();
+        let hanging = Vector6::new(0.0, 0.0, std::f64::consts::PI, 0.0, 3.1, 0.0);
+        assert_eq!(s.decide(0.0, &hanging), (Stage::SwingRod1, true));
+        // Rod 1 inside eps1 but too fast: stay.
+        let fast = Vector6::new(0.0, 0.0, 0.1, 5.0, 2.0, 0.0);
+        assert_eq!(s.decide(1.0, &fast).0, Stage::SwingRod1);
+        let rod1 = Vector6::new(0.0, 0.0, 0.1, 1.0, 2.0, 0.0);
+        assert_eq!(s.decide(2.0, &rod1), (Stage::SwingRod2, true));
+        // Rod 2 passing upright too fast is not caught.
+        let pass = Vector6::new(0.0, 0.0, 0.05, 0.0, 0.05, 4.0);
+        assert_eq!(s.decide(3.0, &pass).0, Stage::SwingRod2);
+        let caught = Vector6::new(0.0, 0.0, 0.05, 0.0, 0.05, 1.0);
+        assert_eq!(s.decide(4.0, &caught), (Stage::Balance, true));
+        // Between eps2 and lost2: still balancing (hysteresis).
+        let wobble = Vector6::new(0.0, 0.0, 0.1, 0.0, 0.3, 0.0);
+        assert_eq!(s.decide(5.0, &wobble).0, Stage::Balance);
+        let lost2 = Vector6::new(0.0, 0.0, 0.1, 0.0, 0.9, 0.0);
+        assert_eq!(s.decide(6.0, &lost2), (Stage::SwingRod2, true));
+        let lost1 = Vector6::new(0.0, 0.0, 0.9, 0.0, 0.9, 0.0);
+        assert_eq!(s.decide(7.0, &lost1), (Stage::SwingRod1, true));
+        let whys: Vec<_> = s.log().entries().iter().map(|t| t.why).collect();
+        assert_eq!(
+            whys,
+            [
+                Why::Start,
+                Why::Rod1Up,
+                Why::Rod2Caught,
+                Why::Rod2Lost,
+                Why::Rod1Lost
+            ]
+        );
+        assert_eq!(s.log().entries()[2].t, 4.0);
+    }
+
+    #[test]
+    fn rail_guard_takes_over_and_hands_back() {
+        let mut s = sup();
+        let rest = Vector6::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+        assert_eq!(s.decide(0.0, &rest).0, Stage::Balance);
+        // At 0.4 m moving out at 1.5 m/s the cart stops beyond 0.48 m at 12 m/s^2.
+        let out = Vector6::new(0.4, 1.5, 0.0, 0.0, 0.0, 0.0);
+        assert_eq!(s.decide(1.0, &out), (Stage::RailGuard, true));
+        assert!(s.guard_command(1.5) < 0.0);
+        let inward = Vector6::new(0.45, -0.01, 0.0, 0.0, 0.0, 0.0);
+        assert_eq!(s.decide(1.1, &inward), (Stage::Balance, true));
+        // Moving inward fast is no reason to brake.
+        assert!(!s.guard_needed(0.45, -3.0));
+    }
+
+    #[test]
+    fn log_has_fixed_capacity() {
+        let mut s = sup();
+        let a = Vector6::new(0.0, 0.0, 0.1, 0.0, 2.0, 0.0);
+        let b = Vector6::new(0.0, 0.0, 1.0, 0.0, 2.0, 0.0);
+        for i in 0..200 {
+            s.decide(i as f64, if i % 2 == 0 { &a } else { &b });
+        }
+        assert_eq!(s.log().entries().len(), LOG_CAPACITY);
+        assert_eq!(s.log().total(), 200);
+    }
+}
