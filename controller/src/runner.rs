@@ -1,10 +1,391 @@
-//! `controller run`: the controller process on the bus (placeholder until issue 4 lands).
+//! `controller run`: the controller process on the bus.
+//!
+//! Per state: take it off the bus, validate it (contract version, finite values, sequence),
+//! run [`Controller::step`], guard the output (finite, within the actuator limit), publish the
+//! command with its timestamps. A refused state gets a HOLD command (u = 0), never a guess.
+//! The run ends after answering the state that carries END_OF_RUN.
+//!
+//! [`ControllerLoop`] holds the loop's state; [`ControllerLoop::handle_next`] handles one state
+//! and can be driven from a test. After [`ControllerLoop::new`] the loop allocates nothing and
+//! takes no lock.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::{Context, anyhow, bail};
+use bus_types::{CONTRACT_VERSION, Command, CommandFlags, LoopName, Stage, State, StateFlags};
+use plant::bus::{BusArgs, ControllerEndpoint, WaitMode, shutdown};
+use plant::runner::setup_process;
+use plant::timing::{
+    self, ControllerCounters, ControllerSummary, Metric, Outcome, Recorder, Role, RunInfo,
+    monotonic_ns,
+};
+
+use crate::{Controller, Measurement};
 
 /// Arguments of `controller run`.
-#[derive(Debug, clap::Args)]
-pub struct RunArgs {}
+#[derive(Debug, Clone, clap::Args)]
+pub struct RunArgs {
+    /// Loop name: picks the bus services (`dip/<loop>/...`).
+    #[arg(long = "loop", default_value = "default")]
+    pub loop_name: String,
+    /// Controller preset (`default`, `paper`) or a preset file.
+    #[arg(long, default_value = "default")]
+    pub preset: String,
+    /// How to wait for states: busy-poll, or block on the plant's event.
+    #[arg(long, value_enum, default_value_t = WaitMode::Spin)]
+    pub wait: WaitMode,
+    /// Pin the process to this CPU.
+    #[arg(long)]
+    pub cpu: Option<usize>,
+    /// Seconds to wait for the plant to appear, and for each state once running.
+    #[arg(long, default_value_t = 5.0)]
+    pub peer_timeout: f64,
+    /// Where to write the summary and histograms.
+    #[arg(long)]
+    pub out_dir: Option<PathBuf>,
+    /// Ignore measured velocities and estimate them from the positions.
+    #[arg(long)]
+    pub estimate_velocities: bool,
+    /// Ask for SCHED_FIFO at this priority (carries on when not granted).
+    #[arg(long)]
+    pub rt_priority: Option<i32>,
+    /// Lock memory with mlockall (carries on when not granted).
+    #[arg(long)]
+    pub mlock: bool,
+    #[command(flatten)]
+    pub bus: BusArgs,
+}
+
+/// What handling one state ended with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Handled {
+    /// A command was published for a state.
+    Answered { seq: u64, end_of_run: bool },
+    /// Nothing arrived (non-blocking poll only).
+    Nothing,
+}
+
+/// The controller loop: bus, law, guards, records.
+pub struct ControllerLoop {
+    bus: ControllerEndpoint,
+    controller: Controller,
+    u_max: f64,
+    estimate_velocities: bool,
+    peer_timeout: Duration,
+    rec: Recorder,
+    counters: ControllerCounters,
+    last_seq: Option<u64>,
+    last_stage: u32,
+    last_state_ns: u64,
+    started_ns: u64,
+}
+
+impl std::fmt::Debug for ControllerLoop {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ControllerLoop")
+            .field("counters", &self.counters)
+            .finish_non_exhaustive()
+    }
+}
+
+/// Why a state was refused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Refusal {
+    BadVersion,
+    NonFinite,
+}
+
+impl ControllerLoop {
+    /// Builds the loop around `controller` (the actuator limit is the controller's own).
+    pub fn new(
+        bus: ControllerEndpoint,
+        controller: Controller,
+        estimate_velocities: bool,
+        peer_timeout: Duration,
+    ) -> Self {
+        let u_max = controller.config().u_max;
+        Self {
+            bus,
+            controller,
+            u_max,
+            estimate_velocities,
+            peer_timeout,
+            rec: Recorder::new(),
+            counters: ControllerCounters::default(),
+            last_seq: None,
+            last_stage: Stage::Idle as u32,
+            last_state_ns: 0,
+            started_ns: 0,
+        }
+    }
+
+    /// The counters so far.
+    pub fn counters(&self) -> &ControllerCounters {
+        &self.counters
+    }
+
+    /// The timing records so far.
+    pub fn recorder(&self) -> &Recorder {
+        &self.rec
+    }
+
+    /// Waits for the plant (`--peer-timeout`).
+    pub fn wait_for_peer(&mut self) -> anyhow::Result<()> {
+        self.bus
+            .wait_for_peer(self.peer_timeout, shutdown::flag())?;
+        self.started_ns = monotonic_ns();
+        self.last_state_ns = self.started_ns;
+        Ok(())
+    }
+
+    fn validate(state: &State) -> Result<(), Refusal> {
+        if state.contract_version != CONTRACT_VERSION {
+            return Err(Refusal::BadVersion);
+        }
+        let velocities_needed = state.flags & StateFlags::VELOCITIES_VALID != 0;
+        let finite = state.plant_time_s.is_finite()
+            && state
+                .x
+                .iter()
+                .enumerate()
+                .all(|(i, v)| v.is_finite() || (!velocities_needed && i % 2 == 1));
+        if !finite {
+            return Err(Refusal::NonFinite);
+        }
+        Ok(())
+    }
+
+    /// Handles one state that was taken off the bus at `received_ns`. Allocation-free.
+    pub fn handle(&mut self, state: &State, received_ns: u64) -> anyhow::Result<Handled> {
+        self.counters.states_received += 1;
+        self.last_state_ns = received_ns;
+        match self.last_seq {
+            Some(last) if state.seq > last + 1 => {
+                self.counters.state_seq_gaps += state.seq - last - 1;
+            }
+            Some(last) if state.seq <= last => self.counters.state_seq_regressions += 1,
+            _ => {}
+        }
+        self.last_seq = Some(state.seq);
+        self.rec
+            .record_span(Metric::StateToController, state.t_published_ns, received_ns);
+        let end_of_run = state.flags & StateFlags::END_OF_RUN != 0;
+
+        let mut command = Command::zeroed();
+        command.seq = state.seq;
+        command.t_state_sampled_ns = state.t_sampled_ns;
+        command.t_state_published_ns = state.t_published_ns;
+        command.t_state_received_ns = received_ns;
+        match Self::validate(state) {
+            Err(refusal) => {
+                match refusal {
+                    Refusal::BadVersion => self.counters.bad_version_states += 1,
+                    Refusal::NonFinite => self.counters.non_finite_states += 1,
+                }
+                self.counters.hold_commands += 1;
+                command.flags = CommandFlags::HOLD;
+                command.u = 0.0;
+                command.stage = Stage::Idle as u32;
+                command.t_computed_ns = monotonic_ns();
+            }
+            Ok(()) => {
+                let measured = state.flags & StateFlags::VELOCITIES_VALID != 0;
+                let m = Measurement {
+                    t: state.plant_time_s,
+                    x: state.x,
+                    velocities_valid: measured && !self.estimate_velocities,
+                };
+                let out = self.controller.step(&m);
+                command.t_computed_ns = monotonic_ns();
+                self.rec
+                    .record_span(Metric::ControlLaw, received_ns, command.t_computed_ns);
+                if !out.u.is_finite() {
+                    self.counters.non_finite_outputs += 1;
+                    self.counters.hold_commands += 1;
+                    command.flags = CommandFlags::HOLD;
+                    command.u = 0.0;
+                    command.stage = Stage::Idle as u32;
+                } else {
+                    if out.u.abs() > self.u_max {
+                        self.counters.clamped_outputs += 1;
+                    }
+                    command.u = out.u.clamp(-self.u_max, self.u_max);
+                    command.stage = out.stage as u32;
+                    if out.velocities_estimated {
+                        command.flags |= CommandFlags::VELOCITIES_ESTIMATED;
+                    }
+                    self.counters.states_answered += 1;
+                }
+            }
+        }
+        command.t_published_ns = monotonic_ns();
+        self.bus.send(command)?;
+        self.counters.commands_published += 1;
+        self.last_stage = command.stage;
+        self.rec
+            .record_span(Metric::ControllerCycle, received_ns, command.t_published_ns);
+        if end_of_run {
+            self.counters.end_of_run = true;
+        }
+        Ok(Handled::Answered {
+            seq: state.seq,
+            end_of_run,
+        })
+    }
+
+    /// Handles the newest state if one is waiting; returns at once otherwise. Allocation-free.
+    pub fn try_handle(&mut self) -> anyhow::Result<Handled> {
+        match self.bus.try_receive()? {
+            Some(state) => {
+                let received_ns = monotonic_ns();
+                self.handle(&state, received_ns)
+            }
+            None => Ok(Handled::Nothing),
+        }
+    }
+
+    /// Waits for the next state (spin or event, per `--wait`) and handles it. Fails when no
+    /// state came for `--peer-timeout`; returns `Nothing` when a signal asked to stop.
+    pub fn handle_next(&mut self) -> anyhow::Result<Handled> {
+        let timeout_ns = self.peer_timeout.as_nanos() as u64;
+        loop {
+            if let Handled::Answered { seq, end_of_run } = self.try_handle()? {
+                return Ok(Handled::Answered { seq, end_of_run });
+            }
+            if shutdown::requested() {
+                return Ok(Handled::Nothing);
+            }
+            let now = monotonic_ns();
+            let quiet = now.saturating_sub(self.last_state_ns);
+            if quiet >= timeout_ns {
+                bail!(
+                    "no state from the plant for {:.1} s (--peer-timeout); last seq {:?}",
+                    self.peer_timeout.as_secs_f64(),
+                    self.last_seq
+                );
+            }
+            match self.bus.wait_mode() {
+                WaitMode::Spin => core::hint::spin_loop(),
+                WaitMode::Event => {
+                    // Bounded slices so a signal is seen soon even if the wait is retried.
+                    let slice = (timeout_ns - quiet).min(50_000_000);
+                    self.bus.wait_event(Duration::from_nanos(slice))?;
+                }
+            }
+        }
+    }
+
+    /// Handles states until END_OF_RUN, a signal or an error.
+    pub fn run(&mut self) -> (Outcome, Option<String>) {
+        loop {
+            match self.handle_next() {
+                Ok(Handled::Answered {
+                    end_of_run: true, ..
+                }) => return (Outcome::Completed, None),
+                Ok(Handled::Answered { .. }) => {}
+                Ok(Handled::Nothing) => return (Outcome::Signal, None),
+                Err(e) => return (Outcome::Error, Some(format!("{e:#}"))),
+            }
+        }
+    }
+
+    /// The summary of the run so far.
+    pub fn summary(&self, preset: &str, mut run: RunInfo) -> ControllerSummary {
+        run.started_ns = self.started_ns;
+        run.ended_ns = monotonic_ns();
+        ControllerSummary {
+            role: Role::Controller,
+            contract_version: CONTRACT_VERSION,
+            run,
+            preset: preset.to_owned(),
+            estimate_velocities: self.estimate_velocities,
+            last_seq: self.last_seq,
+            last_stage: self.last_stage,
+            counters: self.counters,
+            metrics: self.rec.stats(),
+        }
+    }
+
+    /// Writes the summary and histograms into `dir`.
+    pub fn write_outputs(&self, dir: &Path, summary: &ControllerSummary) -> anyhow::Result<()> {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("cannot create --out-dir {}", dir.display()))?;
+        timing::write_json(&timing::summary_path(dir, Role::Controller), summary)?;
+        let run = Duration::from_nanos(summary.run.ended_ns.saturating_sub(summary.run.started_ns));
+        self.rec.write_interval_log(
+            &timing::histograms_path(dir, Role::Controller),
+            Role::Controller,
+            run,
+        )?;
+        Ok(())
+    }
+}
 
 /// Runs `controller run`.
-pub fn run(_args: RunArgs) -> anyhow::Result<std::process::ExitCode> {
-    anyhow::bail!("controller run is not implemented yet")
+pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
+    let loop_name =
+        LoopName::new(&args.loop_name).map_err(|e| anyhow!("--loop {:?}: {e}", args.loop_name))?;
+    if !(args.peer_timeout.is_finite() && args.peer_timeout > 0.0) {
+        bail!("--peer-timeout {}: must be positive", args.peer_timeout);
+    }
+    let controller = Controller::from_preset(&args.preset)
+        .with_context(|| format!("--preset {:?}", args.preset))?;
+    shutdown::install();
+    let (rt_granted, mlock_granted) = setup_process(args.cpu, args.rt_priority, args.mlock)?;
+    let bus = ControllerEndpoint::controller(&loop_name, &args.bus, args.wait)?;
+    let mut ctl = ControllerLoop::new(
+        bus,
+        controller,
+        args.estimate_velocities,
+        Duration::from_secs_f64(args.peer_timeout),
+    );
+    ctl.wait_for_peer()?;
+    let (outcome, error) = ctl.run();
+    let info = RunInfo {
+        loop_name: loop_name.as_str().to_owned(),
+        wait: args.wait.as_str().to_owned(),
+        cpu: args.cpu,
+        rt_priority: args.rt_priority,
+        rt_priority_granted: rt_granted,
+        mlock: args.mlock,
+        mlock_granted,
+        pid: std::process::id(),
+        started_ns: 0,
+        ended_ns: 0,
+        outcome,
+        error: error.clone(),
+    };
+    let summary = ctl.summary(&args.preset, info);
+    if let Some(dir) = &args.out_dir {
+        ctl.write_outputs(dir, &summary)?;
+    }
+    let c = &summary.counters;
+    eprintln!(
+        "controller: {}, loop {}: {} states, {} answered, {} gaps, {} regressions, {} refused, {} holds, {} clamped",
+        match outcome {
+            Outcome::Completed => "completed",
+            Outcome::Signal => "stopped by signal",
+            Outcome::Error => "failed",
+        },
+        summary.run.loop_name,
+        c.states_received,
+        c.states_answered,
+        c.state_seq_gaps,
+        c.state_seq_regressions,
+        c.bad_version_states + c.non_finite_states,
+        c.hold_commands,
+        c.clamped_outputs,
+    );
+    match outcome {
+        Outcome::Completed | Outcome::Signal => Ok(ExitCode::SUCCESS),
+        Outcome::Error => {
+            eprintln!(
+                "controller: error: {}",
+                error.as_deref().unwrap_or("unknown")
+            );
+            Ok(ExitCode::from(1))
+        }
+    }
 }

@@ -3,6 +3,11 @@
 //! * [`model`]: parameters, equations of motion, energies, linearisation (pure).
 //! * [`integrator`]: fixed-step RK4 with sub-steps (pure).
 //! * [`simulator`]: the model with the rig's actuator limit and rail end stops (pure).
+//! * [`backend`]: the driver seam between the runner and a plant (the simulator is one).
+//! * [`bus`]: the iceoryx2 endpoints of a loop, shared with the controller process.
+//! * [`runner`]: the `plant run` process loop: clock, bus I/O, watchdog, safe state.
+//! * [`timing`]: metric names, histograms and the file layout of a run (shared with the bench).
+//! * [`rt`]: pinning, priority, memory locking and absolute-deadline sleeps.
 
 pub mod integrator;
 pub mod model;
@@ -10,6 +15,9 @@ pub mod simulator;
 
 pub use model::{Model, Params, ParamsError, StateVector};
 pub use simulator::{Limits, Simulator};
+pub mod backend;
+pub mod bus;
 pub mod offline;
+pub mod rt;
 pub mod runner;
 pub mod timing;

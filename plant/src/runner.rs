@@ -1,10 +1,1015 @@
-//! `plant run`: the plant process on the bus (placeholder until issue 4 lands).
+//! `plant run`: the plant process on the bus.
+//!
+//! Tick k (DESIGN.md's loop): take the command answering state k, apply it (or hold the last one
+//! on a miss, or brake in the safe state), integrate one period, publish state k+1. The clock is
+//! either real time (absolute deadlines `t0 + k * period`) or lockstep (the plant waits for the
+//! answer to state k before it steps). Plant time on the bus is exactly `k as f64 * dt`.
+//!
+//! [`PlantLoop`] is the loop with its state; one [`PlantLoop::tick`] is one period and can be
+//! driven from a test. After [`PlantLoop::new`] the loop allocates nothing and takes no lock:
+//! it touches only the bus, the clock, the backend and pre-allocated records.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::{Context, anyhow, bail};
+use bus_types::{CONTRACT_VERSION, Command, CommandFlags, LoopName, Stage, State, StateFlags};
+
+use crate::backend::{Backend, Reading, SimBackend};
+use crate::bus::{BusArgs, PlantEndpoint, WaitMode, shutdown};
+use crate::model::{Model, Params, StateVector};
+use crate::rt;
+use crate::simulator::{DEFAULT_SUBSTEPS, Limits, Simulator};
+use crate::timing::{
+    self, Metric, Outcome, PlantCounters, PlantSummary, Recorder, Role, RunInfo, monotonic_ns,
+};
+
+/// How plant time advances.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ClockMode {
+    /// Absolute-deadline periodic ticks at `--rate`.
+    Realtime,
+    /// Step only once the command answering the current state has arrived.
+    Lockstep,
+}
+
+impl ClockMode {
+    /// The flag value.
+    pub const fn as_str(self) -> &'static str {
+        match self {
+            ClockMode::Realtime => "realtime",
+            ClockMode::Lockstep => "lockstep",
+        }
+    }
+}
 
 /// Arguments of `plant run`.
-#[derive(Debug, clap::Args)]
-pub struct RunArgs {}
+#[derive(Debug, Clone, clap::Args)]
+pub struct RunArgs {
+    /// Loop name: picks the bus services (`dip/<loop>/...`).
+    #[arg(long = "loop", default_value = "default")]
+    pub loop_name: String,
+    /// Real-time periodic ticks, or lockstep with the controller.
+    #[arg(long, value_enum, default_value_t = ClockMode::Realtime)]
+    pub clock: ClockMode,
+    /// Control rate, Hz (the integration step is exactly 1/rate).
+    #[arg(long, default_value_t = 1000.0)]
+    pub rate: f64,
+    /// Run length, s of plant time (rounded to whole periods).
+    #[arg(long, default_value_t = 10.0)]
+    pub duration: f64,
+    /// Initial state "x,x_dot,theta1,theta1_dot,theta2,theta2_dot" (`pi`, `-pi`, `pi/N` allowed).
+    #[arg(long, default_value = "0,0,pi,0,pi,0", allow_hyphen_values = true)]
+    pub init: String,
+    /// Plant parameters (TOML, Table 1 when absent).
+    #[arg(long)]
+    pub params: Option<PathBuf>,
+    /// RK4 sub-steps per period.
+    #[arg(long, default_value_t = DEFAULT_SUBSTEPS)]
+    pub substeps: u32,
+    /// Pin the process to this CPU.
+    #[arg(long)]
+    pub cpu: Option<usize>,
+    /// How to wait for commands: busy-poll, or block on the controller's event.
+    #[arg(long, value_enum, default_value_t = WaitMode::Event)]
+    pub wait: WaitMode,
+    /// Consecutive missed periods before the safe state (brake the cart to rest).
+    #[arg(long, default_value_t = 20)]
+    pub watchdog_periods: u64,
+    /// Seconds to wait for the controller to appear, and (lockstep) for each command.
+    #[arg(long, default_value_t = 5.0)]
+    pub peer_timeout: f64,
+    /// Where to write the summary, histograms and trajectory.
+    #[arg(long)]
+    pub out_dir: Option<PathBuf>,
+    /// Ask for SCHED_FIFO at this priority (carries on when not granted).
+    #[arg(long)]
+    pub rt_priority: Option<i32>,
+    /// Lock memory with mlockall (carries on when not granted).
+    #[arg(long)]
+    pub mlock: bool,
+    #[command(flatten)]
+    pub bus: BusArgs,
+}
+
+/// Parses "x,x_dot,th1,th1_dot,th2,th2_dot"; each entry a number, `pi`, `-pi` or `[-]pi/N`.
+pub fn parse_init(text: &str) -> anyhow::Result<[f64; 6]> {
+    let parts: Vec<&str> = text.split(',').map(str::trim).collect();
+    if parts.len() != 6 {
+        bail!(
+            "--init {text:?}: expected 6 comma-separated values (x,x_dot,theta1,theta1_dot,theta2,theta2_dot), got {}",
+            parts.len()
+        );
+    }
+    let mut out = [0.0; 6];
+    for (slot, part) in out.iter_mut().zip(&parts) {
+        let (sign, body) = match part.strip_prefix('-') {
+            Some(rest) => (-1.0, rest),
+            None => (1.0, *part),
+        };
+        let value = if let Some(rest) = body.strip_prefix("pi") {
+            if rest.is_empty() {
+                std::f64::consts::PI
+            } else if let Some(div) = rest.strip_prefix('/') {
+                let d: f64 = div
+                    .parse()
+                    .map_err(|_| anyhow!("--init: cannot read {part:?}"))?;
+                std::f64::consts::PI / d
+            } else {
+                bail!("--init: cannot read {part:?}");
+            }
+        } else {
+            body.parse::<f64>()
+                .map_err(|_| anyhow!("--init: cannot read {part:?} as a number"))?
+        };
+        let value = sign * value;
+        if !value.is_finite() {
+            bail!("--init: {part:?} is not finite");
+        }
+        *slot = value;
+    }
+    Ok(out)
+}
+
+/// The loop's settings, resolved from the flags.
+#[derive(Debug, Clone)]
+pub struct PlantConfig {
+    pub loop_name: LoopName,
+    pub clock: ClockMode,
+    pub rate_hz: f64,
+    /// Periods to run; the last state published has seq `ticks` and carries END_OF_RUN.
+    pub ticks: u64,
+    pub init: [f64; 6],
+    pub params: Params,
+    pub limits: Limits,
+    pub substeps: u32,
+    pub wait: WaitMode,
+    pub watchdog_periods: u64,
+    pub peer_timeout: Duration,
+}
+
+/// More ticks than this are refused: the per-tick records are pre-allocated.
+pub const MAX_TICKS: u64 = 50_000_000;
+
+impl PlantConfig {
+    /// Resolves and validates the flags.
+    pub fn from_args(args: &RunArgs) -> anyhow::Result<Self> {
+        let loop_name = LoopName::new(&args.loop_name)
+            .map_err(|e| anyhow!("--loop {:?}: {e}", args.loop_name))?;
+        if !(args.rate.is_finite() && args.rate > 0.0 && args.rate <= 1.0e6) {
+            bail!("--rate {}: must be in (0, 1e6] Hz", args.rate);
+        }
+        if !(args.duration.is_finite() && args.duration > 0.0) {
+            bail!("--duration {}: must be positive", args.duration);
+        }
+        let ticks = (args.duration * args.rate).round();
+        if ticks < 1.0 || ticks > MAX_TICKS as f64 {
+            bail!(
+                "--duration {} at --rate {} is {ticks} periods; between 1 and {MAX_TICKS} allowed",
+                args.duration,
+                args.rate
+            );
+        }
+        if args.substeps == 0 {
+            bail!("--substeps must be at least 1");
+        }
+        if args.watchdog_periods == 0 {
+            bail!("--watchdog-periods must be at least 1");
+        }
+        if !(args.peer_timeout.is_finite() && args.peer_timeout > 0.0) {
+            bail!("--peer-timeout {}: must be positive", args.peer_timeout);
+        }
+        let params = match &args.params {
+            Some(path) => Params::from_file(path)?,
+            None => Params::default(),
+        };
+        params.validate()?;
+        Ok(Self {
+            loop_name,
+            clock: args.clock,
+            rate_hz: args.rate,
+            ticks: ticks as u64,
+            init: parse_init(&args.init)?,
+            params,
+            limits: Limits::default(),
+            substeps: args.substeps,
+            wait: args.wait,
+            watchdog_periods: args.watchdog_periods,
+            peer_timeout: Duration::from_secs_f64(args.peer_timeout),
+        })
+    }
+
+    /// The integration step, s (exactly `1 / rate`).
+    pub fn dt(&self) -> f64 {
+        1.0 / self.rate_hz
+    }
+
+    /// The schedule's period, ns.
+    pub fn period_ns(&self) -> u64 {
+        (1.0e9 / self.rate_hz).round().max(1.0) as u64
+    }
+
+    /// The simulator backend this configuration describes.
+    pub fn sim_backend(&self) -> SimBackend {
+        SimBackend::new(Simulator::new(
+            Model::new(self.params),
+            self.limits,
+            self.substeps,
+            StateVector::from_row_slice(&self.init),
+        ))
+    }
+}
+
+/// What the plant keeps per published state (pre-allocated, one per seq).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TickRecord {
+    pub x: [f64; 6],
+    /// The command applied over `[k dt, (k+1) dt]` (for the last state: its answer, not applied;
+    /// NaN when it never came).
+    pub u: f64,
+    pub stage: u32,
+    pub flags: u32,
+    pub deadline_ns: u64,
+    pub wake_ns: u64,
+    pub published_ns: u64,
+    pub command_received_ns: u64,
+    /// Seq of the command answering this state, if it came in time.
+    pub command_seq: Option<u64>,
+}
+
+impl Default for TickRecord {
+    fn default() -> Self {
+        Self {
+            x: [0.0; 6],
+            u: f64::NAN,
+            stage: Stage::Idle as u32,
+            flags: 0,
+            deadline_ns: 0,
+            wake_ns: 0,
+            published_ns: 0,
+            command_received_ns: 0,
+            command_seq: None,
+        }
+    }
+}
+
+/// The command the plant applies until a fresh one comes.
+#[derive(Debug, Clone, Copy)]
+struct Held {
+    u: f64,
+    stage: u32,
+    seq: Option<u64>,
+    received_ns: u64,
+}
+
+/// What one tick ended with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TickStatus {
+    /// More ticks to go.
+    Running,
+    /// The state just published carries END_OF_RUN.
+    Ended,
+}
+
+/// Why a run stopped early.
+#[derive(Debug)]
+pub enum StopReason {
+    Signal,
+    Failed(anyhow::Error),
+}
+
+/// The plant loop: backend, bus, watchdog, records.
+pub struct PlantLoop<B: Backend> {
+    cfg: PlantConfig,
+    backend: B,
+    bus: PlantEndpoint,
+    rec: Recorder,
+    counters: PlantCounters,
+    log: Vec<TickRecord>,
+    dt: f64,
+    period_ns: u64,
+    /// Seq of the newest published state.
+    k: u64,
+    started: bool,
+    ended: bool,
+    t0_ns: u64,
+    last_wake_ns: u64,
+    held: Held,
+    /// The valid answer to state k, once taken off the bus.
+    answer: Option<Command>,
+    /// A refused answer to state k (HOLD, non-finite u).
+    rejected: bool,
+    /// A command for an older state arrived in this tick's window.
+    stale_seen: bool,
+    last_command_seq: Option<u64>,
+    consecutive_misses: u64,
+    safe: bool,
+    fresh_in_safe: u64,
+    shutdown_asked: bool,
+    stop: Option<StopReason>,
+    ended_ns: u64,
+}
+
+impl<B: Backend> std::fmt::Debug for PlantLoop<B> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PlantLoop")
+            .field("k", &self.k)
+            .field("counters", &self.counters)
+            .finish_non_exhaustive()
+    }
+}
+
+impl<B: Backend> PlantLoop<B> {
+    /// Builds the loop and allocates every record it will write.
+    pub fn new(cfg: PlantConfig, backend: B, bus: PlantEndpoint) -> anyhow::Result<Self> {
+        if cfg.clock == ClockMode::Lockstep && !backend.info().simulated {
+            bail!(
+                "--clock lockstep needs a simulated backend; {} runs in real time",
+                backend.info().name
+            );
+        }
+        // Filled, not just reserved: the pages are touched here, not in the loop.
+        let log = vec![TickRecord::default(); cfg.ticks as usize + 1];
+        Ok(Self {
+            dt: cfg.dt(),
+            period_ns: cfg.period_ns(),
+            cfg,
+            backend,
+            bus,
+            rec: Recorder::new(),
+            counters: PlantCounters::default(),
+            log,
+            k: 0,
+            started: false,
+            ended: false,
+            t0_ns: 0,
+            last_wake_ns: 0,
+            held: Held {
+                u: 0.0,
+                stage: Stage::Idle as u32,
+                seq: None,
+                received_ns: 0,
+            },
+            answer: None,
+            rejected: false,
+            stale_seen: false,
+            last_command_seq: None,
+            consecutive_misses: 0,
+            safe: false,
+            fresh_in_safe: 0,
+            shutdown_asked: false,
+            stop: None,
+            ended_ns: 0,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &PlantConfig {
+        &self.cfg
+    }
+
+    /// The counters so far.
+    pub fn counters(&self) -> &PlantCounters {
+        &self.counters
+    }
+
+    /// The timing records so far.
+    pub fn recorder(&self) -> &Recorder {
+        &self.rec
+    }
+
+    /// Seq of the newest published state.
+    pub fn seq(&self) -> u64 {
+        self.k
+    }
+
+    /// The backend.
+    pub fn backend(&self) -> &B {
+        &self.backend
+    }
+
+    /// The plant is in its safe state.
+    pub fn in_safe_state(&self) -> bool {
+        self.safe
+    }
+
+    /// Waits for the controller (`--peer-timeout`).
+    pub fn wait_for_peer(&self) -> anyhow::Result<()> {
+        self.bus
+            .wait_for_peer(self.cfg.peer_timeout, shutdown::flag())
+    }
+
+    fn deadline(&self, k: u64) -> u64 {
+        self.t0_ns + k * self.period_ns
+    }
+
+    fn state_flags(&self, reading: &Reading, missed: bool) -> u32 {
+        let mut flags = reading.flags;
+        if self.cfg.clock == ClockMode::Lockstep {
+            flags |= StateFlags::LOCKSTEP;
+        }
+        if missed {
+            flags |= StateFlags::COMMAND_MISSED;
+        }
+        if self.safe {
+            flags |= StateFlags::SAFE_STATE;
+        }
+        flags
+    }
+
+    fn publish(&mut self, reading: &Reading, flags: u32, wake_ns: u64) -> anyhow::Result<()> {
+        let k = self.k;
+        let t_sampled = monotonic_ns();
+        let mut state = State::zeroed();
+        state.contract_version = CONTRACT_VERSION;
+        state.flags = flags;
+        state.seq = k;
+        state.plant_time_s = k as f64 * self.dt;
+        state.t_sampled_ns = t_sampled;
+        state.x = reading.x;
+        if k > 0 {
+            let prev = &self.log[k as usize - 1];
+            state.u_applied = prev.u;
+            state.command_seq_applied = if self.safe {
+                u64::MAX
+            } else {
+                self.held.seq.unwrap_or(u64::MAX)
+            };
+            state.t_command_received_ns = self.held.received_ns;
+        }
+        state.t_published_ns = monotonic_ns();
+        self.bus.send(state)?;
+        self.counters.states_published += 1;
+        let deadline_ns = if self.cfg.clock == ClockMode::Realtime {
+            self.deadline(k)
+        } else {
+            0
+        };
+        let record = &mut self.log[k as usize];
+        record.x = reading.x;
+        record.flags = flags;
+        record.wake_ns = wake_ns;
+        record.published_ns = state.t_published_ns;
+        record.deadline_ns = deadline_ns;
+        Ok(())
+    }
+
+    /// Publishes state 0 (at `t0`, the first deadline, in real time).
+    pub fn start(&mut self) -> anyhow::Result<()> {
+        if self.started {
+            bail!("the plant loop was already started");
+        }
+        self.started = true;
+        let now = monotonic_ns();
+        // Start on a whole period a little ahead, so state 0 is on the schedule too.
+        self.t0_ns = (now / self.period_ns + 2) * self.period_ns;
+        // No commands are taken before state 0 exists: any waiting now would be stale.
+        let wake = if self.cfg.clock == ClockMode::Realtime {
+            match self.cfg.wait {
+                WaitMode::Spin => {
+                    while monotonic_ns() < self.t0_ns && !shutdown::requested() {
+                        core::hint::spin_loop();
+                    }
+                }
+                WaitMode::Event => {
+                    rt::sleep_until(self.t0_ns);
+                }
+            }
+            monotonic_ns()
+        } else {
+            now
+        };
+        self.last_wake_ns = wake;
+        let reading = self.backend.read();
+        let flags = self.state_flags(&reading, false)
+            | if self.cfg.ticks == 0 {
+                StateFlags::END_OF_RUN
+            } else {
+                0
+            };
+        self.publish(&reading, flags, wake)
+    }
+
+    /// Sleeps (or spins) until `deadline_ns`, taking commands off the bus meanwhile in spin
+    /// mode; in event mode it waits for the controller's event first, then sleeps.
+    fn wait_until(&mut self, deadline_ns: u64) {
+        match self.cfg.wait {
+            WaitMode::Spin => loop {
+                self.collect();
+                if monotonic_ns() >= deadline_ns || shutdown::requested() {
+                    return;
+                }
+                core::hint::spin_loop();
+            },
+            WaitMode::Event => {
+                loop {
+                    self.collect();
+                    if self.answer.is_some() || shutdown::requested() {
+                        break;
+                    }
+                    let now = monotonic_ns();
+                    if now >= deadline_ns {
+                        return;
+                    }
+                    if let Err(e) = self.bus.wait_event(Duration::from_nanos(deadline_ns - now)) {
+                        self.fail(e);
+                        return;
+                    }
+                }
+                if !shutdown::requested() {
+                    rt::sleep_until(deadline_ns);
+                }
+            }
+        }
+    }
+
+    fn fail(&mut self, e: anyhow::Error) {
+        if self.stop.is_none() {
+            self.stop = Some(StopReason::Failed(e));
+        }
+    }
+
+    /// Takes every command off the bus (latest value: at most one is waiting) and sorts it:
+    /// the answer to state k, a late one, or one that is refused.
+    #[inline]
+    fn collect(&mut self) {
+        loop {
+            let command = match self.bus.try_receive() {
+                Ok(Some(c)) => c,
+                Ok(None) => return,
+                Err(e) => {
+                    self.fail(e);
+                    return;
+                }
+            };
+            let received_ns = monotonic_ns();
+            self.counters.commands_received += 1;
+            self.take_command(command, received_ns);
+        }
+    }
+
+    fn take_command(&mut self, c: Command, received_ns: u64) {
+        if c.contract_version != CONTRACT_VERSION {
+            self.counters.bad_version_commands += 1;
+            return;
+        }
+        if c.seq > self.k {
+            self.counters.unexpected_commands += 1;
+            return;
+        }
+        if let Some(last) = self.last_command_seq
+            && c.seq > last + 1
+        {
+            self.counters.command_seq_gaps += c.seq - last - 1;
+        }
+        self.last_command_seq = Some(self.last_command_seq.map_or(c.seq, |l| l.max(c.seq)));
+        // Timing of every command answering a state we published, late ones included, so the
+        // late tail is in the histograms (no coordinated omission).
+        let state_published = self.log[c.seq as usize].published_ns;
+        self.rec
+            .record_span(Metric::CommandToPlant, c.t_published_ns, received_ns);
+        self.rec
+            .record_span(Metric::RoundTrip, state_published, received_ns);
+        self.rec.record_span(
+            Metric::StateToController,
+            c.t_state_published_ns,
+            c.t_state_received_ns,
+        );
+        self.rec
+            .record_span(Metric::ControlLaw, c.t_state_received_ns, c.t_computed_ns);
+        if c.seq < self.k {
+            self.counters.late_commands += 1;
+            self.stale_seen = true;
+            return;
+        }
+        // c.seq == k: the answer.
+        let record = &mut self.log[c.seq as usize];
+        record.command_received_ns = received_ns;
+        record.command_seq = Some(c.seq);
+        if c.flags & CommandFlags::HOLD != 0 {
+            self.counters.hold_commands += 1;
+            self.rejected = true;
+            return;
+        }
+        if !c.u.is_finite() {
+            self.counters.non_finite_commands += 1;
+            self.rejected = true;
+            return;
+        }
+        if c.flags & CommandFlags::SHUTDOWN != 0 {
+            self.shutdown_asked = true;
+        }
+        self.held = Held {
+            u: c.u,
+            stage: c.stage,
+            seq: Some(c.seq),
+            received_ns,
+        };
+        self.answer = Some(c);
+    }
+
+    /// Waits for the answer to state k (lockstep), at most `--peer-timeout`.
+    fn wait_for_answer(&mut self) {
+        let timeout_ns = self.cfg.peer_timeout.as_nanos() as u64;
+        let started = monotonic_ns();
+        loop {
+            self.collect();
+            if self.answer.is_some() || self.rejected || self.stop.is_some() {
+                return;
+            }
+            if shutdown::requested() {
+                return;
+            }
+            let now = monotonic_ns();
+            if now - started >= timeout_ns {
+                self.fail(anyhow!(
+                    "lockstep: no command answering state {} within {:.1} s (--peer-timeout); is the controller alive?",
+                    self.k,
+                    self.cfg.peer_timeout.as_secs_f64()
+                ));
+                return;
+            }
+            match self.cfg.wait {
+                WaitMode::Spin => core::hint::spin_loop(),
+                WaitMode::Event => {
+                    // Bounded slices: a signal that iceoryx2 retries past is still seen soon.
+                    let slice = (timeout_ns - (now - started)).min(50_000_000);
+                    if let Err(e) = self.bus.wait_event(Duration::from_nanos(slice)) {
+                        self.fail(e);
+                        return;
+                    }
+                }
+            }
+        }
+    }
+
+    /// One period: wait for the answer to state k (lockstep) or for the next deadline (real
+    /// time), apply the command, integrate, publish state k+1. Allocation-free.
+    pub fn tick(&mut self) -> Result<TickStatus, StopReason> {
+        if !self.started {
+            return Err(StopReason::Failed(anyhow!("tick before start")));
+        }
+        if self.ended {
+            return Ok(TickStatus::Ended);
+        }
+        let k = self.k;
+        let wake_ns = match self.cfg.clock {
+            ClockMode::Lockstep => {
+                self.wait_for_answer();
+                monotonic_ns()
+            }
+            ClockMode::Realtime => {
+                let deadline = self.deadline(k + 1);
+                self.wait_until(deadline);
+                let wake = monotonic_ns();
+                self.collect();
+                let lateness = wake.saturating_sub(deadline);
+                self.rec.record(Metric::TickLateness, lateness);
+                self.rec
+                    .record_span(Metric::TickInterval, self.last_wake_ns, wake);
+                if lateness >= self.period_ns {
+                    self.counters.ticks_overrun += 1;
+                }
+                wake
+            }
+        };
+        self.last_wake_ns = wake_ns;
+        if let Some(stop) = self.stop.take() {
+            return Err(stop);
+        }
+        let signal = shutdown::requested();
+
+        // The watchdog.
+        let answered = self.answer.is_some();
+        if answered {
+            self.counters.answered += 1;
+            self.consecutive_misses = 0;
+            if self.safe {
+                self.fresh_in_safe += 1;
+                if self.fresh_in_safe >= self.cfg.watchdog_periods {
+                    self.safe = false;
+                }
+            }
+        } else {
+            self.counters.missed += 1;
+            if self.rejected {
+                self.counters.missed_rejected += 1;
+            } else if self.stale_seen {
+                self.counters.missed_stale_command += 1;
+            } else {
+                self.counters.missed_no_command += 1;
+            }
+            self.consecutive_misses += 1;
+            self.fresh_in_safe = 0;
+            self.counters.max_consecutive_misses = self
+                .counters
+                .max_consecutive_misses
+                .max(self.consecutive_misses);
+            if !self.safe && self.consecutive_misses >= self.cfg.watchdog_periods {
+                self.safe = true;
+                self.counters.safe_state_entries += 1;
+            }
+        }
+
+        let (u, stage) = if self.safe {
+            self.counters.safe_state_ticks += 1;
+            let reading = Reading {
+                x: self.log[k as usize].x,
+                flags: 0,
+            };
+            (
+                self.backend.safe_state_command(&reading, self.dt),
+                Stage::Idle as u32,
+            )
+        } else {
+            (self.held.u, self.held.stage)
+        };
+        {
+            let record = &mut self.log[k as usize];
+            record.u = u;
+            record.stage = stage;
+        }
+        self.backend.write(u);
+        self.backend.advance(self.dt);
+        let reading = self.backend.read();
+        if reading.flags & StateFlags::ACTUATOR_SATURATED != 0 {
+            self.counters.saturated_ticks += 1;
+        }
+        self.counters.ticks += 1;
+        self.k = k + 1;
+        self.answer = None;
+        self.rejected = false;
+        self.stale_seen = false;
+
+        let last = self.k >= self.cfg.ticks || signal || self.shutdown_asked;
+        let mut flags = self.state_flags(&reading, !answered);
+        if last {
+            flags |= StateFlags::END_OF_RUN;
+        }
+        if let Err(e) = self.publish(&reading, flags, wake_ns) {
+            return Err(StopReason::Failed(e));
+        }
+        self.rec.record_span(
+            Metric::PlantStep,
+            wake_ns,
+            self.log[self.k as usize].published_ns,
+        );
+        if last {
+            self.ended = true;
+            if signal {
+                return Err(StopReason::Signal);
+            }
+            return Ok(TickStatus::Ended);
+        }
+        Ok(TickStatus::Running)
+    }
+
+    /// After the END_OF_RUN state: waits briefly for its answer so the record is complete
+    /// (one period in real time, `--peer-timeout` in lockstep; not a tick, not counted).
+    pub fn collect_final_answer(&mut self) {
+        let k = self.k as usize;
+        let limit_ns = match self.cfg.clock {
+            ClockMode::Realtime => self.period_ns.max(1_000_000),
+            ClockMode::Lockstep => (self.cfg.peer_timeout.as_nanos() as u64).min(1_000_000_000),
+        };
+        let until = monotonic_ns() + limit_ns;
+        while self.answer.is_none() && !self.rejected && monotonic_ns() < until {
+            self.collect();
+            if self.answer.is_none() && self.cfg.wait == WaitMode::Event {
+                let now = monotonic_ns();
+                if now < until
+                    && self
+                        .bus
+                        .wait_event(Duration::from_nanos(until - now))
+                        .is_err()
+                {
+                    break;
+                }
+            }
+        }
+        if let Some(c) = self.answer.take() {
+            self.log[k].u = c.u;
+            self.log[k].stage = c.stage;
+        }
+        self.ended_ns = monotonic_ns();
+    }
+
+    /// Runs from start to the END_OF_RUN state. Errors and signals end the run early; the
+    /// records up to then are kept.
+    pub fn run(&mut self) -> Outcome {
+        if let Err(e) = self.start() {
+            self.stop = Some(StopReason::Failed(e));
+            return Outcome::Error;
+        }
+        let outcome = loop {
+            match self.tick() {
+                Ok(TickStatus::Running) => {}
+                Ok(TickStatus::Ended) => break Outcome::Completed,
+                Err(StopReason::Signal) => break Outcome::Signal,
+                Err(StopReason::Failed(e)) => {
+                    self.stop = Some(StopReason::Failed(e));
+                    break Outcome::Error;
+                }
+            }
+        };
+        if outcome != Outcome::Error {
+            self.collect_final_answer();
+        } else {
+            self.ended_ns = monotonic_ns();
+        }
+        outcome
+    }
+
+    /// The error that ended the run, if any.
+    pub fn error(&self) -> Option<String> {
+        match &self.stop {
+            Some(StopReason::Failed(e)) => Some(format!("{e:#}")),
+            _ => None,
+        }
+    }
+
+    /// The summary of the run so far.
+    pub fn summary(&self, outcome: Outcome, run: RunInfo) -> PlantSummary {
+        let mut run = run;
+        run.outcome = outcome;
+        run.error = self.error();
+        run.started_ns = self.t0_ns;
+        run.ended_ns = if self.ended_ns > 0 {
+            self.ended_ns
+        } else {
+            monotonic_ns()
+        };
+        let elapsed_s = (run.ended_ns.saturating_sub(run.started_ns)) as f64 / 1e9;
+        let mut counters = self.counters;
+        counters.end_stop_hits = self.backend.health().end_stop_hits;
+        PlantSummary {
+            role: Role::Plant,
+            contract_version: CONTRACT_VERSION,
+            run,
+            clock: self.cfg.clock.as_str().to_owned(),
+            rate_hz: self.cfg.rate_hz,
+            period_ns: self.period_ns,
+            substeps: self.cfg.substeps,
+            watchdog_periods: self.cfg.watchdog_periods,
+            backend: self.backend.info().name.to_owned(),
+            last_seq: self.k,
+            plant_time_s: self.k as f64 * self.dt,
+            final_state: self.log[self.k as usize].x,
+            counters,
+            metrics: self.rec.stats(),
+            steps_per_s: if elapsed_s > 0.0 {
+                counters.ticks as f64 / elapsed_s
+            } else {
+                0.0
+            },
+        }
+    }
+
+    /// Writes the summary, histograms, trajectory and tick CSVs into `dir`.
+    pub fn write_outputs(&self, dir: &Path, summary: &PlantSummary) -> anyhow::Result<()> {
+        use std::io::Write;
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("cannot create --out-dir {}", dir.display()))?;
+        timing::write_json(&timing::summary_path(dir, Role::Plant), summary)?;
+        let run = Duration::from_nanos(summary.run.ended_ns.saturating_sub(summary.run.started_ns));
+        self.rec.write_interval_log(
+            &timing::histograms_path(dir, Role::Plant),
+            Role::Plant,
+            run,
+        )?;
+        let rows = &self.log[..=self.k as usize];
+        let mut traj =
+            std::io::BufWriter::new(std::fs::File::create(timing::trajectory_path(dir))?);
+        writeln!(traj, "{}", timing::TRAJECTORY_HEADER)?;
+        for (k, r) in rows.iter().enumerate() {
+            let t = k as f64 * self.dt;
+            let [x, xd, t1, t1d, t2, t2d] = r.x;
+            writeln!(
+                traj,
+                "{t},{x},{xd},{t1},{t1d},{t2},{t2d},{},{}",
+                r.u, r.stage
+            )?;
+        }
+        traj.flush()?;
+        let mut ticks = std::io::BufWriter::new(std::fs::File::create(timing::ticks_path(dir))?);
+        writeln!(ticks, "{}", timing::TICKS_HEADER)?;
+        for (k, r) in rows.iter().enumerate() {
+            let cseq = r.command_seq.map_or(-1, |s| s as i64);
+            writeln!(
+                ticks,
+                "{k},{},{},{},{},{cseq},{}",
+                r.deadline_ns, r.wake_ns, r.published_ns, r.command_received_ns, r.flags
+            )?;
+        }
+        ticks.flush()?;
+        Ok(())
+    }
+}
+
+/// Pins, asks for priority and memory locking as the flags say; reports what was granted.
+pub fn setup_process(
+    cpu: Option<usize>,
+    rt_priority: Option<i32>,
+    mlock: bool,
+) -> anyhow::Result<(bool, bool)> {
+    if let Some(cpu) = cpu {
+        rt::pin_to_cpu(cpu)?;
+    }
+    let rt_granted = rt_priority.is_some_and(rt::try_rt_priority);
+    if let Some(p) = rt_priority
+        && !rt_granted
+    {
+        eprintln!("note: SCHED_FIFO priority {p} not granted; running at normal priority");
+    }
+    let mlock_granted = mlock && rt::try_mlock_all();
+    if mlock && !mlock_granted {
+        eprintln!("note: mlockall not granted; memory is not locked");
+    }
+    Ok((rt_granted, mlock_granted))
+}
 
 /// Runs `plant run`.
-pub fn run(_args: RunArgs) -> anyhow::Result<std::process::ExitCode> {
-    anyhow::bail!("plant run is not implemented yet")
+pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
+    let cfg = PlantConfig::from_args(&args)?;
+    shutdown::install();
+    let (rt_granted, mlock_granted) = setup_process(args.cpu, args.rt_priority, args.mlock)?;
+    let bus = PlantEndpoint::plant(&cfg.loop_name, &args.bus, cfg.wait)?;
+    let backend = cfg.sim_backend();
+    let mut plant = PlantLoop::new(cfg.clone(), backend, bus)?;
+    plant.wait_for_peer()?;
+    let outcome = plant.run();
+    let info = RunInfo {
+        loop_name: cfg.loop_name.as_str().to_owned(),
+        wait: cfg.wait.as_str().to_owned(),
+        cpu: args.cpu,
+        rt_priority: args.rt_priority,
+        rt_priority_granted: rt_granted,
+        mlock: args.mlock,
+        mlock_granted,
+        pid: std::process::id(),
+        started_ns: 0,
+        ended_ns: 0,
+        outcome,
+        error: None,
+    };
+    let summary = plant.summary(outcome, info);
+    if let Some(dir) = &args.out_dir {
+        plant.write_outputs(dir, &summary)?;
+    }
+    let c = &summary.counters;
+    eprintln!(
+        "plant: {} ({}), loop {}: {} ticks, answered {}, missed {} (none {}, stale {}, refused {}), late {}, gaps {}, safe-state entries {}, {:.0} steps/s",
+        match outcome {
+            Outcome::Completed => "completed",
+            Outcome::Signal => "stopped by signal",
+            Outcome::Error => "failed",
+        },
+        summary.clock,
+        summary.run.loop_name,
+        c.ticks,
+        c.answered,
+        c.missed,
+        c.missed_no_command,
+        c.missed_stale_command,
+        c.missed_rejected,
+        c.late_commands,
+        c.command_seq_gaps,
+        c.safe_state_entries,
+        summary.steps_per_s
+    );
+    match outcome {
+        Outcome::Completed | Outcome::Signal => Ok(ExitCode::SUCCESS),
+        Outcome::Error => {
+            eprintln!(
+                "plant: error: {}",
+                summary.run.error.as_deref().unwrap_or("unknown")
+            );
+            Ok(ExitCode::from(1))
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn init_accepts_numbers_and_pi() {
+        let v = parse_init("0.1, -0.2, pi, 0, -pi/2, 1e-3").unwrap();
+        assert_eq!(
+            v,
+            [
+                0.1,
+                -0.2,
+                std::f64::consts::PI,
+                0.0,
+                -std::f64::consts::FRAC_PI_2,
+                1e-3
+            ]
+        );
+        assert!(parse_init("1,2,3").is_err());
+        assert!(parse_init("0,0,pie,0,0,0").is_err());
+        assert!(parse_init("0,0,inf,0,0,0").is_err());
+    }
 }

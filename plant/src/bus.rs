@@ -1,0 +1,409 @@
+//! The iceoryx2 bus of one loop, shared by the plant and the controller processes.
+//!
+//! One [`Endpoint`] per process: it publishes one sample type and subscribes to the other,
+//! with "latest value" QoS (subscriber buffer 1, history 0, safe overflow: a slow peer never
+//! blocks the other; a dropped sample shows up as a sequence gap). After each sample the
+//! endpoint notifies the peer's event service, so a peer may block (`--wait event`) instead of
+//! polling; when the peer polls, it has no listener and the notification costs nothing.
+//!
+//! Services use `ipc::Service`, whose ports are single-threaded: sending and receiving take no
+//! lock. Every service allows one publisher, so a second plant (or controller) on the same loop
+//! fails at start instead of interleaving samples.
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use anyhow::{Context, anyhow, bail};
+use bus_types::{Command, LoopName, ServiceNames, State};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
+
+/// The iceoryx2 service flavour of every loop: inter-process, single-threaded ports (no locks).
+pub type Ipc = ipc::Service;
+
+/// Subscribers allowed per pub-sub service: the peer plus observers (a recorder, a monitor).
+const MAX_SUBSCRIBERS: usize = 8;
+/// Listeners allowed per event service: the peer plus observers.
+const MAX_LISTENERS: usize = 8;
+
+/// How a process waits for its peer's samples.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum WaitMode {
+    /// Busy-poll the subscriber: lowest latency, burns the core.
+    Spin,
+    /// Block on the peer's iceoryx2 event between polls.
+    Event,
+}
+
+impl WaitMode {
+    /// The flag value.
+    pub const fn as_str(self) -> &'static str {
+        match self {
+            WaitMode::Spin => "spin",
+            WaitMode::Event => "event",
+        }
+    }
+}
+
+/// Where the bus's files live, shared by both processes of a loop.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct BusArgs {
+    /// iceoryx2 `global.prefix` of every file of this loop (both processes must agree).
+    #[arg(long = "iox-prefix", value_name = "PREFIX")]
+    pub iox_prefix: Option<String>,
+    /// iceoryx2 root directory (both processes must agree).
+    #[arg(long = "iox-root", value_name = "DIR")]
+    pub iox_root: Option<PathBuf>,
+}
+
+/// The iceoryx2 configuration for `args`: defaults, with the prefix and root path replaced.
+pub fn iox_config(args: &BusArgs) -> anyhow::Result<Config> {
+    let mut config = Config::default();
+    if let Some(prefix) = &args.iox_prefix {
+        if prefix.is_empty()
+            || !prefix
+                .bytes()
+                .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-')
+        {
+            bail!("--iox-prefix {prefix:?}: use only letters, digits, '_' and '-'");
+        }
+        config.global.prefix = FileName::new(prefix.as_bytes())
+            .map_err(|e| anyhow!("--iox-prefix {prefix:?} is not a valid file name: {e:?}"))?;
+    }
+    if let Some(root) = &args.iox_root {
+        std::fs::create_dir_all(root)
+            .with_context(|| format!("cannot create --iox-root {}", root.display()))?;
+        let text = root
+            .to_str()
+            .ok_or_else(|| anyhow!("--iox-root {} is not UTF-8", root.display()))?;
+        let path = Path::new(text.as_bytes())
+            .map_err(|e| anyhow!("--iox-root {text:?} is not a valid path: {e:?}"))?;
+        config.global.set_root_path(&path);
+    }
+    Ok(config)
+}
+
+/// Which side of the loop an endpoint is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Side {
+    /// Publishes [`State`], subscribes to [`Command`].
+    Plant,
+    /// Publishes [`Command`], subscribes to [`State`].
+    Controller,
+}
+
+impl Side {
+    const fn name(self) -> &'static str {
+        match self {
+            Side::Plant => "plant",
+            Side::Controller => "controller",
+        }
+    }
+    const fn peer_name(self) -> &'static str {
+        match self {
+            Side::Plant => "controller",
+            Side::Controller => "plant",
+        }
+    }
+}
+
+/// One process's ports on the bus of one loop: publish `Tx`, subscribe to `Rx`.
+///
+/// Field order is drop order: ports go before their services and the node.
+pub struct Endpoint<
+    Tx: ZeroCopySend + std::fmt::Debug + Copy + 'static,
+    Rx: ZeroCopySend + std::fmt::Debug + Copy + 'static,
+> {
+    publisher: Publisher<Ipc, Tx, ()>,
+    subscriber: Subscriber<Ipc, Rx, ()>,
+    notifier: Notifier<Ipc>,
+    listener: Option<Listener<Ipc>>,
+    tx_service: PubSubFactory<Ipc, Tx, ()>,
+    rx_service: PubSubFactory<Ipc, Rx, ()>,
+    side: Side,
+    loop_name: LoopName,
+    node: Node<Ipc>,
+}
+
+/// The plant's endpoint.
+pub type PlantEndpoint = Endpoint<State, Command>;
+/// The controller's endpoint.
+pub type ControllerEndpoint = Endpoint<Command, State>;
+
+impl<Tx, Rx> std::fmt::Debug for Endpoint<Tx, Rx>
+where
+    Tx: ZeroCopySend + std::fmt::Debug + Copy + 'static,
+    Rx: ZeroCopySend + std::fmt::Debug + Copy + 'static,
+{
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Endpoint")
+            .field("side", &self.side)
+            .field("loop", &self.loop_name.as_str())
+            .finish_non_exhaustive()
+    }
+}
+
+fn pubsub<T: ZeroCopySend + std::fmt::Debug + Copy + 'static>(
+    node: &Node<Ipc>,
+    name: &str,
+) -> anyhow::Result<PubSubFactory<Ipc, T, ()>> {
+    let service_name =
+        ServiceName::new(name).map_err(|e| anyhow!("{name:?} is not a service name: {e:?}"))?;
+    node.service_builder(&service_name)
+        .publish_subscribe::<T>()
+        .subscriber_max_buffer_size(1)
+        .history_size(0)
+        .enable_safe_overflow(true)
+        .max_publishers(1)
+        .max_subscribers(MAX_SUBSCRIBERS)
+        .open_or_create()
+        .map_err(|e| anyhow!("cannot open or create service {name:?}: {e:?}"))
+}
+
+fn event(
+    node: &Node<Ipc>,
+    name: &str,
+) -> anyhow::Result<iceoryx2::service::port_factory::event::PortFactory<Ipc>> {
+    let service_name =
+        ServiceName::new(name).map_err(|e| anyhow!("{name:?} is not a service name: {e:?}"))?;
+    node.service_builder(&service_name)
+        .event()
+        .max_notifiers(1)
+        .max_listeners(MAX_LISTENERS)
+        .open_or_create()
+        .map_err(|e| anyhow!("cannot open or create event service {name:?}: {e:?}"))
+}
+
+fn create_node(side: Side, loop_name: &LoopName, args: &BusArgs) -> anyhow::Result<Node<Ipc>> {
+    let config = iox_config(args)?;
+    let node_name = format!("{}/{}", side.name(), loop_name.as_str());
+    let node_name = NodeName::new(&node_name)
+        .map_err(|e| anyhow!("{node_name:?} is not a node name: {e:?}"))?;
+    // Our own handler (see `shutdown`) turns SIGINT/SIGTERM into a flag the loops poll, so a
+    // signal ends the run cleanly wherever the loop is waiting; iceoryx2's handler would only
+    // be seen by iceoryx2's own wait calls.
+    NodeBuilder::new()
+        .name(&node_name)
+        .config(&config)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Ipc>()
+        .map_err(|e| anyhow!("cannot create the iceoryx2 node: {e:?}"))
+}
+
+impl<Tx, Rx> Endpoint<Tx, Rx>
+where
+    Tx: ZeroCopySend + std::fmt::Debug + Copy + 'static,
+    Rx: ZeroCopySend + std::fmt::Debug + Copy + 'static,
+{
+    fn open(
+        side: Side,
+        loop_name: &LoopName,
+        args: &BusArgs,
+        wait: WaitMode,
+    ) -> anyhow::Result<Self> {
+        let ServiceNames {
+            state,
+            command,
+            state_event,
+            command_event,
+        } = loop_name.services();
+        let (tx_name, rx_name, tx_event_name, rx_event_name) = match side {
+            Side::Plant => (state, command, state_event, command_event),
+            Side::Controller => (command, state, command_event, state_event),
+        };
+        let (tx_name, rx_name) = (tx_name.as_str(), rx_name.as_str());
+        let (tx_event_name, rx_event_name) = (tx_event_name.as_str(), rx_event_name.as_str());
+        let node = create_node(side, loop_name, args)?;
+        let tx_service = pubsub::<Tx>(&node, tx_name)?;
+        let rx_service = pubsub::<Rx>(&node, rx_name)?;
+        let publisher = tx_service.publisher_builder().create().map_err(|e| {
+            anyhow!(
+                "cannot publish on {tx_name:?} ({e:?}): is another {} running on loop {:?}?",
+                side.name(),
+                loop_name.as_str()
+            )
+        })?;
+        let subscriber = rx_service
+            .subscriber_builder()
+            .buffer_size(1)
+            .create()
+            .map_err(|e| anyhow!("cannot subscribe to {rx_name:?}: {e:?}"))?;
+        let notifier = event(&node, tx_event_name)?
+            .notifier_builder()
+            .create()
+            .map_err(|e| anyhow!("cannot notify on {tx_event_name:?}: {e:?}"))?;
+        let listener = match wait {
+            WaitMode::Spin => None,
+            WaitMode::Event => Some(
+                event(&node, rx_event_name)?
+                    .listener_builder()
+                    .create()
+                    .map_err(|e| anyhow!("cannot listen on {rx_event_name:?}: {e:?}"))?,
+            ),
+        };
+        Ok(Self {
+            publisher,
+            subscriber,
+            notifier,
+            listener,
+            tx_service,
+            rx_service,
+            side,
+            loop_name: loop_name.clone(),
+            node,
+        })
+    }
+
+    /// Publishes `value` (copied into a loaned shared-memory sample) and notifies the peer.
+    /// Allocation-free.
+    #[inline]
+    pub fn send(&self, value: Tx) -> anyhow::Result<()> {
+        let sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(|e| anyhow!("cannot loan a sample: {e:?}"))?;
+        sample
+            .write_payload(value)
+            .send()
+            .map_err(|e| anyhow!("cannot send a sample: {e:?}"))?;
+        self.notifier
+            .notify()
+            .map_err(|e| anyhow!("cannot notify the peer: {e:?}"))?;
+        Ok(())
+    }
+
+    /// The newest sample from the peer, if one arrived since the last call. Allocation-free.
+    #[inline]
+    pub fn try_receive(&self) -> anyhow::Result<Option<Rx>> {
+        let sample = self
+            .subscriber
+            .receive()
+            .map_err(|e| anyhow!("cannot receive: {e:?}"))?;
+        Ok(sample.map(|s| *s.payload()))
+    }
+
+    /// Waits at most `timeout` for the peer's notification (event mode), or returns at once
+    /// (spin mode). Returns false when a signal interrupted the wait. Allocation-free.
+    #[inline]
+    pub fn wait_event(&self, timeout: Duration) -> anyhow::Result<bool> {
+        let Some(listener) = &self.listener else {
+            return Ok(true);
+        };
+        match listener.timed_wait(|_| {}, timeout) {
+            Ok(_) => Ok(true),
+            Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => Ok(false),
+            Err(e) => Err(anyhow!("cannot wait for the peer's event: {e:?}")),
+        }
+    }
+
+    /// The wait mode this endpoint was opened with.
+    pub fn wait_mode(&self) -> WaitMode {
+        if self.listener.is_some() {
+            WaitMode::Event
+        } else {
+            WaitMode::Spin
+        }
+    }
+
+    /// The peer has its ports up: someone subscribes to what we publish and someone
+    /// publishes what we subscribe to.
+    pub fn peer_present(&self) -> bool {
+        self.tx_service.dynamic_config().number_of_subscribers() > 0
+            && self.rx_service.dynamic_config().number_of_publishers() > 0
+    }
+
+    /// Waits until the peer is present, at most `timeout`; `stop` (a signal) ends the wait.
+    pub fn wait_for_peer(&self, timeout: Duration, stop: &AtomicBool) -> anyhow::Result<()> {
+        let started = std::time::Instant::now();
+        loop {
+            if self.peer_present() {
+                return Ok(());
+            }
+            if stop.load(Ordering::Relaxed) {
+                bail!(
+                    "interrupted while waiting for the {}",
+                    self.side.peer_name()
+                );
+            }
+            if started.elapsed() >= timeout {
+                bail!(
+                    "no {} appeared on loop {:?} within {:.1} s (--peer-timeout); start `{} run --loop {}` with the same --iox-prefix/--iox-root",
+                    self.side.peer_name(),
+                    self.loop_name.as_str(),
+                    timeout.as_secs_f64(),
+                    self.side.peer_name(),
+                    self.loop_name.as_str()
+                );
+            }
+            // Dead peers' ports would look present; cleaning them lets a restart be seen.
+            let _ = self.node.try_cleanup_dead_nodes();
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+
+    /// The iceoryx2 node (for liveness queries).
+    pub fn node(&self) -> &Node<Ipc> {
+        &self.node
+    }
+}
+
+impl PlantEndpoint {
+    /// Opens the plant's ports of `loop_name`.
+    pub fn plant(loop_name: &LoopName, args: &BusArgs, wait: WaitMode) -> anyhow::Result<Self> {
+        Self::open(Side::Plant, loop_name, args, wait)
+    }
+}
+
+impl ControllerEndpoint {
+    /// Opens the controller's ports of `loop_name`.
+    pub fn controller(
+        loop_name: &LoopName,
+        args: &BusArgs,
+        wait: WaitMode,
+    ) -> anyhow::Result<Self> {
+        Self::open(Side::Controller, loop_name, args, wait)
+    }
+}
+
+/// SIGINT/SIGTERM as a flag: the loops poll it and shut down cleanly, writing what they recorded.
+pub mod shutdown {
+    use std::sync::atomic::{AtomicBool, Ordering};
+
+    static REQUESTED: AtomicBool = AtomicBool::new(false);
+
+    extern "C" fn on_signal(_signal: libc::c_int) {
+        REQUESTED.store(true, Ordering::Relaxed);
+    }
+
+    /// Installs the handler for SIGINT and SIGTERM, without SA_RESTART so a blocking sleep or
+    /// wait returns early with EINTR.
+    pub fn install() {
+        for signal in [libc::SIGINT, libc::SIGTERM] {
+            // SAFETY: a zeroed sigaction is valid; the handler only stores to an atomic, which
+            // is async-signal-safe.
+            unsafe {
+                let mut action: libc::sigaction = core::mem::zeroed();
+                action.sa_sigaction = on_signal as *const () as usize;
+                libc::sigemptyset(&mut action.sa_mask);
+                action.sa_flags = 0;
+                libc::sigaction(signal, &action, core::ptr::null_mut());
+            }
+        }
+    }
+
+    /// The flag the handler sets.
+    pub fn flag() -> &'static AtomicBool {
+        &REQUESTED
+    }
+
+    /// A termination signal arrived.
+    #[inline]
+    pub fn requested() -> bool {
+        REQUESTED.load(Ordering::Relaxed)
+    }
+}
