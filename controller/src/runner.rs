@@ -76,6 +76,7 @@ pub struct ControllerLoop {
     peer_timeout: Duration,
     rec: Recorder,
     counters: ControllerCounters,
+    first_seq: Option<u64>,
     last_seq: Option<u64>,
     last_stage: u32,
     last_state_ns: u64,
@@ -114,6 +115,7 @@ impl ControllerLoop {
             peer_timeout,
             rec: Recorder::new(),
             counters: ControllerCounters::default(),
+            first_seq: None,
             last_seq: None,
             last_stage: Stage::Idle as u32,
             last_state_ns: 0,
@@ -169,6 +171,7 @@ impl ControllerLoop {
             _ => {}
         }
         self.last_seq = Some(state.seq);
+        self.first_seq.get_or_insert(state.seq);
         self.rec
             .record_span(Metric::StateToController, state.t_published_ns, received_ns);
         let end_of_run = state.flags & StateFlags::END_OF_RUN != 0;
@@ -301,6 +304,7 @@ impl ControllerLoop {
             run,
             preset: preset.to_owned(),
             estimate_velocities: self.estimate_velocities,
+            first_seq: self.first_seq,
             last_seq: self.last_seq,
             last_stage: self.last_stage,
             counters: self.counters,

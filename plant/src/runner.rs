@@ -149,8 +149,9 @@ pub struct PlantConfig {
     pub peer_timeout: Duration,
 }
 
-/// More ticks than this are refused: the per-tick records are pre-allocated.
-pub const MAX_TICKS: u64 = 50_000_000;
+/// More ticks than this are refused: the per-tick records (about 100 bytes each) are
+/// pre-allocated and touched before the loop starts.
+pub const MAX_TICKS: u64 = 5_000_000;
 
 impl PlantConfig {
     /// Resolves and validates the flags.

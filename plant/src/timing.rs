@@ -466,6 +466,9 @@ pub struct ControllerSummary {
     pub preset: String,
     /// `--estimate-velocities` given.
     pub estimate_velocities: bool,
+    /// Seq of the first state received (states before it were published before the
+    /// controller's first poll; `states_received + state_seq_gaps == last - first + 1`).
+    pub first_seq: Option<u64>,
     /// Seq of the last state answered.
     pub last_seq: Option<u64>,
     /// Wire value of the stage of the last command.

@@ -1,0 +1,462 @@
+//! The real `plant` and `controller` processes closing the loop over iceoryx2.
+//!
+//! Timing is never asserted: lockstep runs check exact counts, real-time runs check the
+//! invariants between the counters of both sides.
+
+use std::time::Duration;
+
+use bus_types::StateFlags;
+use tests::{Fixture, TIMEOUT, controller_summary, plant_summary, trajectory};
+
+fn assert_exact_lockstep(fx: &Fixture, out_p: &str, out_c: &str, ticks: u64) {
+    let p = plant_summary(&fx.out_dir(out_p));
+    let c = controller_summary(&fx.out_dir(out_c));
+    assert_eq!(p.run.outcome, plant::timing::Outcome::Completed);
+    assert_eq!(c.run.outcome, plant::timing::Outcome::Completed);
+    let pc = p.counters;
+    assert_eq!(pc.ticks, ticks);
+    assert_eq!(pc.states_published, ticks + 1);
+    assert_eq!(pc.answered, ticks);
+    assert_eq!(pc.missed, 0);
+    assert_eq!(pc.late_commands, 0);
+    assert_eq!(pc.command_seq_gaps, 0);
+    assert_eq!(pc.unexpected_commands, 0);
+    // Every state answered, including the END_OF_RUN one (after the last tick).
+    assert_eq!(pc.commands_received, ticks + 1);
+    assert_eq!(p.last_seq, ticks);
+    let cc = c.counters;
+    assert_eq!(cc.states_received, ticks + 1);
+    assert_eq!(cc.states_answered, ticks + 1);
+    assert_eq!(cc.commands_published, ticks + 1);
+    assert_eq!(cc.state_seq_gaps, 0);
+    assert_eq!(cc.state_seq_regressions, 0);
+    assert!(cc.end_of_run);
+    assert_eq!(c.last_seq, Some(ticks));
+    assert_eq!(c.first_seq, Some(0));
+    // The timing records have one entry per command (state, law) or per tick.
+    assert_eq!(p.metrics["round_trip"].n, ticks + 1);
+    assert_eq!(p.metrics["plant_step"].n, ticks);
+    assert_eq!(c.metrics["control_law"].n, ticks + 1);
+
+    let rows = trajectory(&fx.out_dir(out_p));
+    assert_eq!(rows.len() as u64, ticks + 1);
+    let dt = 1.0 / 1000.0;
+    for (k, row) in rows.iter().enumerate() {
+        assert_eq!(row.t, k as f64 * dt, "plant time of row {k}");
+        assert!(row.u.is_finite(), "u of row {k}");
+    }
+}
+
+#[test]
+fn lockstep_loop_closes_with_exact_counts() {
+    let fx = Fixture::new("lockstep");
+    let name = fx.loop_name("a");
+    let mut ctl = fx.spawn("controller", fx.controller(&name, "c", &["--wait", "spin"]));
+    let mut plant = fx.spawn(
+        "plant",
+        fx.plant(
+            &name,
+            "p",
+            &["--clock", "lockstep", "--duration", "1", "--wait", "spin"],
+        ),
+    );
+    plant.wait_success(TIMEOUT);
+    ctl.wait_success(TIMEOUT);
+    assert_exact_lockstep(&fx, "p", "c", 1000);
+    let p = plant_summary(&fx.out_dir("p"));
+    assert_eq!(p.clock, "lockstep");
+    assert!(p.steps_per_s > 0.0);
+}
+
+#[test]
+fn plant_may_start_first() {
+    let fx = Fixture::new("order");
+    let name = fx.loop_name("a");
+    let mut plant = fx.spawn(
+        "plant",
+        fx.plant(
+            &name,
+            "p",
+            &[
+                "--clock",
+                "lockstep",
+                "--duration",
+                "0.5",
+                "--wait",
+                "event",
+            ],
+        ),
+    );
+    // The plant is waiting for its peer; the controller comes later.
+    std::thread::sleep(Duration::from_millis(300));
+    assert!(plant.running(), "plant gave up early:\n{}", plant.stderr());
+    let mut ctl = fx.spawn(
+        "controller",
+        fx.controller(&name, "c", &["--wait", "event"]),
+    );
+    plant.wait_success(TIMEOUT);
+    ctl.wait_success(TIMEOUT);
+    assert_exact_lockstep(&fx, "p", "c", 500);
+}
+
+#[test]
+fn two_loops_side_by_side_do_not_cross_talk() {
+    // Same iceoryx2 namespace, different loop names, different lengths and initial states.
+    let fx = Fixture::new("twoloops");
+    let (a, b) = (fx.loop_name("a"), fx.loop_name("b"));
+    let mut ca = fx.spawn("ctl-a", fx.controller(&a, "ca", &["--wait", "event"]));
+    let mut cb = fx.spawn("ctl-b", fx.controller(&b, "cb", &["--wait", "event"]));
+    let mut pa = fx.spawn(
+        "plant-a",
+        fx.plant(
+            &a,
+            "pa",
+            &[
+                "--clock",
+                "lockstep",
+                "--duration",
+                "0.4",
+                "--wait",
+                "event",
+            ],
+        ),
+    );
+    let mut pb = fx.spawn(
+        "plant-b",
+        fx.plant(
+            &b,
+            "pb",
+            &[
+                "--clock",
+                "lockstep",
+                "--duration",
+                "0.7",
+                "--wait",
+                "event",
+                "--init",
+                "0.1,0,pi,0,pi,0",
+            ],
+        ),
+    );
+    for p in [&mut pa, &mut pb, &mut ca, &mut cb] {
+        p.wait_success(TIMEOUT);
+    }
+    assert_exact_lockstep(&fx, "pa", "ca", 400);
+    assert_exact_lockstep(&fx, "pb", "cb", 700);
+    let (ra, rb) = (trajectory(&fx.out_dir("pa")), trajectory(&fx.out_dir("pb")));
+    assert_eq!(ra[0].x[0], 0.0);
+    assert_eq!(rb[0].x[0], 0.1);
+}
+
+#[test]
+fn realtime_run_counts_its_misses_honestly() {
+    let fx = Fixture::new("realtime");
+    let name = fx.loop_name("a");
+    let mut ctl = fx.spawn(
+        "controller",
+        fx.controller(&name, "c", &["--wait", "event"]),
+    );
+    let mut plant = fx.spawn(
+        "plant",
+        fx.plant(
+            &name,
+            "p",
+            &[
+                "--clock",
+                "realtime",
+                "--rate",
+                "1000",
+                "--duration",
+                "1",
+                "--wait",
+                "event",
+            ],
+        ),
+    );
+    plant.wait_success(TIMEOUT);
+    ctl.wait_success(TIMEOUT);
+    let p = plant_summary(&fx.out_dir("p"));
+    let c = controller_summary(&fx.out_dir("c"));
+    let pc = p.counters;
+    assert_eq!(p.clock, "realtime");
+    assert_eq!(pc.ticks, 1000);
+    assert_eq!(pc.states_published, 1001);
+    assert_eq!(pc.answered + pc.missed, pc.ticks);
+    assert_eq!(
+        pc.missed,
+        pc.missed_no_command + pc.missed_stale_command + pc.missed_rejected
+    );
+    assert_eq!(pc.missed_rejected, 0);
+    assert_eq!(pc.unexpected_commands, 0);
+    assert!(pc.max_consecutive_misses <= pc.missed);
+    // Every tick's lateness is recorded, late or not (no coordinated omission).
+    assert_eq!(p.metrics["tick_lateness"].n, pc.ticks);
+    assert_eq!(p.metrics["tick_interval"].n, pc.ticks);
+    // Every command the plant took off the bus has a round trip.
+    assert_eq!(p.metrics["round_trip"].n, pc.commands_received);
+    // The controller cannot answer more than it published; the plant cannot take more.
+    let cc = c.counters;
+    assert!(pc.commands_received <= cc.commands_published);
+    assert!(pc.answered <= cc.commands_published);
+    // The controller saw every state or counted it as a gap; END_OF_RUN is the last one.
+    assert!(cc.end_of_run);
+    assert_eq!(c.last_seq, Some(1000));
+    assert_eq!(cc.state_seq_regressions, 0);
+    let first = c.first_seq.unwrap();
+    assert_eq!(cc.states_received + cc.state_seq_gaps, 1001 - first);
+    // The per-tick CSV agrees with the counters.
+    let ticks = std::fs::read_to_string(plant::timing::ticks_path(&fx.out_dir("p"))).unwrap();
+    let mut missed_flags = 0;
+    for line in ticks.lines().skip(1) {
+        let flags: u32 = line.rsplit(',').next().unwrap().parse().unwrap();
+        if flags & StateFlags::COMMAND_MISSED != 0 {
+            missed_flags += 1;
+        }
+    }
+    assert_eq!(missed_flags, pc.missed);
+}
+
+#[test]
+fn killed_controller_sends_the_plant_to_its_safe_state() {
+    let fx = Fixture::new("watchdog");
+    let name = fx.loop_name("a");
+    let mut ctl = fx.spawn(
+        "controller",
+        fx.controller(&name, "c", &["--wait", "event"]),
+    );
+    // Start with the cart moving: the safe state must bring it to rest inside the rail.
+    let mut plant = fx.spawn(
+        "plant",
+        fx.plant(
+            &name,
+            "p",
+            &[
+                "--clock",
+                "realtime",
+                "--duration",
+                "2.5",
+                "--wait",
+                "event",
+                "--watchdog-periods",
+                "20",
+                "--init",
+                "0,0.8,pi,0,pi,0",
+            ],
+        ),
+    );
+    // Kill the controller while the loop runs.
+    std::thread::sleep(Duration::from_millis(800));
+    assert!(plant.running(), "plant ended early:\n{}", plant.stderr());
+    ctl.signal(libc::SIGKILL);
+    let _ = ctl.wait(TIMEOUT);
+    plant.wait_success(TIMEOUT);
+    let p = plant_summary(&fx.out_dir("p"));
+    let pc = p.counters;
+    assert_eq!(pc.answered + pc.missed, pc.ticks);
+    assert!(pc.safe_state_entries >= 1, "{pc:?}");
+    assert!(pc.max_consecutive_misses >= 20);
+    assert!(pc.safe_state_ticks > 0);
+    let [x, x_dot, ..] = p.final_state;
+    assert!(x_dot.abs() < 1e-9, "cart still moving: {x_dot}");
+    assert!(x.abs() <= 0.5, "cart outside the rail: {x}");
+    let rows = trajectory(&fx.out_dir("p"));
+    let last = rows.last().unwrap();
+    assert_eq!(last.x[1], x_dot);
+}
+
+#[test]
+fn sigint_ends_both_processes_cleanly_with_everything_written() {
+    let fx = Fixture::new("sigint");
+    let name = fx.loop_name("a");
+    let mut ctl = fx.spawn(
+        "controller",
+        fx.controller(&name, "c", &["--wait", "event"]),
+    );
+    let mut plant = fx.spawn(
+        "plant",
+        fx.plant(
+            &name,
+            "p",
+            &["--clock", "realtime", "--duration", "60", "--wait", "event"],
+        ),
+    );
+    std::thread::sleep(Duration::from_millis(800));
+    assert!(plant.running(), "plant ended early:\n{}", plant.stderr());
+    plant.signal(libc::SIGINT);
+    plant.wait_success(Duration::from_secs(10));
+    // The plant's last state carried END_OF_RUN, so the controller ends on its own.
+    ctl.wait_success(Duration::from_secs(10));
+    let p = plant_summary(&fx.out_dir("p"));
+    assert_eq!(p.run.outcome, plant::timing::Outcome::Signal);
+    assert!(p.counters.ticks > 0 && p.counters.ticks < 60_000);
+    assert_eq!(p.counters.answered + p.counters.missed, p.counters.ticks);
+    assert_eq!(trajectory(&fx.out_dir("p")).len() as u64, p.last_seq + 1);
+    let c = controller_summary(&fx.out_dir("c"));
+    assert!(c.counters.end_of_run);
+    assert_eq!(c.last_seq, Some(p.last_seq));
+    assert!(
+        plant::timing::read_interval_log(&plant::timing::histograms_path(
+            &fx.out_dir("p"),
+            plant::timing::Role::Plant
+        ))
+        .unwrap()["tick_lateness"]
+            .len()
+            > 0
+    );
+}
+
+#[test]
+fn sigterm_ends_the_controller_cleanly() {
+    let fx = Fixture::new("sigterm");
+    let name = fx.loop_name("a");
+    let mut ctl = fx.spawn(
+        "controller",
+        fx.controller(&name, "c", &["--wait", "event"]),
+    );
+    let mut plant = fx.spawn(
+        "plant",
+        fx.plant(
+            &name,
+            "p",
+            &["--clock", "realtime", "--duration", "60", "--wait", "event"],
+        ),
+    );
+    std::thread::sleep(Duration::from_millis(800));
+    ctl.signal(libc::SIGTERM);
+    ctl.wait_success(Duration::from_secs(10));
+    let c = controller_summary(&fx.out_dir("c"));
+    assert_eq!(c.run.outcome, plant::timing::Outcome::Signal);
+    assert!(c.counters.states_received > 0);
+    assert_eq!(c.metrics["control_law"].n, c.counters.states_answered);
+    plant.signal(libc::SIGTERM);
+    plant.wait_success(Duration::from_secs(10));
+    assert_eq!(
+        plant_summary(&fx.out_dir("p")).run.outcome,
+        plant::timing::Outcome::Signal
+    );
+}
+
+#[test]
+fn missing_controller_is_a_clear_error_within_the_timeout() {
+    let fx = Fixture::new("nopeer");
+    let name = fx.loop_name("a");
+    let started = std::time::Instant::now();
+    let mut plant = fx.spawn(
+        "plant",
+        fx.plant(
+            &name,
+            "p",
+            &["--clock", "lockstep", "--peer-timeout", "0.5"],
+        ),
+    );
+    let status = plant.wait(Duration::from_secs(30));
+    assert!(!status.success());
+    let err = plant.stderr();
+    assert!(err.contains("no controller appeared"), "{err}");
+    assert!(err.contains("--peer-timeout"), "{err}");
+    assert_eq!(err.lines().count(), 1, "one line, no panic: {err}");
+    // Generous bound: the timeout plus process start on a loaded machine.
+    assert!(started.elapsed() < Duration::from_secs(20));
+}
+
+#[test]
+fn missing_plant_is_a_clear_error_within_the_timeout() {
+    let fx = Fixture::new("noplant");
+    let name = fx.loop_name("a");
+    let mut ctl = fx.spawn(
+        "controller",
+        fx.controller(&name, "c", &["--peer-timeout", "0.5"]),
+    );
+    let status = ctl.wait(Duration::from_secs(30));
+    assert!(!status.success());
+    let err = ctl.stderr();
+    assert!(err.contains("no plant appeared"), "{err}");
+    assert_eq!(err.lines().count(), 1, "one line, no panic: {err}");
+}
+
+#[test]
+fn lockstep_plant_whose_controller_dies_fails_clearly() {
+    let fx = Fixture::new("lockdead");
+    let name = fx.loop_name("a");
+    let mut ctl = fx.spawn(
+        "controller",
+        fx.controller(&name, "c", &["--wait", "event"]),
+    );
+    let mut plant = fx.spawn(
+        "plant",
+        fx.plant(
+            &name,
+            "p",
+            &[
+                "--clock",
+                "lockstep",
+                "--duration",
+                "200",
+                "--wait",
+                "event",
+                "--peer-timeout",
+                "0.5",
+            ],
+        ),
+    );
+    std::thread::sleep(Duration::from_millis(600));
+    ctl.signal(libc::SIGKILL);
+    let _ = ctl.wait(TIMEOUT);
+    let status = plant.wait(TIMEOUT);
+    assert_eq!(status.code(), Some(1), "{}", plant.stderr());
+    let err = plant.stderr();
+    assert!(
+        err.contains("lockstep: no command answering state"),
+        "{err}"
+    );
+    let p = plant_summary(&fx.out_dir("p"));
+    assert_eq!(p.run.outcome, plant::timing::Outcome::Error);
+    assert!(p.run.error.unwrap().contains("--peer-timeout"));
+    assert_eq!(p.counters.missed, 0);
+    assert_eq!(p.counters.answered, p.counters.ticks);
+}
+
+#[test]
+fn bad_loop_name_is_refused_with_the_reason() {
+    let fx = Fixture::new("badname");
+    for binary in ["plant", "controller"] {
+        let mut cmd = if binary == "plant" {
+            fx.plant("a/b", "p", &[])
+        } else {
+            fx.controller("a/b", "c", &[])
+        };
+        let out = cmd.output().expect("run");
+        assert!(!out.status.success());
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains("--loop \"a/b\""), "{binary}: {err}");
+        assert!(err.contains("'/'"), "{binary}: {err}");
+        assert_eq!(err.lines().count(), 1, "{binary}: {err}");
+    }
+}
+
+#[test]
+fn second_plant_on_the_same_loop_is_refused() {
+    let fx = Fixture::new("twoplants");
+    let name = fx.loop_name("a");
+    let mut first = fx.spawn(
+        "plant-1",
+        fx.plant(
+            &name,
+            "p1",
+            &["--clock", "lockstep", "--peer-timeout", "20"],
+        ),
+    );
+    std::thread::sleep(Duration::from_millis(300));
+    let out = fx
+        .plant(
+            &name,
+            "p2",
+            &["--clock", "lockstep", "--peer-timeout", "20"],
+        )
+        .output()
+        .expect("run");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("is another plant running"), "{err}");
+    assert!(first.running());
+}
