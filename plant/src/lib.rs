@@ -11,6 +11,7 @@
 
 pub mod integrator;
 pub mod model;
+pub mod rapier_plant;
 pub mod simulator;
 
 pub use model::{Model, Params, ParamsError, StateVector};
