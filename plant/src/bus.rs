@@ -7,7 +7,10 @@
 //! polling; when the peer polls, it has no listener and the notification costs nothing.
 //!
 //! Services use `ipc::Service`, whose ports are single-threaded: sending and receiving take no
-//! lock. Every service allows one publisher, so a second plant (or controller) on the same loop
+//! lock. Our code allocates nothing per sample; iceoryx2 0.10 does, once per `send`: its
+//! `loan_uninit` boxes a small per-sample state (an `Rc`) that is freed when the sample goes
+//! out (a thread-cache hit in glibc malloc; the `steady_state_alloc` test pins the count).
+//! iceoryx2 also allocates when a peer's ports come or go (connection updates). Every service allows one publisher, so a second plant (or controller) on the same loop
 //! fails at start instead of interleaving samples.
 
 use std::path::PathBuf;

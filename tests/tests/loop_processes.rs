@@ -294,15 +294,12 @@ fn sigint_ends_both_processes_cleanly_with_everything_written() {
     let c = controller_summary(&fx.out_dir("c"));
     assert!(c.counters.end_of_run);
     assert_eq!(c.last_seq, Some(p.last_seq));
-    assert!(
-        plant::timing::read_interval_log(&plant::timing::histograms_path(
-            &fx.out_dir("p"),
-            plant::timing::Role::Plant
-        ))
-        .unwrap()["tick_lateness"]
-            .len()
-            > 0
-    );
+    let logged = plant::timing::read_interval_log(&plant::timing::histograms_path(
+        &fx.out_dir("p"),
+        plant::timing::Role::Plant,
+    ))
+    .unwrap();
+    assert_eq!(logged["tick_lateness"].len(), p.counters.ticks);
 }
 
 #[test]

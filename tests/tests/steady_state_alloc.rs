@@ -1,0 +1,246 @@
+//! The steady-state loops of both processes allocate nothing of their own.
+//!
+//! The plant and controller loops (the same library code the binaries run) each run in their
+//! own thread over a real iceoryx2 bus; a counting global allocator counts the allocations of
+//! each thread over a measured window of iterations.
+//!
+//! iceoryx2 0.10 itself allocates once per published sample: `Publisher::loan_uninit` boxes a
+//! small shared state (`ChunkMutSharedState`, an `Rc` for `ipc::Service`) that is freed when
+//! the sample is sent. So the tests first measure what one `Endpoint::send` costs on its own,
+//! then require each loop's count to be exactly one send's worth per iteration: the loops add
+//! nothing. (No locks either: `ipc::Service` ports are single-threaded, and the loops hold no
+//! mutex; see `plant::bus`.)
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::time::Duration;
+
+use bus_types::LoopName;
+use controller::Controller;
+use controller::runner::{ControllerLoop, Handled};
+use plant::bus::{BusArgs, ControllerEndpoint, PlantEndpoint, WaitMode};
+use plant::runner::{ClockMode, PlantConfig, PlantLoop, TickStatus};
+use plant::{Limits, Params};
+use tests::Fixture;
+
+struct CountingAllocator;
+
+thread_local! {
+    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
+}
+
+fn count() {
+    let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
+}
+
+fn allocations() -> u64 {
+    ALLOCATIONS.with(Cell::get)
+}
+
+// SAFETY: forwards to the system allocator; counting touches only a const thread-local.
+unsafe impl GlobalAlloc for CountingAllocator {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        count();
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        count();
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        count();
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: CountingAllocator = CountingAllocator;
+
+const WARMUP: u64 = 200;
+const MEASURED: u64 = 1500;
+
+fn bus_args(fx: &Fixture) -> BusArgs {
+    BusArgs {
+        iox_prefix: Some(fx.prefix.clone()),
+        iox_root: Some(fx.iox_root.clone()),
+    }
+}
+
+fn plant_config(
+    name: &str,
+    clock: ClockMode,
+    wait: WaitMode,
+    ticks: u64,
+    rate: f64,
+) -> PlantConfig {
+    PlantConfig {
+        loop_name: LoopName::new(name).unwrap(),
+        clock,
+        rate_hz: rate,
+        ticks,
+        init: [
+            0.0,
+            0.0,
+            std::f64::consts::PI,
+            0.0,
+            std::f64::consts::PI,
+            0.0,
+        ],
+        params: Params::default(),
+        limits: Limits::default(),
+        substeps: 4,
+        wait,
+        watchdog_periods: 20,
+        peer_timeout: Duration::from_secs(30),
+    }
+}
+
+/// Runs the plant to the end; returns the allocations of the measured ticks and the counters.
+fn run_plant(cfg: PlantConfig, args: BusArgs) -> (u64, plant::timing::PlantCounters) {
+    let bus = PlantEndpoint::plant(&cfg.loop_name, &args, cfg.wait).unwrap();
+    let backend = cfg.sim_backend();
+    let mut p = PlantLoop::new(cfg, backend, bus).unwrap();
+    p.wait_for_peer().unwrap();
+    p.start().unwrap();
+    let tick = |p: &mut PlantLoop<_>| match p.tick() {
+        Ok(TickStatus::Running) => true,
+        Ok(TickStatus::Ended) => false,
+        Err(_) => panic!("plant loop stopped"),
+    };
+    for _ in 0..WARMUP {
+        assert!(tick(&mut p));
+    }
+    let before = allocations();
+    for _ in 0..MEASURED {
+        assert!(tick(&mut p));
+    }
+    let measured = allocations() - before;
+    while tick(&mut p) {}
+    p.collect_final_answer();
+    (measured, *p.counters())
+}
+
+/// Answers states; with `answer_limit`, stops answering after that many states (to starve the
+/// plant) and stays connected for 3 s. Returns the allocations over the measured states and
+/// their number.
+fn run_controller(
+    name: &str,
+    args: BusArgs,
+    wait: WaitMode,
+    answer_limit: Option<u64>,
+) -> (u64, u64) {
+    let loop_name = LoopName::new(name).unwrap();
+    let bus = ControllerEndpoint::controller(&loop_name, &args, wait).unwrap();
+    let mut c = ControllerLoop::new(bus, Controller::default(), false, Duration::from_secs(30));
+    c.wait_for_peer().unwrap();
+    let next = |c: &mut ControllerLoop| match c.handle_next().unwrap() {
+        Handled::Answered { end_of_run, .. } => !end_of_run,
+        Handled::Nothing => panic!("signal"),
+    };
+    let limit = answer_limit.unwrap_or(u64::MAX);
+    let warm = WARMUP.min(limit / 3);
+    for _ in 0..warm {
+        assert!(next(&mut c));
+    }
+    let before = allocations();
+    let measured_n = MEASURED.min(limit - warm - 1);
+    for _ in 0..measured_n {
+        assert!(next(&mut c));
+    }
+    let measured = allocations() - before;
+    match answer_limit {
+        None => while next(&mut c) {},
+        // Stay connected but silent until the plant is done: a peer leaving changes the
+        // connections, and iceoryx2 allocates when it updates them (not steady state).
+        Some(_) => std::thread::sleep(Duration::from_secs(3)),
+    }
+    (measured, measured_n)
+}
+
+/// Allocations of one `Endpoint::send` (iceoryx2's per-loan box), measured on a scratch loop.
+fn allocations_per_send(fx: &Fixture) -> u64 {
+    let name = LoopName::new(&fx.loop_name("scratch")).unwrap();
+    let bus = PlantEndpoint::plant(&name, &bus_args(fx), WaitMode::Spin).unwrap();
+    let state = bus_types::State::zeroed();
+    for _ in 0..10 {
+        bus.send(state).unwrap();
+    }
+    let before = allocations();
+    for _ in 0..100 {
+        bus.send(state).unwrap();
+    }
+    let per_100 = allocations() - before;
+    assert_eq!(per_100 % 100, 0, "sends do not allocate a constant amount");
+    per_100 / 100
+}
+
+fn lockstep_case(tag: &str, wait: WaitMode) {
+    let fx = Fixture::new(tag);
+    let name = fx.loop_name("a");
+    let per_send = allocations_per_send(&fx);
+    let ticks = WARMUP + MEASURED + 100;
+    let cfg = plant_config(&name, ClockMode::Lockstep, wait, ticks, 1000.0);
+    let (pa, ca) = (bus_args(&fx), bus_args(&fx));
+    let plant = std::thread::spawn(move || run_plant(cfg, pa));
+    let ctl_name = name.clone();
+    let ctl = std::thread::spawn(move || run_controller(&ctl_name, ca, wait, None));
+    let (plant_allocs, counters) = plant.join().unwrap();
+    let (ctl_allocs, ctl_measured) = ctl.join().unwrap();
+    assert_eq!(ctl_measured, MEASURED);
+    assert_eq!(counters.ticks, ticks);
+    assert_eq!(counters.answered, ticks);
+    // One state published per tick, one command per state; nothing else.
+    assert_eq!(
+        plant_allocs,
+        MEASURED * per_send,
+        "plant allocated beyond its sends in {MEASURED} lockstep ticks"
+    );
+    assert_eq!(
+        ctl_allocs,
+        MEASURED * per_send,
+        "controller allocated beyond its sends in {MEASURED} states"
+    );
+}
+
+#[test]
+fn lockstep_loops_allocate_nothing_spinning() {
+    lockstep_case("allocspin", WaitMode::Spin);
+}
+
+#[test]
+fn lockstep_loops_allocate_nothing_blocking_on_events() {
+    lockstep_case("allocevent", WaitMode::Event);
+}
+
+#[test]
+fn realtime_plant_allocates_nothing_through_misses_and_the_safe_state() {
+    let fx = Fixture::new("allocrt");
+    let name = fx.loop_name("a");
+    // The controller answers 300 states, then goes quiet: the measured window of the plant
+    // covers answered ticks, misses, the watchdog and the safe state.
+    let per_send = allocations_per_send(&fx);
+    let ticks = WARMUP + MEASURED + 50;
+    let cfg = plant_config(&name, ClockMode::Realtime, WaitMode::Event, ticks, 2000.0);
+    let (pa, ca) = (bus_args(&fx), bus_args(&fx));
+    let plant = std::thread::spawn(move || run_plant(cfg, pa));
+    let ctl_name = name.clone();
+    let ctl = std::thread::spawn(move || run_controller(&ctl_name, ca, WaitMode::Event, Some(300)));
+    let (plant_allocs, counters) = plant.join().unwrap();
+    let (ctl_allocs, ctl_measured) = ctl.join().unwrap();
+    assert_eq!(counters.ticks, ticks);
+    assert_eq!(counters.answered + counters.missed, ticks);
+    assert!(counters.safe_state_entries >= 1, "{counters:?}");
+    assert_eq!(
+        plant_allocs,
+        MEASURED * per_send,
+        "real-time plant allocated beyond its sends"
+    );
+    assert_eq!(
+        ctl_allocs,
+        ctl_measured * per_send,
+        "controller allocated beyond its sends"
+    );
+}
