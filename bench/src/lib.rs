@@ -1,1 +1,41 @@
+//! The benchmark harness and the one-command demo.
+//!
+//! * [`floor_periodic`], [`floor_pingpong`]: the floors every figure is reported against.
+//! * [`environment`]: what the figures were measured on.
+//! * [`stats`]: percentile summaries; [`report`]: the JSON report and the terminal table;
+//!   [`plot`]: PNG plots.
+//! * [`procs`], [`iox`]: spawning and reaping processes, private iceoryx2 namespaces.
 
+pub mod environment;
+pub mod floor_periodic;
+pub mod floor_pingpong;
+pub mod floors_cmd;
+pub mod iox;
+pub mod loop_cmd;
+pub mod plot;
+pub mod procs;
+pub mod report;
+pub mod rt;
+pub mod stats;
+
+use serde::{Deserialize, Serialize};
+
+/// How a process waits for its peer's samples (the `--wait` of `controller run`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum WaitMode {
+    /// Busy-poll `receive()`.
+    Spin,
+    /// Block on an iceoryx2 event.
+    Event,
+}
+
+impl WaitMode {
+    /// The flag value.
+    pub const fn as_str(self) -> &'static str {
+        match self {
+            WaitMode::Spin => "spin",
+            WaitMode::Event => "event",
+        }
+    }
+}

@@ -1,1 +1,43 @@
-fn main() {}
+//! The `bench` command line.
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(
+    name = "bench",
+    version,
+    about = "Benchmark harness and one-command swing-up demo"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// The loop (plant + controller, real-time, pinned) beside its floors measured in the same run.
+    Loop(bench::loop_cmd::LoopArgs),
+    /// Measure only the floors (bare periodic loop, raw iceoryx2 ping-pong).
+    Floors(bench::floors_cmd::FloorsArgs),
+    /// The pong side of the ping-pong floor (spawned by the harness).
+    #[command(name = "__pong", hide = true)]
+    Pong(bench::floor_pingpong::PongArgs),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Cmd::Loop(args) => bench::loop_cmd::run(args),
+        Cmd::Floors(args) => bench::floors_cmd::run(args),
+        Cmd::Pong(args) => bench::floor_pingpong::pong_main(args).map(|()| ExitCode::SUCCESS),
+    };
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("bench: error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}

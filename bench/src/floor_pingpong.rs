@@ -1,0 +1,455 @@
+//! The transport floor: raw iceoryx2 ping-pong between two pinned processes, with the loop's
+//! payloads ([`bus_types::State`] out, [`bus_types::Command`] back), the loop's QoS (buffer 1,
+//! history 0, safe overflow) and the loop's wake-up mode.
+//!
+//! The ping side is the harness's own thread on the plant's core, paced like the plant (the
+//! periodic schedule of [`crate::floor_periodic`] with `clock_nanosleep`); at each tick it
+//! publishes a State and waits (spin: busy-poll `receive()`; event: block on the pong's
+//! iceoryx2 event) for the Command that answers it, until the next deadline. The pong side is
+//! this binary's hidden `__pong` subcommand on the controller's core: it waits for a State the
+//! same way, and answers with a Command carrying the echoes and its own timestamps, like the
+//! controller does, minus the control law. The round trip, both one-way latencies and the ping
+//! side's tick lateness (the OS floor with the transport running) come from those timestamps.
+
+use std::path::PathBuf;
+use std::process::{Child, Command as Process, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, anyhow, bail};
+use bus_types::{Command, State, StateFlags};
+use hdrhistogram::Histogram;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
+use serde::{Deserialize, Serialize};
+
+use crate::WaitMode;
+use crate::floor_periodic::{self, MonotonicClock, PeriodicSummary, SleepMethod};
+use crate::iox::IoxScope;
+use crate::stats::{self, Stats};
+use plant::timing::monotonic_ns;
+
+type Ipc = ipc::Service;
+
+const PING: &str = "bench-floor/ping";
+const PONG: &str = "bench-floor/pong";
+const PING_EVENT: &str = "bench-floor/ping-ready";
+const PONG_EVENT: &str = "bench-floor/pong-ready";
+
+/// How long either side waits for its peer to appear, or the pong for a ping, before giving up.
+const PEER_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// The ports of one side. Field order is drop order.
+struct Side<
+    Tx: ZeroCopySend + std::fmt::Debug + Copy + 'static,
+    Rx: ZeroCopySend + std::fmt::Debug + Copy + 'static,
+> {
+    publisher: Publisher<Ipc, Tx, ()>,
+    subscriber: Subscriber<Ipc, Rx, ()>,
+    notifier: Notifier<Ipc>,
+    listener: Option<Listener<Ipc>>,
+    tx_service: PubSubFactory<Ipc, Tx, ()>,
+    rx_service: PubSubFactory<Ipc, Rx, ()>,
+    _node: Node<Ipc>,
+}
+
+fn pubsub<T: ZeroCopySend + std::fmt::Debug + Copy + 'static>(
+    node: &Node<Ipc>,
+    name: &str,
+) -> anyhow::Result<PubSubFactory<Ipc, T, ()>> {
+    let service_name = ServiceName::new(name).map_err(|e| anyhow!("{name:?}: {e:?}"))?;
+    node.service_builder(&service_name)
+        .publish_subscribe::<T>()
+        .subscriber_max_buffer_size(1)
+        .history_size(0)
+        .enable_safe_overflow(true)
+        .max_publishers(1)
+        .max_subscribers(2)
+        .open_or_create()
+        .map_err(|e| anyhow!("cannot open or create {name:?}: {e:?}"))
+}
+
+fn event(
+    node: &Node<Ipc>,
+    name: &str,
+) -> anyhow::Result<iceoryx2::service::port_factory::event::PortFactory<Ipc>> {
+    let service_name = ServiceName::new(name).map_err(|e| anyhow!("{name:?}: {e:?}"))?;
+    node.service_builder(&service_name)
+        .event()
+        .max_notifiers(1)
+        .max_listeners(2)
+        .open_or_create()
+        .map_err(|e| anyhow!("cannot open or create event {name:?}: {e:?}"))
+}
+
+impl<Tx, Rx> Side<Tx, Rx>
+where
+    Tx: ZeroCopySend + std::fmt::Debug + Copy + 'static,
+    Rx: ZeroCopySend + std::fmt::Debug + Copy + 'static,
+{
+    fn open(
+        scope: &IoxScope,
+        node_name: &str,
+        wait: WaitMode,
+        names: [&str; 4],
+    ) -> anyhow::Result<Self> {
+        let [tx, rx, tx_event, rx_event] = names;
+        let config = scope.config()?;
+        let node = NodeBuilder::new()
+            .name(&NodeName::new(node_name).map_err(|e| anyhow!("{e:?}"))?)
+            .config(&config)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<Ipc>()
+            .map_err(|e| anyhow!("cannot create an iceoryx2 node: {e:?}"))?;
+        let tx_service = pubsub::<Tx>(&node, tx)?;
+        let rx_service = pubsub::<Rx>(&node, rx)?;
+        let publisher = tx_service
+            .publisher_builder()
+            .create()
+            .map_err(|e| anyhow!("publisher on {tx:?}: {e:?}"))?;
+        let subscriber = rx_service
+            .subscriber_builder()
+            .buffer_size(1)
+            .create()
+            .map_err(|e| anyhow!("subscriber on {rx:?}: {e:?}"))?;
+        let notifier = event(&node, tx_event)?
+            .notifier_builder()
+            .create()
+            .map_err(|e| anyhow!("notifier on {tx_event:?}: {e:?}"))?;
+        let listener = match wait {
+            WaitMode::Spin => None,
+            WaitMode::Event => Some(
+                event(&node, rx_event)?
+                    .listener_builder()
+                    .create()
+                    .map_err(|e| anyhow!("listener on {rx_event:?}: {e:?}"))?,
+            ),
+        };
+        Ok(Self {
+            publisher,
+            subscriber,
+            notifier,
+            listener,
+            tx_service,
+            rx_service,
+            _node: node,
+        })
+    }
+
+    #[inline]
+    fn send(&self, value: Tx) -> anyhow::Result<()> {
+        let sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(|e| anyhow!("loan: {e:?}"))?;
+        sample
+            .write_payload(value)
+            .send()
+            .map_err(|e| anyhow!("send: {e:?}"))?;
+        self.notifier
+            .notify()
+            .map_err(|e| anyhow!("notify: {e:?}"))?;
+        Ok(())
+    }
+
+    #[inline]
+    fn try_receive(&self) -> anyhow::Result<Option<Rx>> {
+        let sample = self
+            .subscriber
+            .receive()
+            .map_err(|e| anyhow!("receive: {e:?}"))?;
+        Ok(sample.map(|s| *s.payload()))
+    }
+
+    /// Waits for the next sample until `deadline_ns` (spin: busy-poll; event: block on the
+    /// peer's event, then poll). `None` when the deadline passed first.
+    #[inline]
+    fn receive_until(&self, deadline_ns: u64) -> anyhow::Result<Option<Rx>> {
+        loop {
+            if let Some(v) = self.try_receive()? {
+                return Ok(Some(v));
+            }
+            let now = monotonic_ns();
+            if now >= deadline_ns {
+                return Ok(None);
+            }
+            match &self.listener {
+                None => core::hint::spin_loop(),
+                Some(listener) => {
+                    let timeout = Duration::from_nanos(deadline_ns - now);
+                    listener
+                        .timed_wait(|_| {}, timeout)
+                        .map_err(|e| anyhow!("wait: {e:?}"))?;
+                }
+            }
+        }
+    }
+
+    fn peer_present(&self) -> bool {
+        self.tx_service.dynamic_config().number_of_subscribers() > 0
+            && self.rx_service.dynamic_config().number_of_publishers() > 0
+    }
+}
+
+/// Settings of one ping-pong floor run.
+#[derive(Debug, Clone)]
+pub struct PingPongConfig {
+    pub wait: WaitMode,
+    pub rate_hz: f64,
+    pub warmup_ticks: u64,
+    pub ticks: u64,
+    pub ping_cpu: Option<usize>,
+    pub pong_cpu: Option<usize>,
+    pub rt_priority: Option<i32>,
+    pub mlock: bool,
+}
+
+/// What the ping side recorded (warm-up excluded).
+#[derive(Debug, Clone)]
+pub struct PingPongRecord {
+    pub round_trip: Histogram<u64>,
+    pub ping_to_pong: Histogram<u64>,
+    pub pong_to_ping: Histogram<u64>,
+    /// Pings whose answer did not arrive before the next tick.
+    pub lost: u64,
+    /// The ping side's own periodic record (its lateness is the OS floor under the transport).
+    pub ping_ticks: floor_periodic::PeriodicRecord,
+    /// What the pong process said about its real-time settings.
+    pub pong_stderr: String,
+}
+
+/// The report entry of a ping-pong floor.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PingPongSummary {
+    pub wait: WaitMode,
+    pub ping_cpu: Option<usize>,
+    pub pong_cpu: Option<usize>,
+    pub payload_out_bytes: usize,
+    pub payload_back_bytes: usize,
+    pub rate_hz: f64,
+    pub pings: u64,
+    pub lost: u64,
+    pub round_trip: Stats,
+    pub ping_to_pong: Stats,
+    pub pong_to_ping: Stats,
+    /// The ping side's tick lateness and misses: the periodic floor with the transport running.
+    pub ping_ticks: PeriodicSummary,
+}
+
+impl PingPongRecord {
+    /// The report entry.
+    pub fn summary(&self, cfg: &PingPongConfig) -> PingPongSummary {
+        PingPongSummary {
+            wait: cfg.wait,
+            ping_cpu: cfg.ping_cpu,
+            pong_cpu: cfg.pong_cpu,
+            payload_out_bytes: size_of::<State>(),
+            payload_back_bytes: size_of::<Command>(),
+            rate_hz: cfg.rate_hz,
+            pings: self.ping_ticks.ticks,
+            lost: self.lost,
+            round_trip: Stats::of(&self.round_trip),
+            ping_to_pong: Stats::of(&self.ping_to_pong),
+            pong_to_ping: Stats::of(&self.pong_to_ping),
+            ping_ticks: self.ping_ticks.summary(
+                SleepMethod::for_wait(cfg.wait),
+                cfg.ping_cpu,
+                cfg.warmup_ticks,
+            ),
+        }
+    }
+}
+
+fn spawn_pong(scope: &IoxScope, cfg: &PingPongConfig) -> anyhow::Result<Child> {
+    let exe = std::env::current_exe().context("cannot find the bench binary")?;
+    let mut cmd = Process::new(exe);
+    cmd.arg("__pong")
+        .arg("--iox-prefix")
+        .arg(&scope.prefix)
+        .arg("--iox-root")
+        .arg(&scope.root)
+        .arg("--wait")
+        .arg(cfg.wait.as_str());
+    if let Some(cpu) = cfg.pong_cpu {
+        cmd.arg("--cpu").arg(cpu.to_string());
+    }
+    if let Some(p) = cfg.rt_priority {
+        cmd.arg("--rt-priority").arg(p.to_string());
+    }
+    if cfg.mlock {
+        cmd.arg("--mlock");
+    }
+    cmd.stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped());
+    cmd.spawn().context("cannot spawn the pong process")
+}
+
+/// Runs the ping-pong floor: spawns the pong, pings from this thread, reaps the pong.
+pub fn measure(cfg: &PingPongConfig) -> anyhow::Result<PingPongRecord> {
+    let scope = IoxScope::new("pp");
+    let ping: Side<State, Command> = Side::open(
+        &scope,
+        "bench-ping",
+        cfg.wait,
+        [PING, PONG, PING_EVENT, PONG_EVENT],
+    )?;
+    let mut child = crate::procs::Reaped::new(spawn_pong(&scope, cfg)?, "pong");
+    let started = Instant::now();
+    while !ping.peer_present() {
+        if let Some(status) = child.try_wait()? {
+            bail!(
+                "the pong process exited early ({status}): {}",
+                child.stderr_text()
+            );
+        }
+        if started.elapsed() > PEER_TIMEOUT {
+            bail!("the pong process did not appear within {PEER_TIMEOUT:?}");
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+
+    let _pin = crate::environment::PinGuard::pin(cfg.ping_cpu)?;
+    let period_ns = (1e9 / cfg.rate_hz).round() as u64;
+    let mut round_trip = stats::histogram();
+    let mut ping_to_pong = stats::histogram();
+    let mut pong_to_ping = stats::histogram();
+    let mut lost = 0u64;
+    let mut error: Option<anyhow::Error> = None;
+    let warmup = cfg.warmup_ticks;
+    let method = SleepMethod::for_wait(cfg.wait);
+    let mut clock = MonotonicClock(method);
+    let ping_ticks =
+        floor_periodic::run_periodic(&mut clock, period_ns, warmup, cfg.ticks, |k, deadline| {
+            if error.is_some() {
+                return;
+            }
+            let mut state = State::zeroed();
+            state.seq = k;
+            state.t_sampled_ns = monotonic_ns();
+            state.t_published_ns = monotonic_ns();
+            if let Err(e) = ping.send(state) {
+                error = Some(e);
+                return;
+            }
+            let next_deadline = deadline + period_ns;
+            loop {
+                match ping.receive_until(next_deadline) {
+                    Ok(Some(cmd)) if cmd.seq == k => {
+                        let back = monotonic_ns();
+                        if k >= warmup {
+                            stats::record(&mut round_trip, back - state.t_published_ns);
+                            stats::record(
+                                &mut ping_to_pong,
+                                cmd.t_state_received_ns.saturating_sub(state.t_published_ns),
+                            );
+                            stats::record(
+                                &mut pong_to_ping,
+                                back.saturating_sub(cmd.t_published_ns),
+                            );
+                        }
+                        break;
+                    }
+                    Ok(Some(_stale)) => continue,
+                    Ok(None) => {
+                        if k >= warmup {
+                            lost += 1;
+                        }
+                        break;
+                    }
+                    Err(e) => {
+                        error = Some(e);
+                        break;
+                    }
+                }
+            }
+        });
+    drop(_pin);
+    // Tell the pong to stop, then reap it.
+    let mut end = State::zeroed();
+    end.flags = StateFlags::END_OF_RUN;
+    end.seq = u64::MAX;
+    let _ = ping.send(end);
+    let status = child.wait_timeout(Duration::from_secs(5))?;
+    let pong_stderr = child.stderr_text();
+    if let Some(e) = error {
+        return Err(e.context("ping-pong floor failed"));
+    }
+    if !status.is_some_and(|s| s.success()) {
+        bail!("the pong process failed ({status:?}): {pong_stderr}");
+    }
+    drop(ping);
+    drop(scope);
+    Ok(PingPongRecord {
+        round_trip,
+        ping_to_pong,
+        pong_to_ping,
+        lost,
+        ping_ticks,
+        pong_stderr,
+    })
+}
+
+/// Arguments of the hidden `bench __pong` subcommand.
+#[derive(Debug, clap::Args)]
+pub struct PongArgs {
+    #[arg(long)]
+    pub iox_prefix: String,
+    #[arg(long)]
+    pub iox_root: PathBuf,
+    #[arg(long, value_enum)]
+    pub wait: WaitMode,
+    #[arg(long)]
+    pub cpu: Option<usize>,
+    #[arg(long)]
+    pub rt_priority: Option<i32>,
+    #[arg(long)]
+    pub mlock: bool,
+}
+
+/// The pong process: answer every State with a Command until END_OF_RUN (or no ping for
+/// [`PEER_TIMEOUT`]). Says on stderr what real-time settings it was granted.
+pub fn pong_main(args: PongArgs) -> anyhow::Result<()> {
+    if let Some(cpu) = args.cpu {
+        crate::rt::pin_to_cpu(cpu)?;
+    }
+    let rt = args.rt_priority.map(crate::rt::try_rt_priority);
+    let ml = args.mlock.then(crate::rt::try_mlock_all);
+    eprintln!("pong: rt_priority_granted={rt:?} mlock_granted={ml:?}");
+    let scope = IoxScope::borrowed(args.iox_prefix, args.iox_root);
+    let pong: Side<Command, State> = Side::open(
+        &scope,
+        "bench-pong",
+        args.wait,
+        [PONG, PING, PONG_EVENT, PING_EVENT],
+    )?;
+    let mut last_ping = Instant::now();
+    loop {
+        let deadline = monotonic_ns() + 100_000_000;
+        match pong.receive_until(deadline)? {
+            Some(state) => {
+                let received = monotonic_ns();
+                if state.flags & StateFlags::END_OF_RUN != 0 {
+                    return Ok(());
+                }
+                let mut cmd = Command::zeroed();
+                cmd.seq = state.seq;
+                cmd.t_state_sampled_ns = state.t_sampled_ns;
+                cmd.t_state_published_ns = state.t_published_ns;
+                cmd.t_state_received_ns = received;
+                cmd.t_computed_ns = monotonic_ns();
+                cmd.t_published_ns = monotonic_ns();
+                pong.send(cmd)?;
+                last_ping = Instant::now();
+            }
+            None => {
+                if last_ping.elapsed() > PEER_TIMEOUT {
+                    bail!("no ping for {PEER_TIMEOUT:?}; giving up");
+                }
+            }
+        }
+    }
+}

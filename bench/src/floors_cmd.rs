@@ -1,0 +1,85 @@
+//! `bench floors`: the floors alone.
+
+use std::process::ExitCode;
+
+use crate::WaitMode;
+use crate::floor_periodic::{self, SleepMethod};
+use crate::floor_pingpong::{self, PingPongConfig};
+use crate::stats::{Stats, fmt_us};
+
+/// Arguments of `bench floors`.
+#[derive(Debug, clap::Args)]
+pub struct FloorsArgs {
+    /// Seconds of each floor (after the warm-up).
+    #[arg(long, default_value_t = 3.0)]
+    pub seconds: f64,
+    /// Tick rate, Hz.
+    #[arg(long, default_value_t = 1000.0)]
+    pub rate: f64,
+    #[arg(long, value_enum, default_value_t = WaitMode::Spin)]
+    pub wait: WaitMode,
+    #[arg(long, default_value_t = 0)]
+    pub plant_cpu: usize,
+    #[arg(long, default_value_t = 1)]
+    pub controller_cpu: usize,
+}
+
+fn line(name: &str, s: &Stats) {
+    println!(
+        "{name:<28} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}",
+        s.n,
+        fmt_us(s.min),
+        fmt_us(s.p50),
+        fmt_us(s.p90),
+        fmt_us(s.p99),
+        fmt_us(s.p999),
+        fmt_us(s.max),
+        ""
+    );
+}
+
+/// Runs `bench floors`.
+pub fn run(args: FloorsArgs) -> anyhow::Result<ExitCode> {
+    let period_ns = (1e9 / args.rate).round() as u64;
+    let ticks = (args.seconds * args.rate) as u64;
+    let warmup = (args.rate * 0.5) as u64;
+    let bare = floor_periodic::measure(
+        SleepMethod::for_wait(args.wait),
+        Some(args.plant_cpu),
+        period_ns,
+        warmup,
+        ticks,
+    )?;
+    let cfg = PingPongConfig {
+        wait: args.wait,
+        rate_hz: args.rate,
+        warmup_ticks: warmup,
+        ticks,
+        ping_cpu: Some(args.plant_cpu),
+        pong_cpu: Some(args.controller_cpu),
+        rt_priority: None,
+        mlock: false,
+    };
+    let pp = floor_pingpong::measure(&cfg)?;
+    let s = pp.summary(&cfg);
+    let b = bare.summary(
+        SleepMethod::for_wait(args.wait),
+        Some(args.plant_cpu),
+        warmup,
+    );
+    println!(
+        "{:<28} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}  (us)",
+        "figure", "n", "min", "p50", "p90", "p99", "p99.9", "max"
+    );
+    line("periodic lateness", &b.lateness);
+    line("periodic interval jitter", &b.interval_jitter);
+    line("pingpong round trip", &s.round_trip);
+    line("pingpong ping->pong", &s.ping_to_pong);
+    line("pingpong pong->ping", &s.pong_to_ping);
+    line("pingpong ping lateness", &s.ping_ticks.lateness);
+    println!(
+        "periodic missed {} of {}; pingpong lost {} ping-side missed {}",
+        b.missed, b.ticks, s.lost, s.ping_ticks.missed
+    );
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,444 @@
+//! The report of `bench loop`: its JSON form (schema in `bench/REPORT.md`), the terminal table
+//! and the HdrHistogram interval log of the harness's own figures.
+
+use std::collections::BTreeMap;
+use std::io::{self, BufWriter, Write};
+use std::path::Path;
+use std::time::Duration;
+
+use hdrhistogram::Histogram;
+use hdrhistogram::serialization::V2Serializer;
+use hdrhistogram::serialization::interval_log::{IntervalLogWriterBuilder, Tag};
+use serde::{Deserialize, Serialize};
+
+use crate::environment::Environment;
+use crate::floor_periodic::PeriodicSummary;
+use crate::floor_pingpong::PingPongSummary;
+use crate::stats::{Ratios, Stats, fmt_ratio, fmt_us};
+
+/// Version of the report layout; bumped when a key changes meaning or goes away.
+pub const SCHEMA_VERSION: u32 = 1;
+
+/// The settings of a `bench loop` run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Settings {
+    pub seconds: f64,
+    pub warmup_seconds: f64,
+    pub rate_hz: f64,
+    pub period_ns: u64,
+    pub deadline_ns: u64,
+    pub wait: crate::WaitMode,
+    pub plant_cpu: Option<usize>,
+    pub controller_cpu: Option<usize>,
+    pub rt_priority: Option<i32>,
+    pub mlock: bool,
+    pub loop_name: String,
+}
+
+/// The warm-up: how long, and which figures it was excluded from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Warmup {
+    pub seconds: f64,
+    pub ticks: u64,
+    /// Figures computed per tick with the warm-up ticks left out.
+    pub excluded_from: Vec<String>,
+    /// Figures taken from the processes' whole-run histograms (warm-up included).
+    pub included_in: Vec<String>,
+}
+
+/// The loop's figures (ns), each as n, min, p50, p90, p99, p99.9, max, mean.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct LoopFigures {
+    /// Ticks after the warm-up.
+    pub ticks: u64,
+    pub tick_lateness: Stats,
+    pub tick_interval: Stats,
+    pub tick_interval_jitter: Stats,
+    pub state_to_controller: Stats,
+    pub command_to_plant: Stats,
+    pub round_trip: Stats,
+    pub control_law: Stats,
+    pub controller_cycle: Stats,
+    pub plant_step: Stats,
+    /// Where each figure came from (`plant-ticks.csv` or a histogram file).
+    pub sources: BTreeMap<String, String>,
+}
+
+/// The deadline budget.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct Budget {
+    pub period_ns: u64,
+    pub deadline_ns: u64,
+    /// Control-law time and round trip as a share of the period (p50, p99).
+    pub control_law_share_p50: f64,
+    pub control_law_share_p99: f64,
+    pub round_trip_share_p50: f64,
+    pub round_trip_share_p99: f64,
+    /// Ticks (after warm-up) whose answer was not on the plant by `deadline` after the tick's
+    /// own deadline, and why: the tick itself started a whole deadline late; no answer
+    /// arrived at all; an answer arrived, too late.
+    pub misses: u64,
+    pub misses_tick_late: u64,
+    pub misses_command_missing: u64,
+    pub misses_command_late: u64,
+    pub miss_share: f64,
+    /// Ticks (after warm-up) that started a whole period or more after their deadline.
+    pub ticks_overrun: u64,
+}
+
+/// The floors measured in the same run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Floors {
+    pub periodic: PeriodicSummary,
+    pub pingpong: PingPongSummary,
+}
+
+/// Our figures over the floors' (p50, p99, p99.9).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct FloorRatios {
+    pub tick_lateness_vs_periodic: Ratios,
+    pub round_trip_vs_pingpong: Ratios,
+    pub state_to_controller_vs_ping_to_pong: Ratios,
+    pub command_to_plant_vs_pong_to_ping: Ratios,
+    /// Loop misses minus the periodic floor's misses scaled to the loop's tick count.
+    pub misses_beyond_floor: f64,
+}
+
+/// The issue's targets, each with the measured value and whether it was met.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct Targets {
+    /// Round trip p50 within 1.2x of the ping-pong floor's p50.
+    pub round_trip_p50_ratio: Option<f64>,
+    pub round_trip_p50_within_1_2x: bool,
+    /// Tick lateness p50 and p99 at most 1.1x the periodic floor's.
+    pub lateness_p50_ratio: Option<f64>,
+    pub lateness_p99_ratio: Option<f64>,
+    pub lateness_within_1_1x: bool,
+    /// Control-law p99 under 1 us.
+    pub control_law_p99_ns: u64,
+    pub control_law_p99_under_1us: bool,
+    /// No misses beyond the floor's (the issue asks this at 1 kHz in spin mode).
+    pub no_misses_beyond_floor: bool,
+}
+
+/// The whole `bench loop` report.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LoopReport {
+    pub schema_version: u32,
+    pub command: String,
+    /// UTC wall-clock start, RFC 3339.
+    pub started_utc: String,
+    pub settings: Settings,
+    pub environment: Environment,
+    pub warmup: Warmup,
+    #[serde(rename = "loop")]
+    pub loop_figures: LoopFigures,
+    pub budget: Budget,
+    pub floors: Floors,
+    pub ratios: FloorRatios,
+    pub targets: Targets,
+    /// The plant's and controller's own summaries (counters, granted settings), as written.
+    pub plant_summary: serde_json::Value,
+    pub controller_summary: serde_json::Value,
+    /// Files written, relative to the output directory.
+    pub files: BTreeMap<String, String>,
+}
+
+impl FloorRatios {
+    /// The ratios of `figures` to `floors`.
+    pub fn of(figures: &LoopFigures, budget: &Budget, floors: &Floors) -> Self {
+        let scaled_floor_misses = if floors.periodic.ticks == 0 {
+            0.0
+        } else {
+            floors.periodic.missed as f64 * figures.ticks as f64 / floors.periodic.ticks as f64
+        };
+        Self {
+            tick_lateness_vs_periodic: Ratios::of(
+                &figures.tick_lateness,
+                &floors.periodic.lateness,
+            ),
+            round_trip_vs_pingpong: Ratios::of(&figures.round_trip, &floors.pingpong.round_trip),
+            state_to_controller_vs_ping_to_pong: Ratios::of(
+                &figures.state_to_controller,
+                &floors.pingpong.ping_to_pong,
+            ),
+            command_to_plant_vs_pong_to_ping: Ratios::of(
+                &figures.command_to_plant,
+                &floors.pingpong.pong_to_ping,
+            ),
+            misses_beyond_floor: budget.misses as f64 - scaled_floor_misses,
+        }
+    }
+}
+
+impl Targets {
+    /// The targets of issue 5 against the measured figures.
+    pub fn of(figures: &LoopFigures, ratios: &FloorRatios) -> Self {
+        let rt = ratios.round_trip_vs_pingpong.p50;
+        let l50 = ratios.tick_lateness_vs_periodic.p50;
+        let l99 = ratios.tick_lateness_vs_periodic.p99;
+        Self {
+            round_trip_p50_ratio: rt,
+            round_trip_p50_within_1_2x: rt.is_some_and(|r| r <= 1.2),
+            lateness_p50_ratio: l50,
+            lateness_p99_ratio: l99,
+            lateness_within_1_1x: l50.is_some_and(|r| r <= 1.1) && l99.is_some_and(|r| r <= 1.1),
+            control_law_p99_ns: figures.control_law.p99,
+            control_law_p99_under_1us: figures.control_law.n > 0 && figures.control_law.p99 < 1000,
+            no_misses_beyond_floor: ratios.misses_beyond_floor <= 0.0,
+        }
+    }
+}
+
+/// A row of the terminal table.
+fn row(out: &mut String, name: &str, s: &Stats, floor: Option<&Stats>) {
+    use std::fmt::Write as _;
+    let ratio = floor.map(|f| {
+        let r = Ratios::of(s, f);
+        format!("{} / {}", fmt_ratio(r.p50), fmt_ratio(r.p99))
+    });
+    let _ = writeln!(
+        out,
+        "  {name:<30} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}  {}",
+        s.n,
+        fmt_us(s.min),
+        fmt_us(s.p50),
+        fmt_us(s.p90),
+        fmt_us(s.p99),
+        fmt_us(s.p999),
+        fmt_us(s.max),
+        ratio.unwrap_or_default()
+    );
+}
+
+fn header(out: &mut String, title: &str, ratio_title: &str) {
+    use std::fmt::Write as _;
+    let _ = writeln!(
+        out,
+        "{title:<32} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}  {ratio_title}",
+        "n", "min", "p50", "p90", "p99", "p99.9", "max"
+    );
+}
+
+/// The readable table of a loop report (times in us).
+pub fn table(r: &LoopReport) -> String {
+    use std::fmt::Write as _;
+    let mut out = String::new();
+    let e = &r.environment;
+    let s = &r.settings;
+    let _ = writeln!(
+        out,
+        "bench loop: {:.0} Hz, wait {}, {:.1} s measured after a {:.1} s warm-up (excluded from the per-tick figures)",
+        s.rate_hz,
+        s.wait.as_str(),
+        s.seconds,
+        s.warmup_seconds
+    );
+    let _ = writeln!(
+        out,
+        "machine: {} ({} CPUs{}), kernel {}, clocksource {}, governor {:?}, load {}",
+        e.cpu_model,
+        e.cpus_online,
+        if e.hypervisor { ", VM" } else { "" },
+        e.kernel_release,
+        e.clocksource,
+        e.governor,
+        e.loadavg
+    );
+    let granted = |asked: bool, got: bool| match (asked, got) {
+        (false, _) => "not asked",
+        (true, true) => "granted",
+        (true, false) => "NOT granted",
+    };
+    let _ = writeln!(
+        out,
+        "pinning: plant/ping/periodic cpu {:?}, controller/pong cpu {:?}; SCHED_FIFO {:?}: {}; mlockall: {}; build {}",
+        s.plant_cpu,
+        s.controller_cpu,
+        s.rt_priority,
+        granted(e.rt_priority.is_some(), e.rt_priority_granted),
+        granted(e.mlock, e.mlock_granted),
+        e.build_profile
+    );
+    let _ = writeln!(out, "times in us; ratio = ours / floor at p50 / p99\n");
+    let f = &r.loop_figures;
+    let fl = &r.floors;
+    header(&mut out, "loop", "ratio to floor");
+    row(
+        &mut out,
+        "tick lateness (vs schedule)",
+        &f.tick_lateness,
+        Some(&fl.periodic.lateness),
+    );
+    row(
+        &mut out,
+        "tick interval jitter",
+        &f.tick_interval_jitter,
+        Some(&fl.periodic.interval_jitter),
+    );
+    row(
+        &mut out,
+        "state -> controller",
+        &f.state_to_controller,
+        Some(&fl.pingpong.ping_to_pong),
+    );
+    row(
+        &mut out,
+        "command -> plant",
+        &f.command_to_plant,
+        Some(&fl.pingpong.pong_to_ping),
+    );
+    row(
+        &mut out,
+        "round trip",
+        &f.round_trip,
+        Some(&fl.pingpong.round_trip),
+    );
+    row(&mut out, "control law", &f.control_law, None);
+    row(&mut out, "controller cycle", &f.controller_cycle, None);
+    row(&mut out, "plant step", &f.plant_step, None);
+    let _ = writeln!(out);
+    header(&mut out, "floors (same run, same pinning)", "");
+    row(
+        &mut out,
+        &format!("periodic lateness ({:?})", fl.periodic.method).to_lowercase(),
+        &fl.periodic.lateness,
+        None,
+    );
+    row(
+        &mut out,
+        "periodic interval jitter",
+        &fl.periodic.interval_jitter,
+        None,
+    );
+    row(
+        &mut out,
+        "ping-pong round trip",
+        &fl.pingpong.round_trip,
+        None,
+    );
+    row(
+        &mut out,
+        "ping-pong ping -> pong",
+        &fl.pingpong.ping_to_pong,
+        None,
+    );
+    row(
+        &mut out,
+        "ping-pong pong -> ping",
+        &fl.pingpong.pong_to_ping,
+        None,
+    );
+    row(
+        &mut out,
+        "ping-pong ping-side lateness",
+        &fl.pingpong.ping_ticks.lateness,
+        None,
+    );
+    let b = &r.budget;
+    let _ = writeln!(
+        out,
+        "\nbudget: period {} us, deadline {} us; control law {:.3} % / {:.3} % of the period (p50/p99), round trip {:.2} % / {:.2} %",
+        fmt_us(b.period_ns),
+        fmt_us(b.deadline_ns),
+        b.control_law_share_p50 * 100.0,
+        b.control_law_share_p99 * 100.0,
+        b.round_trip_share_p50 * 100.0,
+        b.round_trip_share_p99 * 100.0
+    );
+    let _ = writeln!(
+        out,
+        "misses: {} of {} ticks ({:.2} %): tick late {}, command missing {}, command late {}; ticks overrun {}",
+        b.misses,
+        f.ticks,
+        b.miss_share * 100.0,
+        b.misses_tick_late,
+        b.misses_command_missing,
+        b.misses_command_late,
+        b.ticks_overrun
+    );
+    let _ = writeln!(
+        out,
+        "floor misses: periodic {} of {} ticks, ping-pong lost {} of {} (ping side missed {}); loop misses beyond the floor: {:+.1}",
+        fl.periodic.missed,
+        fl.periodic.ticks,
+        fl.pingpong.lost,
+        fl.pingpong.pings,
+        fl.pingpong.ping_ticks.missed,
+        r.ratios.misses_beyond_floor
+    );
+    let t = &r.targets;
+    let yes = |b: bool| if b { "met" } else { "NOT met" };
+    let _ = writeln!(
+        out,
+        "targets: round trip p50 <= 1.2x floor: {} ({}); lateness p50,p99 <= 1.1x floor: {} ({} / {}); control law p99 < 1 us: {} ({} us); no misses beyond floor: {}",
+        yes(t.round_trip_p50_within_1_2x),
+        fmt_ratio(t.round_trip_p50_ratio),
+        yes(t.lateness_within_1_1x),
+        fmt_ratio(t.lateness_p50_ratio),
+        fmt_ratio(t.lateness_p99_ratio),
+        yes(t.control_law_p99_under_1us),
+        fmt_us(t.control_law_p99_ns),
+        yes(t.no_misses_beyond_floor)
+    );
+    out
+}
+
+/// Writes tagged histograms as one interval each (values in ns) in the HdrHistogram log format.
+pub fn write_interval_log(
+    path: &Path,
+    comment: &str,
+    run: Duration,
+    histograms: &[(&str, &Histogram<u64>)],
+) -> io::Result<()> {
+    let mut out = BufWriter::new(std::fs::File::create(path)?);
+    let mut serializer = V2Serializer::new();
+    {
+        let mut writer = IntervalLogWriterBuilder::new()
+            .add_comment(comment)
+            .with_base_time(std::time::UNIX_EPOCH)
+            .with_max_value_divisor(1.0)
+            .begin_log_with(&mut out, &mut serializer)
+            .map_err(io::Error::other)?;
+        for (tag, h) in histograms {
+            writer
+                .write_histogram(h, Duration::ZERO, run, Tag::new(tag))
+                .map_err(|e| io::Error::other(format!("{e:?}")))?;
+        }
+    }
+    out.flush()
+}
+
+/// Now as RFC 3339 UTC (seconds), without a date crate.
+pub fn utc_now() -> String {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs()) as i64;
+    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
+    // Civil from days (H. Hinnant's algorithm).
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let y = yoe + era * 400;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = if m <= 2 { y + 1 } else { y };
+    format!(
+        "{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}Z",
+        rem / 3600,
+        rem % 3600 / 60,
+        rem % 60
+    )
+}
+
+/// A compact timestamp for directory names: `20261213-171146`.
+pub fn stamp() -> String {
+    utc_now()
+        .replace(['-', ':'], "")
+        .replace('T', "-")
+        .trim_end_matches('Z')
+        .to_owned()
+}
