@@ -80,6 +80,9 @@ use rapier2d_f64::prelude::{
     PrismaticJointBuilder, RevoluteJointBuilder, RigidBodyBuilder, RigidBodyHandle, Vector,
 };
 
+use bus_types::StateFlags;
+
+use crate::backend::{Backend, BackendInfo, Health, Reading};
 use crate::model::{Params, StateVector};
 use crate::simulator::{Limits, StepReport};
 
@@ -481,4 +484,75 @@ impl RapierPlant {
 /// The multibody link ids of the cart, rod 1 and rod 2.
 fn link_ids(mbs: &rapier2d_f64::prelude::MultibodyJointSet, joints: &Joints) -> [usize; 3] {
     [joints.cart, joints.rod1, joints.rod2].map(|h| mbs.get(h).expect("joint").1)
+}
+
+/// The rapier plant behind the driver seam, for `plant run` (the counterpart of
+/// [`crate::backend::SimBackend`]).
+///
+/// [`Backend::advance`] runs the engine, which allocates inside each step (see the module docs):
+/// the seam's no-allocation rule holds for this wrapper, not for rapier.
+#[derive(Debug)]
+pub struct RapierBackend {
+    plant: RapierPlant,
+    u: f64,
+    saturated: bool,
+}
+
+impl RapierBackend {
+    /// Wraps `plant`.
+    pub fn new(plant: RapierPlant) -> Self {
+        Self {
+            plant,
+            u: 0.0,
+            saturated: false,
+        }
+    }
+
+    /// The plant.
+    pub fn plant(&self) -> &RapierPlant {
+        &self.plant
+    }
+}
+
+impl Backend for RapierBackend {
+    fn info(&self) -> BackendInfo {
+        BackendInfo {
+            name: "rapier",
+            simulated: true,
+            velocities_measured: true,
+            limits: *self.plant.limits(),
+        }
+    }
+
+    fn read(&mut self) -> Reading {
+        let mut flags = StateFlags::VELOCITIES_VALID | StateFlags::SIMULATED;
+        if self.plant.end_stop_hits() > 0 {
+            flags |= StateFlags::RAIL_END_STOP;
+        }
+        if self.saturated {
+            flags |= StateFlags::ACTUATOR_SATURATED;
+        }
+        let s = self.plant.state();
+        Reading {
+            x: [s[0], s[1], s[2], s[3], s[4], s[5]],
+            flags,
+        }
+    }
+
+    fn write(&mut self, u: f64) {
+        self.u = u;
+    }
+
+    fn advance(&mut self, dt: f64) {
+        self.saturated = self.plant.step(self.u, dt).saturated;
+    }
+
+    fn health(&self) -> Health {
+        let finite = self.plant.state().iter().all(|v| v.is_finite());
+        Health {
+            ok: finite,
+            end_stop_hits: self.plant.end_stop_hits(),
+            fault: (!finite).then_some("rapier state is not finite"),
+        }
+    }
 }

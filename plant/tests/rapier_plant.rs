@@ -297,3 +297,36 @@ fn actuator_limit_clamps_and_reports() {
     assert!(rp.step(f64::NAN, 0.001).saturated);
     assert!((rp.state()[1] - 0.015).abs() < 1e-12);
 }
+
+#[test]
+fn backend_reports_flags_and_brakes_in_the_safe_state() {
+    use bus_types::StateFlags;
+    use plant::backend::Backend;
+    use plant::rapier_plant::RapierBackend;
+
+    let start = StateVector::new(0.0, 1.2, PI - 0.1, 0.0, PI, 0.0);
+    let mut b = RapierBackend::new(RapierPlant::new(
+        Params::default(),
+        Limits::default(),
+        start,
+    ));
+    assert_eq!(b.info().name, "rapier");
+    assert!(b.info().simulated && b.info().velocities_measured);
+    b.write(100.0);
+    b.advance(DEFAULT_DT);
+    let r = b.read();
+    assert_ne!(r.flags & StateFlags::ACTUATOR_SATURATED, 0);
+    assert_ne!(r.flags & StateFlags::VELOCITIES_VALID, 0);
+    assert!((r.x[1] - (1.2 + 15.0 * DEFAULT_DT)).abs() < 1e-12);
+    for _ in 0..300 {
+        let r = b.read();
+        let u = b.safe_state_command(&r, DEFAULT_DT);
+        b.write(u);
+        b.advance(DEFAULT_DT);
+    }
+    let r = b.read();
+    assert!(r.x[1].abs() < 1e-9, "cart still moving: {}", r.x[1]);
+    assert!(r.x[0].abs() < Limits::default().rail_half_length);
+    assert_eq!(r.flags & StateFlags::RAIL_END_STOP, 0);
+    assert!(b.health().ok && b.health().end_stop_hits == 0);
+}
