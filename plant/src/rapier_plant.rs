@@ -385,6 +385,28 @@ impl RapierPlant {
         kinetic + potential
     }
 
+    /// Adds `delta` to rod 1's or rod 2's absolute angular rate, the other rod's rate unchanged
+    /// (an impulse, for fault injection; as [`crate::Simulator::kick`]).
+    pub fn kick(&mut self, rod: usize, delta: f64) {
+        let links = link_ids(&self.world.multibody_joints, &self.joints);
+        let (mb, _) = self
+            .world
+            .multibody_joints
+            .get_mut(self.joints.cart)
+            .expect("cart joint");
+        let i1 = mb.link(links[1]).expect("rod 1 link").assembly_id();
+        let i2 = mb.link(links[2]).expect("rod 2 link").assembly_id();
+        let mut v = mb.generalized_velocity_mut();
+        // Rod 2's joint rate is relative to rod 1.
+        if rod == 1 {
+            v[i1] += delta;
+            v[i2] -= delta;
+        } else {
+            v[i2] += delta;
+        }
+        self.read_state();
+    }
+
     /// Advances by `dt` with the command `u` (cart acceleration) held, clamped to the actuator
     /// limit; `substeps` engine steps of `dt / substeps`.
     pub fn step(&mut self, u: f64, dt: f64) -> StepReport {

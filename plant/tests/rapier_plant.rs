@@ -330,3 +330,32 @@ fn backend_reports_flags_and_brakes_in_the_safe_state() {
     assert_eq!(r.flags & StateFlags::RAIL_END_STOP, 0);
     assert!(b.health().ok && b.health().end_stop_hits == 0);
 }
+
+#[test]
+fn kicks_change_one_rod_rate_and_then_follow_the_model() {
+    let start = StateVector::new(0.0, 0.0, PI, 0.0, PI, 0.0);
+    let params = Params::default();
+    let mut rp = RapierPlant::new(params, Limits::default(), start);
+    let mut sim = Simulator::new(
+        Model::new(params),
+        Limits::default(),
+        DEFAULT_SUBSTEPS,
+        start,
+    );
+    rp.kick(1, 0.5);
+    sim.kick(1, 0.5);
+    assert_eq!(rp.state()[3], 0.5);
+    assert!(rp.state()[5].abs() < 1e-15);
+    rp.kick(2, -0.3);
+    sim.kick(2, -0.3);
+    assert!((rp.state()[5] + 0.3).abs() < 1e-15 && (rp.state()[3] - 0.5).abs() < 1e-15);
+    for _ in 0..1000 {
+        rp.step(0.0, DEFAULT_DT);
+        sim.step(0.0, DEFAULT_DT);
+    }
+    let d = sim.state() - rp.state();
+    assert!(
+        d[2].abs() < 1e-4 && d[4].abs() < 1e-4,
+        "1 s after the kicks: {d:?}"
+    );
+}
