@@ -62,6 +62,13 @@ pub trait Backend {
     /// Health.
     fn health(&self) -> Health;
 
+    /// Adds `rate` rad/s to rod 1's or rod 2's angular rate (fault injection: a kick). Returns
+    /// false when the backend cannot do that (hardware).
+    fn inject_impulse(&mut self, rod: usize, rate: f64) -> bool {
+        let _ = (rod, rate);
+        false
+    }
+
     /// The command of the safe state: brake the cart to rest inside the rail. Dead-beat on the
     /// cart velocity (the input is the cart acceleration), limited to the actuator limit, so the
     /// cart stops in `|v| / u_max` s and then stays put. A hardware driver with its own brake
@@ -135,6 +142,11 @@ impl Backend for SimBackend {
 
     fn advance(&mut self, dt: f64) {
         self.saturated = self.sim.step(self.u, dt).saturated;
+    }
+
+    fn inject_impulse(&mut self, rod: usize, rate: f64) -> bool {
+        self.sim.kick(rod, rate);
+        true
     }
 
     fn health(&self) -> Health {
