@@ -346,6 +346,10 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         Duration::from_secs_f64(args.peer_timeout),
     );
     ctl.wait_for_peer()?;
+    eprintln!(
+        "controller: loop {loop_name} running (preset {})",
+        args.preset
+    );
     let (outcome, error) = ctl.run();
     let info = RunInfo {
         loop_name: loop_name.as_str().to_owned(),

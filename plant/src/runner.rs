@@ -939,6 +939,14 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     let backend = cfg.sim_backend();
     let mut plant = PlantLoop::new(cfg.clone(), backend, bus)?;
     plant.wait_for_peer()?;
+    // One line when the loop starts, so a harness knows the peer was found.
+    eprintln!(
+        "plant: loop {} running ({}, {} Hz, {} ticks)",
+        cfg.loop_name,
+        cfg.clock.as_str(),
+        cfg.rate_hz,
+        cfg.ticks
+    );
     let outcome = plant.run();
     let info = RunInfo {
         loop_name: cfg.loop_name.as_str().to_owned(),

@@ -271,6 +271,30 @@ impl Proc {
         }
     }
 
+    /// Waits until stderr contains `needle` (e.g. "running": the peer was found); panics
+    /// with the log on timeout or when the process exits first.
+    pub fn wait_for_stderr(&mut self, needle: &str, timeout: Duration) {
+        let started = Instant::now();
+        loop {
+            if self.stderr().contains(needle) {
+                return;
+            }
+            assert!(
+                self.running(),
+                "{} exited before printing {needle:?}:\n{}",
+                self.name,
+                self.stderr()
+            );
+            assert!(
+                started.elapsed() < timeout,
+                "{} did not print {needle:?} within {timeout:?}:\n{}",
+                self.name,
+                self.stderr()
+            );
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+
     /// What the process wrote to stderr so far.
     pub fn stderr(&self) -> String {
         fs::read_to_string(&self.log).unwrap_or_default()

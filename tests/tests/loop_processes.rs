@@ -245,7 +245,8 @@ fn killed_controller_sends_the_plant_to_its_safe_state() {
         ),
     );
     // Kill the controller while the loop runs.
-    std::thread::sleep(Duration::from_millis(800));
+    plant.wait_for_stderr("running", TIMEOUT);
+    std::thread::sleep(Duration::from_millis(500));
     assert!(plant.running(), "plant ended early:\n{}", plant.stderr());
     ctl.signal(libc::SIGKILL);
     let _ = ctl.wait(TIMEOUT);
@@ -280,7 +281,9 @@ fn sigint_ends_both_processes_cleanly_with_everything_written() {
             &["--clock", "realtime", "--duration", "60", "--wait", "event"],
         ),
     );
-    std::thread::sleep(Duration::from_millis(800));
+    plant.wait_for_stderr("running", TIMEOUT);
+    ctl.wait_for_stderr("running", TIMEOUT);
+    std::thread::sleep(Duration::from_millis(300));
     assert!(plant.running(), "plant ended early:\n{}", plant.stderr());
     plant.signal(libc::SIGINT);
     plant.wait_success(Duration::from_secs(10));
@@ -318,7 +321,9 @@ fn sigterm_ends_the_controller_cleanly() {
             &["--clock", "realtime", "--duration", "60", "--wait", "event"],
         ),
     );
-    std::thread::sleep(Duration::from_millis(800));
+    plant.wait_for_stderr("running", TIMEOUT);
+    ctl.wait_for_stderr("running", TIMEOUT);
+    std::thread::sleep(Duration::from_millis(300));
     ctl.signal(libc::SIGTERM);
     ctl.wait_success(Duration::from_secs(10));
     let c = controller_summary(&fx.out_dir("c"));
@@ -396,7 +401,8 @@ fn lockstep_plant_whose_controller_dies_fails_clearly() {
             ],
         ),
     );
-    std::thread::sleep(Duration::from_millis(600));
+    plant.wait_for_stderr("running", TIMEOUT);
+    std::thread::sleep(Duration::from_millis(300));
     ctl.signal(libc::SIGKILL);
     let _ = ctl.wait(TIMEOUT);
     let status = plant.wait(TIMEOUT);
