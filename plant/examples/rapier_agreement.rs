@@ -104,8 +104,10 @@ fn compare(case: &Case, substeps: u32) -> ([f64; 6], f64, f64) {
 }
 
 fn main() {
+    // `-- cost` skips the agreement tables.
+    let cost_only = std::env::args().any(|a| a == "cost");
     println!("dt = {DEFAULT_DT} s; reference: Simulator, RK4 x {DEFAULT_SUBSTEPS}");
-    for case in cases() {
+    for case in cases().into_iter().filter(|_| !cost_only) {
         println!("\n{} ({} s)", case.name, case.seconds);
         println!(
             "  substeps  |dx| m     |dxdot|    |dth1| rad |dth1dot|  |dth2| rad |dth2dot|  \
