@@ -569,6 +569,11 @@ impl Backend for RapierBackend {
         self.saturated = self.plant.step(self.u, dt).saturated;
     }
 
+    fn inject_impulse(&mut self, rod: usize, rate: f64) -> bool {
+        self.plant.kick(rod, rate);
+        true
+    }
+
     fn health(&self) -> Health {
         let finite = self.plant.state().iter().all(|v| v.is_finite());
         Health {

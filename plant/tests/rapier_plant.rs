@@ -329,6 +329,8 @@ fn backend_reports_flags_and_brakes_in_the_safe_state() {
     assert!(r.x[0].abs() < Limits::default().rail_half_length);
     assert_eq!(r.flags & StateFlags::RAIL_END_STOP, 0);
     assert!(b.health().ok && b.health().end_stop_hits == 0);
+    assert!(b.inject_impulse(2, 0.25));
+    assert_eq!(b.read().x[5], 0.25 + r.x[5]);
 }
 
 #[test]
