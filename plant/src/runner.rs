@@ -8,6 +8,21 @@
 //! [`PlantLoop`] is the loop with its state; one [`PlantLoop::tick`] is one period and can be
 //! driven from a test. After [`PlantLoop::new`] the loop allocates nothing and takes no lock:
 //! it touches only the bus, the clock, the backend and pre-allocated records.
+//!
+//! ```text
+//! controller run --loop rig1 --wait spin  --cpu 1 --out-dir out &
+//! plant run      --loop rig1 --wait event --cpu 0 --out-dir out --clock realtime --duration 20
+//! plant run      --loop rig1 --wait spin  --clock lockstep ...   # deterministic, fast
+//! ```
+//! Either may start first (each waits `--peer-timeout` for the other). The plant ends the run:
+//! its last state carries END_OF_RUN, the controller answers it and exits. SIGINT/SIGTERM end
+//! either process cleanly (the plant still sends END_OF_RUN); both write what they recorded.
+//! Outputs and their layout: [`crate::timing`]. Exit codes: 0 completed or stopped by a signal,
+//! 1 the run failed (lockstep timeout, bus error; outputs still written), 2 bad flags or no peer.
+//!
+//! Where faults plug in (issue 6): sensor faults between `backend.read()` and `publish` in
+//! [`PlantLoop::tick`], actuator faults between the held command and `backend.write(u)`, kicks
+//! through [`Backend::inject_impulse`].
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -698,6 +713,10 @@ impl<B: Backend> PlantLoop<B> {
                 self.counters.missed_rejected += 1;
             } else if self.stale_seen {
                 self.counters.missed_stale_command += 1;
+            } else if self.cfg.clock == ClockMode::Realtime
+                && self.log[k as usize].published_ns >= self.deadline(k + 1)
+            {
+                self.counters.missed_tick_late += 1;
             } else {
                 self.counters.missed_no_command += 1;
             }
@@ -933,10 +952,20 @@ pub fn setup_process(
 /// Runs `plant run`.
 pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     let cfg = PlantConfig::from_args(&args)?;
+    let backend = cfg.sim_backend();
+    run_with_backend(&args, cfg, backend)
+}
+
+/// Runs the plant process around any [`Backend`] (the simulator, another engine, a driver):
+/// the clock, bus, watchdog, safe state and records are the same for all.
+pub fn run_with_backend<B: Backend>(
+    args: &RunArgs,
+    cfg: PlantConfig,
+    backend: B,
+) -> anyhow::Result<ExitCode> {
     shutdown::install();
     let (rt_granted, mlock_granted) = setup_process(args.cpu, args.rt_priority, args.mlock)?;
     let bus = PlantEndpoint::plant(&cfg.loop_name, &args.bus, cfg.wait)?;
-    let backend = cfg.sim_backend();
     let mut plant = PlantLoop::new(cfg.clone(), backend, bus)?;
     plant.wait_for_peer()?;
     // One line when the loop starts, so a harness knows the peer was found.
@@ -968,7 +997,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     }
     let c = &summary.counters;
     eprintln!(
-        "plant: {} ({}), loop {}: {} ticks, answered {}, missed {} (none {}, stale {}, refused {}), late {}, gaps {}, safe-state entries {}, {:.0} steps/s",
+        "plant: {} ({}), loop {}: {} ticks, answered {}, missed {} (none {}, stale {}, refused {}, plant late {}), late commands {}, gaps {}, safe-state entries {}, {:.0} steps/s",
         match outcome {
             Outcome::Completed => "completed",
             Outcome::Signal => "stopped by signal",
@@ -982,6 +1011,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         c.missed_no_command,
         c.missed_stale_command,
         c.missed_rejected,
+        c.missed_tick_late,
         c.late_commands,
         c.command_seq_gaps,
         c.safe_state_entries,

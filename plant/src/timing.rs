@@ -354,7 +354,7 @@ pub struct RunInfo {
 
 /// Counters of the plant. Invariants (checked by the tests):
 /// `answered + missed == ticks`;
-/// `missed == missed_no_command + missed_stale_command + missed_rejected`;
+/// `missed == missed_no_command + missed_stale_command + missed_rejected + missed_tick_late`;
 /// in lockstep, `missed == 0` unless the run ended on an error or a signal.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub struct PlantCounters {
@@ -374,6 +374,9 @@ pub struct PlantCounters {
     pub missed_stale_command: u64,
     /// Misses where the answer was refused (contract version, non-finite u, HOLD flag).
     pub missed_rejected: u64,
+    /// Misses where nothing came but the plant itself left no time: the state was published
+    /// at or after the deadline of its answer (real time: the plant was a period late).
+    pub missed_tick_late: u64,
     /// Commands that arrived after their deadline (answering an older state).
     pub late_commands: u64,
     /// Command sequence numbers skipped between consecutive received commands.

@@ -184,7 +184,7 @@ fn realtime_run_counts_its_misses_honestly() {
     assert_eq!(pc.answered + pc.missed, pc.ticks);
     assert_eq!(
         pc.missed,
-        pc.missed_no_command + pc.missed_stale_command + pc.missed_rejected
+        pc.missed_no_command + pc.missed_stale_command + pc.missed_rejected + pc.missed_tick_late
     );
     assert_eq!(pc.missed_rejected, 0);
     assert_eq!(pc.unexpected_commands, 0);
