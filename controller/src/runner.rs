@@ -167,7 +167,11 @@ impl ControllerLoop {
             Some(last) if state.seq > last + 1 => {
                 self.counters.state_seq_gaps += state.seq - last - 1;
             }
-            Some(last) if state.seq <= last => self.counters.state_seq_regressions += 1,
+            Some(last) if state.seq <= last => {
+                // A plant that starts over (restart, new run on the same loop): so does the law.
+                self.counters.state_seq_regressions += 1;
+                self.controller.reset();
+            }
             _ => {}
         }
         self.last_seq = Some(state.seq);

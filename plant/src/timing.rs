@@ -443,7 +443,7 @@ pub struct ControllerCounters {
     pub states_answered: u64,
     /// State sequence numbers skipped (latest-value QoS dropped them, or the plant did).
     pub state_seq_gaps: u64,
-    /// States whose seq did not increase (duplicate, or a restarted plant).
+    /// States whose seq did not increase (a restarted plant); the law is reset on each.
     pub state_seq_regressions: u64,
     /// States refused for a wrong contract version.
     pub bad_version_states: u64,

@@ -463,3 +463,61 @@ fn second_plant_on_the_same_loop_is_refused() {
     assert!(err.contains("is another plant running"), "{err}");
     assert!(first.running());
 }
+
+#[test]
+fn a_killed_plant_is_replaced_and_the_controller_starts_over() {
+    let fx = Fixture::new("restart");
+    let name = fx.loop_name("a");
+    let mut ctl = fx.spawn(
+        "controller",
+        fx.controller(&name, "c", &["--wait", "event", "--peer-timeout", "30"]),
+    );
+    let mut first = fx.spawn(
+        "plant-1",
+        fx.plant(
+            &name,
+            "p1",
+            &["--clock", "realtime", "--duration", "60", "--wait", "event"],
+        ),
+    );
+    first.wait_for_stderr("running", TIMEOUT);
+    std::thread::sleep(Duration::from_millis(300));
+    first.signal(libc::SIGKILL);
+    let _ = first.wait(TIMEOUT);
+    // The dead plant's ports are cleaned when the new one creates its node: no manual step.
+    let mut second = fx.spawn(
+        "plant-2",
+        fx.plant(
+            &name,
+            "p2",
+            &[
+                "--clock",
+                "lockstep",
+                "--duration",
+                "0.5",
+                "--wait",
+                "event",
+            ],
+        ),
+    );
+    second.wait_success(TIMEOUT);
+    ctl.wait_success(TIMEOUT);
+    let c = controller_summary(&fx.out_dir("c"));
+    assert_eq!(c.counters.state_seq_regressions, 1);
+    assert!(c.counters.end_of_run);
+    assert_eq!(c.last_seq, Some(500));
+    let p = plant_summary(&fx.out_dir("p2"));
+    assert_eq!(p.counters.answered, 500);
+    assert_eq!(p.counters.missed, 0);
+    // The controller started over on the new plant: its commands are those of a fresh run.
+    let mut cfg = controller::closed_loop::RunConfig::new(
+        controller::Config::load("default").expect("default preset"),
+    );
+    cfg.duration_s = 0.5;
+    cfg.record = true;
+    let reference = controller::closed_loop::run(&cfg).expect("in-process run");
+    let rows = trajectory(&fx.out_dir("p2"));
+    for (k, (bus, local)) in rows.iter().zip(&reference.trajectory).enumerate() {
+        assert_eq!(bus.u.to_bits(), local.u.to_bits(), "u at step {k}");
+    }
+}
