@@ -4,13 +4,38 @@
 //!
 //! `cargo run --release -p plant --example rapier_agreement`
 
+use std::alloc::{GlobalAlloc, Layout, System};
 use std::f64::consts::PI;
 use std::hint::black_box;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
 
 use plant::model::{Model, Params, StateVector};
 use plant::rapier_plant::RapierPlant;
 use plant::simulator::{DEFAULT_DT, DEFAULT_SUBSTEPS, Limits, Simulator};
+
+/// Counts allocations, to report what rapier allocates per period.
+struct Counting;
+
+static ALLOCS: AtomicU64 = AtomicU64::new(0);
+static BYTES: AtomicU64 = AtomicU64::new(0);
+
+// SAFETY: forwards to the system allocator unchanged; only counts.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        BYTES.fetch_add(layout.size() as u64, Ordering::Relaxed);
+        // SAFETY: the caller's contract is passed on.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: the caller's contract is passed on.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
 
 struct Case {
     name: &'static str,
@@ -141,6 +166,18 @@ fn main() {
             black_box(rp.step(black_box(u), DEFAULT_DT));
         }
         let ns = t0.elapsed().as_nanos() as f64 / f64::from(n);
-        println!("  substeps {substeps:3}: {ns:9.0} ns per period");
+        let (a0, b0) = (
+            ALLOCS.load(Ordering::Relaxed),
+            BYTES.load(Ordering::Relaxed),
+        );
+        for _ in 0..1000 {
+            black_box(rp.step(black_box(1.0), DEFAULT_DT));
+        }
+        let allocs = (ALLOCS.load(Ordering::Relaxed) - a0) as f64 / 1000.0;
+        let bytes = (BYTES.load(Ordering::Relaxed) - b0) as f64 / 1000.0;
+        println!(
+            "  substeps {substeps:3}: {ns:9.0} ns per period, {allocs:.0} allocations \
+             ({bytes:.0} bytes) per period, all inside rapier"
+        );
     }
 }

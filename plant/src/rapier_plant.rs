@@ -70,15 +70,12 @@
 //!
 //! # Cost
 //!
-//! One engine step per sub-step: about 46 us per 1 ms period with 8 sub-steps, 20 us with 4
-//! (release build, on the 2-vCPU VM while others were building). rapier allocates inside a step (the solver's per-step vectors, a fresh LU
-//! factorisation of the joint-space mass matrix, and clones in its energy guard when the rods
-//! move); this wrapper allocates nothing per step.
-
-use rapier2d_f64::prelude::{
-    FixedJointBuilder, JointAxis, MassProperties, MultibodyJointHandle, PhysicsWorld,
-    PrismaticJointBuilder, RevoluteJointBuilder, RigidBodyBuilder, RigidBodyHandle, Vector,
-};
+//! One engine step per sub-step: about 46-52 us per 1 ms period with 8 sub-steps, 20-27 us
+//! with 4 (release build, on the 2-vCPU VM with other builds running, so an upper figure).
+//! rapier allocates inside every step, about 12 times (500 bytes) per engine step, 98 times per
+//! period with 8 sub-steps (the solver's per-step vectors, a fresh LU factorisation of the
+//! joint-space mass matrix, clones in its energy guard when the rods move); this wrapper itself
+//! allocates nothing per step.
 
 use bus_types::StateFlags;
 
