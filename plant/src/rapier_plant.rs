@@ -78,6 +78,10 @@
 //! allocates nothing per step.
 
 use bus_types::StateFlags;
+use rapier2d_f64::prelude::{
+    FixedJointBuilder, JointAxis, MassProperties, MultibodyJointHandle, PhysicsWorld,
+    PrismaticJointBuilder, RevoluteJointBuilder, RigidBodyBuilder, RigidBodyHandle, Vector,
+};
 
 use crate::backend::{Backend, BackendInfo, Health, Reading};
 use crate::model::{Params, StateVector};
