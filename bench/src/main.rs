@@ -17,6 +17,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Cmd {
+    /// The swing-up from hanging, plant and controller as two pinned processes (the demo).
+    Swingup(bench::swingup::SwingupArgs),
     /// The loop (plant + controller, real-time, pinned) beside its floors measured in the same run.
     Loop(bench::loop_cmd::LoopArgs),
     /// Measure only the floors (bare periodic loop, raw iceoryx2 ping-pong).
@@ -29,6 +31,7 @@ enum Cmd {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
+        Cmd::Swingup(args) => bench::swingup::run(args),
         Cmd::Loop(args) => bench::loop_cmd::run(args),
         Cmd::Floors(args) => bench::floors_cmd::run(args),
         Cmd::Pong(args) => bench::floor_pingpong::pong_main(args).map(|()| ExitCode::SUCCESS),

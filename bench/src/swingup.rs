@@ -1,0 +1,633 @@
+//! `bench swingup`: the one-command demo. The swing-up from hanging with the plant and the
+//! controller as two pinned processes over iceoryx2, real-time at 1 kHz (or lockstep, as fast
+//! as the machine allows), live progress, a short report, the trajectory, histograms and plots.
+//!
+//! Live progress comes from an extra subscriber on the loop's state and command services,
+//! polled 10 times a second from this (unpinned, mostly sleeping) process: the publishers
+//! deliver one more copy per sample, nothing waits for it. `--quiet` leaves it out.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command as Process, ExitCode, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, anyhow, bail};
+use bus_types::{Command, LoopName, Stage, State, StateFlags, StateIndex};
+use controller::closed_loop::{END_HOLD, UPRIGHT_BAND, UPRIGHT_HOLD, stage_name};
+use iceoryx2::prelude::*;
+use plant::model::wrap_angle;
+use plant::timing::{self, ControllerSummary, Metric, PlantSummary, Role, Stats};
+use serde::{Deserialize, Serialize};
+
+use crate::WaitMode;
+use crate::iox::IoxScope;
+use crate::procs::{self, Reaped};
+use crate::stats::fmt_us;
+
+/// The plant's clock.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Clock {
+    /// Absolute-deadline ticks at `--rate`.
+    Realtime,
+    /// The plant waits for each answer: deterministic, as fast as possible.
+    Lockstep,
+}
+
+/// Arguments of `bench swingup`.
+#[derive(Debug, clap::Args)]
+pub struct SwingupArgs {
+    #[arg(long, value_enum, default_value_t = Clock::Realtime)]
+    pub clock: Clock,
+    /// Control rate, Hz.
+    #[arg(long, default_value_t = 1000.0)]
+    pub rate: f64,
+    /// Plant time, s.
+    #[arg(long, default_value_t = 20.0)]
+    pub duration: f64,
+    /// Wake-up mode of both processes (default: event in real time, so at most one core
+    /// spins on a 2-core machine; spin in lockstep, for throughput).
+    #[arg(long, value_enum)]
+    pub wait: Option<WaitMode>,
+    /// Initial state (`plant run --init`), default hanging at rest.
+    #[arg(long, default_value = "0,0,pi,0,pi,0", allow_hyphen_values = true)]
+    pub init: String,
+    /// Controller preset.
+    #[arg(long, default_value = "default")]
+    pub preset: String,
+    #[arg(long, default_value_t = 0)]
+    pub plant_cpu: usize,
+    #[arg(long, default_value_t = 1)]
+    pub controller_cpu: usize,
+    /// Ask for SCHED_FIFO at this priority (carries on when not granted).
+    #[arg(long)]
+    pub rt_priority: Option<i32>,
+    /// Lock memory with mlockall (carries on when not granted).
+    #[arg(long)]
+    pub mlock: bool,
+    /// Also write the JSON summary here.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Output directory (default `out/swingup-<UTC timestamp>`).
+    #[arg(long)]
+    pub out_dir: Option<PathBuf>,
+    /// No live progress (no extra subscriber on the bus).
+    #[arg(long)]
+    pub quiet: bool,
+    /// Skip the PNG plots.
+    #[arg(long)]
+    pub no_plots: bool,
+}
+
+/// The swing-up summary: the keys of `controller simulate`, plus the loop's own figures.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SwingupSummary {
+    pub success: bool,
+    pub upright_time_s: Option<f64>,
+    pub max_abs_x_m: f64,
+    pub max_abs_u: f64,
+    pub stage_times_s: BTreeMap<String, f64>,
+    pub rail_touched: bool,
+    pub end_stop_hits: u64,
+    pub held_at_end: bool,
+    pub duration_s: f64,
+    pub final_state: [f64; 6],
+    /// Plant steps per second of wall time (each a full round trip in lockstep).
+    pub steps_per_s: f64,
+    pub clock: Clock,
+    pub wait: WaitMode,
+    pub rate_hz: f64,
+    /// Ticks without a fresh answer (the plant held the last command), and safe-state entries.
+    pub missed: u64,
+    pub safe_state_entries: u64,
+    pub round_trip: Stats,
+    pub control_law: Stats,
+    pub tick_lateness: Stats,
+    pub plant_cpu: usize,
+    pub controller_cpu: usize,
+    pub rt_priority_granted: bool,
+    pub mlock_granted: bool,
+    pub files: BTreeMap<String, String>,
+}
+
+/// One trajectory row (`plant-trajectory.csv`).
+#[derive(Debug, Clone, Copy)]
+pub struct TrajRow {
+    pub t: f64,
+    pub x: [f64; 6],
+    pub u: f64,
+    pub stage: u32,
+}
+
+/// Reads `plant-trajectory.csv` ([`timing::TRAJECTORY_HEADER`]).
+pub fn read_trajectory(path: &Path) -> anyhow::Result<Vec<TrajRow>> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut rows = Vec::new();
+    for (i, line) in text.lines().enumerate().skip(1) {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let v: Vec<f64> = line
+            .split(',')
+            .map(|f| f.trim().parse::<f64>())
+            .collect::<Result<_, _>>()
+            .map_err(|e| anyhow!("{} line {}: {e}", path.display(), i + 1))?;
+        if v.len() < 9 {
+            bail!("{} line {}: expected 9 fields", path.display(), i + 1);
+        }
+        rows.push(TrajRow {
+            t: v[0],
+            x: [v[1], v[2], v[3], v[4], v[5], v[6]],
+            u: v[7],
+            stage: v[8] as u32,
+        });
+    }
+    Ok(rows)
+}
+
+/// The outcome figures of a trajectory, by the rules of `controller simulate`
+/// ([`controller::closed_loop`]: upright band, hold times, rail).
+pub fn judge(
+    rows: &[TrajRow],
+    dt: f64,
+    rail_half_length: f64,
+    end_stop_hits: u64,
+) -> SwingupSummary {
+    let (mut max_x, mut max_u) = (0.0f64, 0.0f64);
+    let mut rail_touched = end_stop_hits > 0;
+    let mut upright_time = None;
+    let mut in_band_since: Option<f64> = None;
+    let mut stage_steps: BTreeMap<String, u64> = BTreeMap::new();
+    // The last row is the END_OF_RUN state: its command was not applied.
+    let applied = rows.len().saturating_sub(1);
+    for (k, r) in rows.iter().enumerate() {
+        max_x = max_x.max(r.x[0].abs());
+        rail_touched |= r.x[0].abs() >= rail_half_length;
+        if k < applied {
+            max_u = max_u.max(r.u.abs());
+            let name = Stage::from_wire(r.stage).map_or("unknown", stage_name);
+            *stage_steps.entry(name.to_owned()).or_default() += 1;
+        }
+        let up = wrap_angle(r.x[StateIndex::Theta1 as usize]).abs() <= UPRIGHT_BAND
+            && wrap_angle(r.x[StateIndex::Theta2 as usize]).abs() <= UPRIGHT_BAND;
+        if up {
+            let since = *in_band_since.get_or_insert(r.t);
+            if upright_time.is_none() && r.t - since >= UPRIGHT_HOLD {
+                upright_time = Some(since);
+            }
+        } else {
+            in_band_since = None;
+        }
+    }
+    let end_t = rows.last().map_or(0.0, |r| r.t);
+    let held_at_end = in_band_since.is_some_and(|since| end_t - since >= END_HOLD);
+    SwingupSummary {
+        success: upright_time.is_some() && held_at_end && !rail_touched,
+        upright_time_s: upright_time,
+        max_abs_x_m: max_x,
+        max_abs_u: max_u,
+        stage_times_s: stage_steps
+            .into_iter()
+            .map(|(k, n)| (k, n as f64 * dt))
+            .collect(),
+        rail_touched,
+        end_stop_hits,
+        held_at_end,
+        duration_s: end_t,
+        final_state: rows.last().map_or([0.0; 6], |r| r.x),
+        steps_per_s: 0.0,
+        clock: Clock::Realtime,
+        wait: WaitMode::Event,
+        rate_hz: 1.0 / dt,
+        missed: 0,
+        safe_state_entries: 0,
+        round_trip: Stats::default(),
+        control_law: Stats::default(),
+        tick_lateness: Stats::default(),
+        plant_cpu: 0,
+        controller_cpu: 0,
+        rt_priority_granted: false,
+        mlock_granted: false,
+        files: BTreeMap::new(),
+    }
+}
+
+/// The live view: extra subscribers on the loop's state and command services.
+struct Monitor {
+    state: iceoryx2::port::subscriber::Subscriber<ipc::Service, State, ()>,
+    command: iceoryx2::port::subscriber::Subscriber<ipc::Service, Command, ()>,
+    _node: Node<ipc::Service>,
+}
+
+impl Monitor {
+    fn open(scope: &IoxScope, loop_name: &LoopName) -> anyhow::Result<Self> {
+        let names = loop_name.services();
+        let node = NodeBuilder::new()
+            .config(&scope.config()?)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(|e| anyhow!("monitor node: {e:?}"))?;
+        let open = |name: &str| ServiceName::new(name).map_err(|e| anyhow!("{name}: {e:?}"));
+        let state = node
+            .service_builder(&open(&names.state)?)
+            .publish_subscribe::<State>()
+            .open()
+            .map_err(|e| anyhow!("{e:?}"))?
+            .subscriber_builder()
+            .buffer_size(1)
+            .create()
+            .map_err(|e| anyhow!("{e:?}"))?;
+        let command = node
+            .service_builder(&open(&names.command)?)
+            .publish_subscribe::<Command>()
+            .open()
+            .map_err(|e| anyhow!("{e:?}"))?
+            .subscriber_builder()
+            .buffer_size(1)
+            .create()
+            .map_err(|e| anyhow!("{e:?}"))?;
+        Ok(Self {
+            state,
+            command,
+            _node: node,
+        })
+    }
+
+    fn latest(&self) -> (Option<State>, Option<Command>) {
+        let mut s = None;
+        while let Ok(Some(sample)) = self.state.receive() {
+            s = Some(*sample.payload());
+        }
+        let mut c = None;
+        while let Ok(Some(sample)) = self.command.receive() {
+            c = Some(*sample.payload());
+        }
+        (s, c)
+    }
+}
+
+/// Runs `bench swingup`.
+pub fn run(args: SwingupArgs) -> anyhow::Result<ExitCode> {
+    let wait = args.wait.unwrap_or(match args.clock {
+        Clock::Realtime => WaitMode::Event,
+        Clock::Lockstep => WaitMode::Spin,
+    });
+    let out_dir = args
+        .out_dir
+        .clone()
+        .unwrap_or_else(|| crate::loop_cmd::default_out_dir("swingup"));
+    std::fs::create_dir_all(&out_dir)
+        .with_context(|| format!("cannot create {}", out_dir.display()))?;
+    let (plant_bin, controller_bin) = procs::locate_binaries()?;
+    let scope = IoxScope::new("su");
+    let loop_name = LoopName::new(&format!("swingup-{}", std::process::id()))?;
+    let clock_name = match args.clock {
+        Clock::Realtime => "realtime",
+        Clock::Lockstep => "lockstep",
+    };
+    eprintln!(
+        "bench swingup: {clock_name} at {:.0} Hz for {:.1} s of plant time, wait {}, plant on cpu {}, controller on cpu {}",
+        args.rate,
+        args.duration,
+        wait.as_str(),
+        args.plant_cpu,
+        args.controller_cpu
+    );
+    let common = |cmd: &mut Process, cpu: usize| {
+        cmd.arg("--loop")
+            .arg(loop_name.as_str())
+            .arg("--cpu")
+            .arg(cpu.to_string())
+            .arg("--wait")
+            .arg(wait.as_str())
+            .arg("--out-dir")
+            .arg(&out_dir)
+            .arg("--peer-timeout")
+            .arg("10")
+            .args(scope.args());
+        if let Some(p) = args.rt_priority {
+            cmd.arg("--rt-priority").arg(p.to_string());
+        }
+        if args.mlock {
+            cmd.arg("--mlock");
+        }
+        cmd.stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped());
+    };
+    let mut controller_cmd = Process::new(&controller_bin);
+    controller_cmd.arg("run").arg("--preset").arg(&args.preset);
+    common(&mut controller_cmd, args.controller_cpu);
+    let mut controller = Reaped::new(
+        controller_cmd
+            .spawn()
+            .with_context(|| format!("cannot start {}", controller_bin.display()))?,
+        "controller",
+    );
+    let mut plant_cmd = Process::new(&plant_bin);
+    plant_cmd
+        .arg("run")
+        .arg("--clock")
+        .arg(clock_name)
+        .arg("--rate")
+        .arg(args.rate.to_string())
+        .arg("--duration")
+        .arg(args.duration.to_string())
+        .arg("--init")
+        .arg(&args.init);
+    common(&mut plant_cmd, args.plant_cpu);
+    let mut plant = Reaped::new(
+        plant_cmd
+            .spawn()
+            .with_context(|| format!("cannot start {}", plant_bin.display()))?,
+        "plant",
+    );
+
+    // Live progress until the plant exits.
+    let total_ticks = (args.duration * args.rate).round() as u64;
+    let bar = (!args.quiet).then(|| {
+        let bar = indicatif::ProgressBar::new(total_ticks);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template("  [{bar:30}] {msg}")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+                .progress_chars("=> "),
+        );
+        bar
+    });
+    let mut monitor: Option<Monitor> = None;
+    let mut sampled_misses = 0u64;
+    let started = Instant::now();
+    let limit = Duration::from_secs_f64(args.duration * 3.0 + 60.0);
+    let plant_status = loop {
+        if let Some(status) = plant.try_wait()? {
+            break Some(status);
+        }
+        if let Some(status) = controller.try_wait()?
+            && !status.success()
+        {
+            bail!(
+                "the controller exited early ({status}):\n{}",
+                controller.stderr_text()
+            );
+        }
+        if started.elapsed() > limit {
+            plant.terminate();
+            break plant.wait_timeout(Duration::from_secs(5))?;
+        }
+        if let Some(bar) = &bar {
+            if monitor.is_none() {
+                monitor = Monitor::open(&scope, &loop_name).ok();
+            }
+            if let Some(m) = &monitor {
+                let (state, command) = m.latest();
+                if let Some(s) = state {
+                    if s.flags & StateFlags::COMMAND_MISSED != 0 {
+                        sampled_misses += 1;
+                    }
+                    let stage = command
+                        .and_then(|c| Stage::from_wire(c.stage))
+                        .map_or("-", stage_name);
+                    bar.set_position(s.seq.min(total_ticks));
+                    bar.set_message(format!(
+                        "t {:5.2} s  stage {:<10}  theta1 {:+6.2}  theta2 {:+6.2} rad  x {:+5.2} m  {}{}",
+                        s.plant_time_s,
+                        stage,
+                        wrap_angle(s.x[2]),
+                        wrap_angle(s.x[4]),
+                        s.x[0],
+                        if s.flags & StateFlags::SAFE_STATE != 0 { "SAFE STATE  " } else { "" },
+                        if sampled_misses > 0 {
+                            format!("misses seen {sampled_misses}")
+                        } else {
+                            String::new()
+                        }
+                    ));
+                }
+            }
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    drop(monitor);
+    if let Some(bar) = bar {
+        bar.finish_and_clear();
+    }
+    let controller_status = match controller.wait_timeout(Duration::from_secs(10))? {
+        Some(s) => Some(s),
+        None => {
+            controller.terminate();
+            controller.wait_timeout(Duration::from_secs(5))?
+        }
+    };
+    if !plant_status.is_some_and(|s| s.success()) {
+        bail!(
+            "the plant failed ({plant_status:?}):\n{}",
+            plant.stderr_text()
+        );
+    }
+    if !controller_status.is_some_and(|s| s.success()) {
+        bail!(
+            "the controller failed ({controller_status:?}):\n{}",
+            controller.stderr_text()
+        );
+    }
+    drop(scope);
+
+    // The report.
+    let ps: PlantSummary = timing::read_json(&timing::summary_path(&out_dir, Role::Plant))?;
+    let cs: ControllerSummary =
+        timing::read_json(&timing::summary_path(&out_dir, Role::Controller))?;
+    let rows = read_trajectory(&timing::trajectory_path(&out_dir))?;
+    let dt = 1.0 / args.rate;
+    let mut summary = judge(
+        &rows,
+        dt,
+        plant::Limits::default().rail_half_length,
+        ps.counters.end_stop_hits,
+    );
+    let plant_h = timing::read_interval_log(&timing::histograms_path(&out_dir, Role::Plant))
+        .unwrap_or_default();
+    let controller_h =
+        timing::read_interval_log(&timing::histograms_path(&out_dir, Role::Controller))
+            .unwrap_or_default();
+    let stat = |map: &BTreeMap<String, hdrhistogram::Histogram<u64>>, m: Metric| {
+        map.get(m.name()).map(Stats::of).unwrap_or_default()
+    };
+    summary.steps_per_s = ps.steps_per_s;
+    summary.clock = args.clock;
+    summary.wait = wait;
+    summary.missed = ps.counters.missed;
+    summary.safe_state_entries = ps.counters.safe_state_entries;
+    summary.round_trip = stat(&plant_h, Metric::RoundTrip);
+    summary.control_law = stat(&controller_h, Metric::ControlLaw);
+    summary.tick_lateness = stat(&plant_h, Metric::TickLateness);
+    summary.plant_cpu = args.plant_cpu;
+    summary.controller_cpu = args.controller_cpu;
+    summary.rt_priority_granted = ps.run.rt_priority_granted && cs.run.rt_priority_granted;
+    summary.mlock_granted = ps.run.mlock_granted && cs.run.mlock_granted;
+    let files = &mut summary.files;
+    files.insert("trajectory".into(), "plant-trajectory.csv".into());
+    files.insert("ticks".into(), "plant-ticks.csv".into());
+    files.insert("plant_histograms".into(), "plant-histograms.hlog".into());
+    files.insert(
+        "controller_histograms".into(),
+        "controller-histograms.hlog".into(),
+    );
+    files.insert("summary".into(), "swingup-summary.json".into());
+    if !args.no_plots {
+        let t: Vec<f64> = rows.iter().map(|r| r.t).collect();
+        let col = |f: &dyn Fn(&TrajRow) -> f64| rows.iter().map(f).collect::<Vec<f64>>();
+        crate::plot::stacked_time_plot(
+            &out_dir.join("swingup.png"),
+            &format!(
+                "Swing-up over iceoryx2 ({clock_name}, {:.0} Hz): {}",
+                args.rate,
+                if summary.success {
+                    "success"
+                } else {
+                    "no success"
+                }
+            ),
+            &t,
+            &[
+                crate::plot::Panel {
+                    label: "x, m",
+                    values: col(&|r| r.x[0]),
+                },
+                crate::plot::Panel {
+                    label: "theta1, rad",
+                    values: col(&|r| r.x[2]),
+                },
+                crate::plot::Panel {
+                    label: "theta2, rad",
+                    values: col(&|r| r.x[4]),
+                },
+                crate::plot::Panel {
+                    label: "u, m/s^2",
+                    values: col(&|r| r.u),
+                },
+                crate::plot::Panel {
+                    label: "stage",
+                    values: col(&|r| r.stage as f64),
+                },
+            ],
+        )?;
+        files.insert("plot_trajectory".into(), "swingup.png".into());
+        let curves: Vec<(&str, &hdrhistogram::Histogram<u64>)> = [
+            ("round trip", plant_h.get(Metric::RoundTrip.name())),
+            (
+                "state -> controller",
+                controller_h.get(Metric::StateToController.name()),
+            ),
+            (
+                "command -> plant",
+                plant_h.get(Metric::CommandToPlant.name()),
+            ),
+            ("control law", controller_h.get(Metric::ControlLaw.name())),
+            ("tick lateness", plant_h.get(Metric::TickLateness.name())),
+        ]
+        .into_iter()
+        .filter_map(|(l, h)| h.map(|h| (l, h)))
+        .collect();
+        crate::plot::percentile_plot(
+            &out_dir.join("latency.png"),
+            "Swing-up loop: latency distribution",
+            &curves,
+        )?;
+        files.insert("plot_latency".into(), "latency.png".into());
+    }
+    timing::write_json(&out_dir.join("swingup-summary.json"), &summary)?;
+    if let Some(json) = &args.json {
+        timing::write_json(json, &summary)?;
+    }
+    print_report(&summary);
+    println!("wrote {}", out_dir.display());
+    Ok(ExitCode::SUCCESS)
+}
+
+fn print_report(s: &SwingupSummary) {
+    println!(
+        "swing-up: {}  upright at {}  max |x| {:.3} m  max |u| {:.2} m/s^2  rail touched {}",
+        if s.success { "SUCCESS" } else { "no success" },
+        s.upright_time_s
+            .map_or_else(|| "never".to_owned(), |t| format!("{t:.2} s")),
+        s.max_abs_x_m,
+        s.max_abs_u,
+        s.rail_touched
+    );
+    let stages: Vec<String> = s
+        .stage_times_s
+        .iter()
+        .map(|(k, v)| format!("{k} {v:.2} s"))
+        .collect();
+    println!("stages: {}", stages.join(", "));
+    println!(
+        "loop: {:?} at {:.0} Hz, wait {}, {:.0} steps/s; deadline misses {} (held the last command), safe-state entries {}",
+        s.clock,
+        s.rate_hz,
+        s.wait.as_str(),
+        s.steps_per_s,
+        s.missed,
+        s.safe_state_entries
+    );
+    let line = |name: &str, st: &Stats| {
+        println!(
+            "  {name:<14} n {:>7}  p50 {:>8} us  p99 {:>8} us  p99.9 {:>8} us  max {:>8} us",
+            st.n,
+            fmt_us(st.p50),
+            fmt_us(st.p99),
+            fmt_us(st.p999),
+            fmt_us(st.max)
+        );
+    };
+    line("round trip", &s.round_trip);
+    line("control law", &s.control_law);
+    if s.clock == Clock::Realtime {
+        line("tick lateness", &s.tick_lateness);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(t: f64, x: f64, th1: f64, th2: f64, stage: u32) -> TrajRow {
+        TrajRow {
+            t,
+            x: [x, 0.0, th1, 0.0, th2, 0.0],
+            u: 1.0,
+            stage,
+        }
+    }
+
+    #[test]
+    fn judge_finds_the_upright_time_and_stage_times() {
+        let dt = 0.01;
+        let rows: Vec<TrajRow> = (0..=1000)
+            .map(|k| {
+                let t = k as f64 * dt;
+                if t < 2.0 {
+                    row(t, 0.1, 3.0, 3.0, 1)
+                } else {
+                    // 2 pi is upright after wrapping.
+                    row(t, -0.2, std::f64::consts::TAU, 0.01, 3)
+                }
+            })
+            .collect();
+        let s = judge(&rows, dt, 0.5, 0);
+        assert!(s.success);
+        assert!((s.upright_time_s.unwrap() - 2.0).abs() < 1e-9);
+        assert!((s.max_abs_x_m - 0.2).abs() < 1e-12);
+        assert!((s.stage_times_s["swing_rod1"] - 2.0).abs() < 1e-9);
+        assert!((s.stage_times_s["balance"] - 8.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn touching_the_rail_is_no_success() {
+        let rows: Vec<TrajRow> = (0..=1000)
+            .map(|k| row(k as f64 * 0.01, 0.5, 0.0, 0.0, 3))
+            .collect();
+        let s = judge(&rows, 0.01, 0.5, 0);
+        assert!(s.rail_touched && !s.success);
+    }
+}
