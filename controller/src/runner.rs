@@ -77,6 +77,9 @@ pub struct ControllerLoop {
     rec: Recorder,
     counters: ControllerCounters,
     first_seq: Option<u64>,
+    /// Plant time of the first state and of the newest one (the plant's period, seen).
+    first_time_s: f64,
+    last_time_s: f64,
     last_seq: Option<u64>,
     last_stage: u32,
     last_state_ns: u64,
@@ -116,6 +119,8 @@ impl ControllerLoop {
             rec: Recorder::new(),
             counters: ControllerCounters::default(),
             first_seq: None,
+            first_time_s: 0.0,
+            last_time_s: 0.0,
             last_seq: None,
             last_stage: Stage::Idle as u32,
             last_state_ns: 0,
@@ -174,8 +179,12 @@ impl ControllerLoop {
             }
             _ => {}
         }
+        if self.first_seq.is_none() || matches!(self.last_seq, Some(l) if state.seq <= l) {
+            self.first_seq = Some(state.seq);
+            self.first_time_s = state.plant_time_s;
+        }
         self.last_seq = Some(state.seq);
-        self.first_seq.get_or_insert(state.seq);
+        self.last_time_s = state.plant_time_s;
         self.rec
             .record_span(Metric::StateToController, state.t_published_ns, received_ns);
         let end_of_run = state.flags & StateFlags::END_OF_RUN != 0;
@@ -298,6 +307,17 @@ impl ControllerLoop {
         }
     }
 
+    /// The plant's period as seen on the bus (plant time over seq since the first state, or
+    /// since the last restart), s; `None` before two states.
+    pub fn plant_period_s(&self) -> Option<f64> {
+        match (self.first_seq, self.last_seq) {
+            (Some(first), Some(last)) if last > first => {
+                Some((self.last_time_s - self.first_time_s) / (last - first) as f64)
+            }
+            _ => None,
+        }
+    }
+
     /// The summary of the run so far.
     pub fn summary(&self, preset: &str, mut run: RunInfo) -> ControllerSummary {
         run.started_ns = self.started_ns;
@@ -309,6 +329,8 @@ impl ControllerLoop {
             preset: preset.to_owned(),
             estimate_velocities: self.estimate_velocities,
             first_seq: self.first_seq,
+            plant_period_s: self.plant_period_s(),
+            controller_period_s: self.controller.config().period_s,
             last_seq: self.last_seq,
             last_stage: self.last_stage,
             counters: self.counters,
@@ -370,6 +392,15 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         error: error.clone(),
     };
     let summary = ctl.summary(&args.preset, info);
+    if let Some(seen) = summary.plant_period_s {
+        let tuned = summary.controller_period_s;
+        if (seen - tuned).abs() > 0.01 * tuned {
+            eprintln!(
+                "controller: warning: the plant's period is {:.6} s but preset {:?} is tuned for {tuned:.6} s; match --rate to the preset",
+                seen, args.preset
+            );
+        }
+    }
     if let Some(dir) = &args.out_dir {
         ctl.write_outputs(dir, &summary)?;
     }

@@ -469,9 +469,14 @@ pub struct ControllerSummary {
     pub preset: String,
     /// `--estimate-velocities` given.
     pub estimate_velocities: bool,
-    /// Seq of the first state received (states before it were published before the
-    /// controller's first poll; `states_received + state_seq_gaps == last - first + 1`).
+    /// Seq of the first state received since the start or the last plant restart (states
+    /// before it were published before the controller's first poll); without restarts,
+    /// `states_received + state_seq_gaps == last_seq - first_seq + 1`.
     pub first_seq: Option<u64>,
+    /// The plant's period seen on the bus (plant time over seq), s.
+    pub plant_period_s: Option<f64>,
+    /// The period the controller's preset is tuned for, s.
+    pub controller_period_s: f64,
     /// Seq of the last state answered.
     pub last_seq: Option<u64>,
     /// Wire value of the stage of the last command.

@@ -106,3 +106,49 @@ fn lockstep_swing_up_over_the_bus_is_bit_identical_to_the_in_process_loop() {
     assert_eq!(p.counters.end_stop_hits, 0);
     assert_eq!(c.last_stage, bus_types::Stage::Balance as u32);
 }
+
+#[test]
+fn estimated_velocities_over_the_bus_match_the_in_process_loop_bit_for_bit() {
+    // The controller ignores the measured rates and runs its observer on the positions, as
+    // the in-process loop does with `estimate_velocities`.
+    let seconds = 3.0;
+    let mut cfg = RunConfig::new(controller::Config::load("default").expect("default preset"));
+    cfg.duration_s = seconds;
+    cfg.estimate_velocities = true;
+    cfg.record = true;
+    let reference = closed_loop::run(&cfg).expect("in-process run");
+
+    let fx = Fixture::new("estimate");
+    let name = fx.loop_name("a");
+    let duration = seconds.to_string();
+    let mut ctl = fx.spawn(
+        "controller",
+        fx.controller(&name, "c", &["--wait", "spin", "--estimate-velocities"]),
+    );
+    let mut plant = fx.spawn(
+        "plant",
+        fx.plant(
+            &name,
+            "p",
+            &[
+                "--clock",
+                "lockstep",
+                "--duration",
+                &duration,
+                "--wait",
+                "spin",
+            ],
+        ),
+    );
+    plant.wait_success(TIMEOUT);
+    ctl.wait_success(TIMEOUT);
+    let c = controller_summary(&fx.out_dir("c"));
+    assert!(c.estimate_velocities);
+    assert_eq!(c.plant_period_s, Some(0.001));
+    let rows = trajectory(&fx.out_dir("p"));
+    assert_eq!(rows.len(), reference.trajectory.len() + 1);
+    for (k, (bus, local)) in rows.iter().zip(&reference.trajectory).enumerate() {
+        assert_eq!(bus.u.to_bits(), local.u.to_bits(), "u at step {k}");
+        assert_eq!(bus.x, local.x, "state at step {k}");
+    }
+}
