@@ -521,3 +521,60 @@ fn a_killed_plant_is_replaced_and_the_controller_starts_over() {
         assert_eq!(bus.u.to_bits(), local.u.to_bits(), "u at step {k}");
     }
 }
+
+#[test]
+fn plant_leaves_the_safe_state_when_a_new_controller_answers() {
+    let fx = Fixture::new("resume");
+    let name = fx.loop_name("a");
+    let mut plant = fx.spawn(
+        "plant",
+        fx.plant(
+            &name,
+            "p",
+            &[
+                "--clock",
+                "realtime",
+                "--duration",
+                "4",
+                "--wait",
+                "event",
+                "--watchdog-periods",
+                "20",
+                "--peer-timeout",
+                "30",
+            ],
+        ),
+    );
+    let mut first = fx.spawn("ctl-1", fx.controller(&name, "c1", &["--wait", "event"]));
+    plant.wait_for_stderr("running", TIMEOUT);
+    std::thread::sleep(Duration::from_millis(300));
+    first.signal(libc::SIGKILL);
+    let _ = first.wait(TIMEOUT);
+    std::thread::sleep(Duration::from_millis(300));
+    let mut second = fx.spawn("ctl-2", fx.controller(&name, "c2", &["--wait", "event"]));
+    plant.wait_success(TIMEOUT);
+    second.wait_success(TIMEOUT);
+    let p = plant_summary(&fx.out_dir("p"));
+    let pc = p.counters;
+    assert!(pc.safe_state_entries >= 1, "{pc:?}");
+    assert_eq!(pc.answered + pc.missed, pc.ticks);
+    // The new controller's answers took the plant out of the safe state: the last ticks ran
+    // on its commands (stage not idle, SAFE_STATE clear).
+    let ticks = std::fs::read_to_string(plant::timing::ticks_path(&fx.out_dir("p"))).unwrap();
+    let last_flags: u32 = ticks
+        .lines()
+        .last()
+        .unwrap()
+        .rsplit(',')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert_eq!(
+        last_flags & StateFlags::SAFE_STATE,
+        0,
+        "still in the safe state"
+    );
+    let rows = trajectory(&fx.out_dir("p"));
+    assert_ne!(rows[rows.len() - 2].stage, 0);
+}
