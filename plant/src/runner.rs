@@ -1,7 +1,8 @@
 //! `plant run`: the plant process on the bus.
 //!
-//! Tick k (DESIGN.md's loop): take the command answering state k, apply it (or hold the last one
-//! on a miss, or brake in the safe state), integrate one period, publish state k+1. The clock is
+//! Tick k (DESIGN.md's loop): take the command answering state k, apply it (on a miss, hold the
+//! freshest valid command received, late ones included; in the safe state, brake), integrate one
+//! period, publish state k+1. The rules are the driver contract of `bus-types/README.md`. The clock is
 //! either real time (absolute deadlines `t0 + k * period`) or lockstep (the plant waits for the
 //! answer to state k before it steps). Plant time on the bus is exactly `k as f64 * dt`.
 //!
@@ -595,8 +596,19 @@ impl<B: Backend> PlantLoop<B> {
         self.rec
             .record_span(Metric::ControlLaw, c.t_state_received_ns, c.t_computed_ns);
         if c.seq < self.k {
+            // Late: the tick stays a miss, but (per the driver contract) a late command newer
+            // than the held one replaces it, since it is the freshest the plant has.
             self.counters.late_commands += 1;
             self.stale_seen = true;
+            let newer = self.held.seq.is_none_or(|held| c.seq > held);
+            if newer && c.flags & CommandFlags::HOLD == 0 && c.u.is_finite() {
+                self.held = Held {
+                    u: c.u,
+                    stage: c.stage,
+                    seq: Some(c.seq),
+                    received_ns,
+                };
+            }
             return;
         }
         // c.seq == k: the answer.
