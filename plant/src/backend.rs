@@ -15,6 +15,15 @@ use bus_types::StateFlags;
 use crate::model::StateVector;
 use crate::simulator::{Limits, Simulator};
 
+/// The plants this crate can run (`--backend` of `plant run` and `plant simulate`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum BackendKind {
+    /// Our equations of motion, integrated by RK4.
+    Sim,
+    /// The cart and rods as a rapier multibody: an independent engine.
+    Rapier,
+}
+
 /// Static facts about a backend.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BackendInfo {

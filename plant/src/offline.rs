@@ -3,15 +3,19 @@
 //! `u.csv` has the header `t,u`; `u` is held from each `t` to the next (zero-order hold).
 //! `traj.csv` gets one row per input time holding the state at that time, then a last row at
 //! the end of the last step (the last input's `t` plus one `--dt`).
+//! `--backend rapier` integrates the same input on the rapier multibody instead of our
+//! equations, for comparing the two engines (neither has a rail or an actuator limit here).
 
 use std::fmt::Write as _;
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+use crate::backend::BackendKind;
 use crate::integrator::integrate;
 use crate::model::{Model, Params, StateVector};
-use crate::simulator::{DEFAULT_DT, DEFAULT_SUBSTEPS};
+use crate::rapier_plant::{DEFAULT_ENGINE_SUBSTEPS, RapierPlant};
+use crate::simulator::{DEFAULT_DT, DEFAULT_SUBSTEPS, Limits};
 
 /// Arguments of `plant simulate`.
 #[derive(Debug, clap::Args)]
@@ -31,9 +35,13 @@ pub struct SimulateArgs {
     /// Integration period, s: the step between the time grid's points inside each input interval.
     #[arg(long, default_value_t = DEFAULT_DT)]
     pub dt: f64,
-    /// RK4 sub-steps per period.
-    #[arg(long, default_value_t = DEFAULT_SUBSTEPS)]
-    pub substeps: u32,
+    /// RK4 sub-steps per period (`--backend sim`; `--backend rapier` takes engine steps per
+    /// period, default 8).
+    #[arg(long)]
+    pub substeps: Option<u32>,
+    /// The engine that integrates.
+    #[arg(long, value_enum, default_value_t = BackendKind::Sim)]
+    pub backend: BackendKind,
 }
 
 /// A bad input, reported in one line naming the file and line.
@@ -70,7 +78,11 @@ fn simulate_files(args: &SimulateArgs) -> Result<(), String> {
             args.dt
         ));
     }
-    if args.substeps == 0 {
+    let substeps = args.substeps.unwrap_or(match args.backend {
+        BackendKind::Sim => DEFAULT_SUBSTEPS,
+        BackendKind::Rapier => DEFAULT_ENGINE_SUBSTEPS,
+    });
+    if substeps == 0 {
         return Err("--substeps must be at least 1".to_owned());
     }
     let init = parse_init(&args.init).map_err(|e| format!("--init: {e}"))?;
@@ -81,7 +93,10 @@ fn simulate_files(args: &SimulateArgs) -> Result<(), String> {
     let text = std::fs::read_to_string(&args.input)
         .map_err(|e| format!("{}: cannot read: {e}", args.input.display()))?;
     let input = parse_input(&text, &args.input).map_err(|e| e.to_string())?;
-    let rows = simulate(&Model::new(params), init, &input, args.dt, args.substeps);
+    let rows = match args.backend {
+        BackendKind::Sim => simulate(&Model::new(params), init, &input, args.dt, substeps),
+        BackendKind::Rapier => simulate_rapier(params, init, &input, args.dt, substeps),
+    };
     write_trajectory(&args.out, &rows)
         .map_err(|e| format!("{}: cannot write: {e}", args.out.display()))
 }
@@ -202,6 +217,36 @@ pub fn simulate(
     let last = input.last().expect("input is not empty");
     let span_last = dt;
     rows.push((last.t + span_last, state));
+    rows
+}
+
+/// [`simulate`] on the rapier multibody, `substeps` engine steps per step, with no rail and no
+/// actuator limit (as the RK4 path).
+pub fn simulate_rapier(
+    params: Params,
+    init: StateVector,
+    input: &[InputSample],
+    dt: f64,
+    substeps: u32,
+) -> Vec<(f64, StateVector)> {
+    let unlimited = Limits {
+        rail_half_length: f64::INFINITY,
+        u_max: f64::INFINITY,
+    };
+    let mut plant = RapierPlant::with_substeps(params, unlimited, substeps, init);
+    let mut rows = Vec::with_capacity(input.len() + 1);
+    for (i, sample) in input.iter().enumerate() {
+        rows.push((sample.t, *plant.state()));
+        let span = input.get(i + 1).map_or(dt, |next| next.t - sample.t);
+        // The same time grid as `simulate`.
+        let steps = (span / dt - 1e-9).ceil().max(1.0) as u64;
+        let h = span / steps as f64;
+        for _ in 0..steps {
+            plant.step(sample.u, h);
+        }
+    }
+    let last = input.last().expect("input is not empty");
+    rows.push((last.t + dt, *plant.state()));
     rows
 }
 

@@ -361,3 +361,34 @@ fn kicks_change_one_rod_rate_and_then_follow_the_model() {
         "1 s after the kicks: {d:?}"
     );
 }
+
+#[test]
+fn plant_simulate_agrees_with_its_rapier_backend() {
+    use plant::offline::{InputSample, simulate, simulate_rapier};
+    // A push-and-return input on an irregular time grid, from hanging.
+    let input: Vec<InputSample> = [(0.0, 2.0), (0.3, -2.0), (0.9, 2.0), (1.25, 0.0), (3.0, 0.0)]
+        .into_iter()
+        .map(|(t, u)| InputSample { t, u })
+        .collect();
+    let start = StateVector::new(0.0, 0.0, PI, 0.0, PI, 0.0);
+    let params = Params::default();
+    let rk4 = simulate(
+        &Model::new(params),
+        start,
+        &input,
+        DEFAULT_DT,
+        DEFAULT_SUBSTEPS,
+    );
+    let rapier = simulate_rapier(params, start, &input, DEFAULT_DT, DEFAULT_ENGINE_SUBSTEPS);
+    assert_eq!(rk4.len(), rapier.len());
+    let mut worst = [0.0f64; 6];
+    for ((t, a), (t2, b)) in rk4.iter().zip(&rapier) {
+        assert_eq!(t, t2);
+        for (w, d) in worst.iter_mut().zip((a - b).iter()) {
+            *w = w.max(d.abs());
+        }
+    }
+    println!("plant simulate vs --backend rapier, worst: {worst:?}");
+    // Measured (at the input times): x 3.8e-5 m, angles 5.4e-4 rad, rates 1.3e-3 rad/s.
+    assert_within("plant simulate, 3 s", worst, 1e-4, 2e-3, 5e-3);
+}
