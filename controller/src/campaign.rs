@@ -79,21 +79,19 @@ const PARAM_NAMES: [&str; 4] = ["m2", "m3", "l1", "l2"];
 /// 1 and 2 ms of delay; 1 mrad noise with estimated velocities; 2 rad/s kicks on either rod.
 pub fn named_cases() -> Vec<Case> {
     let mut cases = vec![Case::nominal("nominal")];
-    for i in 0..4 {
+    for (i, name) in PARAM_NAMES.iter().enumerate() {
         for sign in [1.0, -1.0] {
-            let mut c = Case::nominal(&format!("{}{:+.0}%", PARAM_NAMES[i], sign * 20.0));
+            let mut c = Case::nominal(&format!("{name}{:+.0}%", sign * 20.0));
             c.mismatch[i] = 0.2 * sign;
             cases.push(c);
         }
     }
-    for i in 0..4 {
-        for j in i + 1..4 {
+    for (i, name_i) in PARAM_NAMES.iter().enumerate() {
+        for (j, name_j) in PARAM_NAMES.iter().enumerate().skip(i + 1) {
             for (si, sj) in [(1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0)] {
                 let mut c = Case::nominal(&format!(
-                    "{}{:+.0}% {}{:+.0}%",
-                    PARAM_NAMES[i],
+                    "{name_i}{:+.0}% {name_j}{:+.0}%",
                     si * 20.0,
-                    PARAM_NAMES[j],
                     sj * 20.0
                 ));
                 c.mismatch[i] = 0.2 * si;

@@ -13,7 +13,7 @@ use plant::{Model, StateVector};
 
 use crate::preset::EstimatorConfig;
 
-/// Steady-state Kalman gains `(position, velocity)` of a sampled double integrator with white
+/// Steady-state Kalman gains `(position [1], velocity [1/s])` of a sampled double integrator with white
 /// acceleration noise of standard deviation `q` held over each period and measurement noise `r`.
 pub fn double_integrator_gain(dt: f64, q: f64, r: f64) -> (f64, f64) {
     // P is the a-priori covariance [[p11, p12], [p12, p22]]; iterate the Riccati recursion.
@@ -92,7 +92,7 @@ impl Estimator {
                 wrap_angle(positions[i] - s[2 * i])
             };
             s[2 * i] += k_pos * innovation;
-            s[2 * i + 1] += k_vel * innovation / self.dt;
+            s[2 * i + 1] += k_vel * innovation;
         }
         // Keep the estimate near the measurement's branch so angles stay comparable.
         for i in [2, 4] {
@@ -116,10 +116,12 @@ mod tests {
 
     #[test]
     fn gains_are_those_of_a_stable_filter() {
-        let (k1, k2) = double_integrator_gain(0.001, 30.0, 1e-3);
-        assert!(k1 > 0.0 && k1 < 1.0 && k2 > 0.0 && k2 < 1.0, "{k1} {k2}");
-        // alpha-beta stability region: 0 < alpha, 0 < beta, 2 alpha + beta < 4.
-        assert!(2.0 * k1 + k2 < 4.0);
+        let dt = 0.001;
+        let (k1, k2) = double_integrator_gain(dt, 30.0, 1e-3);
+        // As an alpha-beta filter (alpha = k1, beta = k2 dt): 0 < alpha < 1, 0 < beta,
+        // 2 alpha + beta < 4.
+        assert!(k1 > 0.0 && k1 < 1.0 && k2 > 0.0, "{k1} {k2}");
+        assert!(2.0 * k1 + k2 * dt < 4.0);
     }
 
     #[test]

@@ -37,14 +37,44 @@ pub fn rod2_energy(model: &Model, s: &Vector6<f64>) -> f64 {
     0.5 * c.d * s[5] * s[5] / (c.p2 * c.g) + s[4].cos() - 1.0
 }
 
-/// Stage 1: `u = lambda1 sat((E* - E1)/band) sign(th1' cos th1) - kx x - kv x'`.
+/// Memory of stage 1: the relay's last sign (for its hysteresis).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Stage1State {
+    pub relay_sign: f64,
+}
+
+impl Default for Stage1State {
+    fn default() -> Self {
+        // sign(0) := +1 so that a start at the exact hanging rest moves.
+        Self { relay_sign: 1.0 }
+    }
+}
+
+/// Stage 1: `u = lambda1 sat((E* - E1)/band) sign(th1' cos th1) - kx x - kv x'`, the sign with
+/// hysteresis (or a boundary layer when `rate_band > 0`).
 #[inline]
-pub fn stage1(model: &Model, cfg: &Stage1Config, s: &Vector6<f64>) -> f64 {
+pub fn stage1(model: &Model, cfg: &Stage1Config, st: &mut Stage1State, s: &Vector6<f64>) -> f64 {
     let e = rod1_energy(model, s);
-    let pump = cfg.lambda
-        * soft_sign(cfg.energy_target - e, cfg.energy_band)
-        * soft_sign(s[3] * s[2].cos(), cfg.rate_band);
-    pump - cfg.kx * s[0] - cfg.kv * s[1]
+    let phase = s[3] * s[2].cos();
+    let sign = if cfg.rate_band > 0.0 {
+        soft_sign(phase, cfg.rate_band)
+    } else {
+        if phase > cfg.rate_hysteresis {
+            st.relay_sign = 1.0;
+        } else if phase < -cfg.rate_hysteresis {
+            st.relay_sign = -1.0;
+        }
+        st.relay_sign
+    };
+    let pump = cfg.lambda * soft_sign(cfg.energy_target - e, cfg.energy_band) * sign;
+    // Rail-aware: fade an outward pump when the cart would stop near the rail end.
+    let stop = s[0] + s[1] * s[1].abs() / (2.0 * cfg.stop_decel);
+    let fade = if pump * stop > 0.0 {
+        ((cfg.fade_end - stop.abs()) / (cfg.fade_end - cfg.fade_start)).clamp(0.0, 1.0)
+    } else {
+        1.0
+    };
+    fade * pump - cfg.kx * s[0] - cfg.kv * s[1]
 }
 
 /// The cart acceleration that gives rod 1 the angular acceleration `v` (exact partial feedback
@@ -338,7 +368,7 @@ mod tests {
             Vector6::new(0.0, 0.0, -2.5, 1.0, 2.5, 0.0),
             Vector6::new(0.0, 0.0, 0.5, -2.0, 0.0, 0.0),
         ] {
-            let u = stage1(&model, &cfg, &s);
+            let u = stage1(&model, &cfg, &mut Stage1State::default(), &s);
             assert!(u * s[3] * s[2].cos() > 0.0, "{s:?}");
         }
     }

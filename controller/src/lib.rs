@@ -35,6 +35,7 @@ pub struct Controller {
     model: Model,
     lqr: [f64; 6],
     supervisor: Supervisor,
+    stage1: Stage1State,
     stage2: Stage2State,
     estimator: Estimator,
     last_u: f64,
@@ -55,6 +56,7 @@ impl Controller {
         Ok(Self {
             supervisor: Supervisor::new(config.supervisor),
             estimator: Estimator::new(model, config.period_s, &config.estimator),
+            stage1: Stage1State::default(),
             stage2: Stage2State::default(),
             model,
             lqr,
@@ -72,6 +74,7 @@ impl Controller {
     /// Back to the state of a new controller (same configuration).
     pub fn reset(&mut self) {
         self.supervisor.reset();
+        self.stage1 = Stage1State::default();
         self.stage2 = Stage2State::default();
         self.estimator.reset();
         self.last_u = 0.0;
@@ -125,7 +128,7 @@ impl Controller {
         let cfg = &self.config;
         let u = match stage {
             Stage::Idle => 0.0,
-            Stage::SwingRod1 => laws::stage1(&self.model, &cfg.stage1, &s),
+            Stage::SwingRod1 => laws::stage1(&self.model, &cfg.stage1, &mut self.stage1, &s),
             Stage::SwingRod2 => {
                 laws::stage2(
                     &self.model,
@@ -138,7 +141,7 @@ impl Controller {
                 .u
             }
             Stage::Balance => laws::stage3(&cfg.stage3, &self.lqr, &s),
-            Stage::RailGuard => self.supervisor.guard_command(s[1]),
+            Stage::RailGuard => self.supervisor.guard_command(s[0], s[1]),
         };
         let u = if u.is_finite() {
             u.clamp(-cfg.u_max, cfg.u_max)
@@ -166,7 +169,7 @@ pub mod supervisor;
 pub use preset::Config;
 
 use estimator::Estimator;
-use laws::{LqrError, Stage2State};
+use laws::{LqrError, Stage1State, Stage2State};
 use plant::model::wrap_angle;
 use plant::{Model, StateVector};
 use supervisor::Supervisor;

@@ -67,10 +67,19 @@ pub struct Stage1Config {
     pub energy_band: f64,
     /// Boundary layer on `th1' cos th1`, rad/s (0 = pure relay).
     pub rate_band: f64,
+    /// Hysteresis of the relay on `th1' cos th1`, rad/s: keeps estimated-rate noise from
+    /// chattering the relay at the hanging rest (0 = none).
+    pub rate_hysteresis: f64,
     /// Cart centring stiffness, 1/s^2.
     pub kx: f64,
     /// Cart centring damping, 1/s.
     pub kv: f64,
+    /// Deceleration assumed when predicting where the cart stops, m/s^2.
+    pub stop_decel: f64,
+    /// Predicted stop beyond which the outward pump starts to fade, m.
+    pub fade_start: f64,
+    /// Predicted stop at which the outward pump is off, m.
+    pub fade_end: f64,
 }
 
 /// How stage 2 holds rod 1.
@@ -171,14 +180,20 @@ pub struct SupervisorConfig {
     pub catch2_rate: f64,
     /// Stage 2 -> 3 only with |th1'| below this, rad/s.
     pub catch2_rate1: f64,
+    /// Horizon of the predicted rod-2 angle `th2 + horizon th2'` used by the catch, s.
+    pub catch2_horizon: f64,
+    /// Stage 2 -> 3 only with the predicted |th2| below this, rad (the LQR's basin is narrow).
+    pub catch2_predicted: f64,
     /// Rod 1 is lost (stage 2 or 3 -> stage 1) beyond this |th1|, rad.
     pub lost1: f64,
-    /// Rod 2 is lost (stage 3 -> stage 2) beyond this |th2|, rad.
+    /// Rod 2 is lost (stage 3 -> stage 2) beyond this predicted |th2 + catch2_horizon th2'|, rad.
     pub lost2: f64,
     /// The rail guard takes over when the cart would stop beyond this |x|, m.
     pub guard_x: f64,
     /// Braking deceleration of the rail guard, m/s^2.
     pub guard_decel: f64,
+    /// The rail guard hands back only once the cart is inside this |x|, m.
+    pub guard_release: f64,
 }
 
 /// The velocity observer.
@@ -210,12 +225,16 @@ impl Default for Config {
 impl Default for Stage1Config {
     fn default() -> Self {
         Self {
-            lambda: 3.0,
+            lambda: 5.378813718891666,
             energy_target: 0.05,
             energy_band: 0.05,
             rate_band: 0.0,
+            rate_hysteresis: 0.2,
             kx: 1.0,
-            kv: 1.0,
+            kv: 0.7250031188517256,
+            stop_decel: 3.0,
+            fade_start: 0.25,
+            fade_end: 0.4,
         }
     }
 }
@@ -224,23 +243,23 @@ impl Default for Stage2Config {
     fn default() -> Self {
         Self {
             hold: Stage2Hold::Pfl,
-            kp: 625.0,
+            kp: 700.0,
             kd: 50.0,
             beta1: 1.0 / 6.0,
-            beta2: 1.5,
+            beta2: 1.5145119543016499,
             paper_lower_law: false,
             energy_target: 0.03,
-            energy_band: 0.05,
-            rate_band: 0.5,
-            rate_band_top: 2.0,
-            near_top: 0.8,
-            kxi: 1.0,
+            energy_band: 0.039208998572776904,
+            rate_band: 0.6658461346291873,
+            rate_band_top: 1.1831567479605896,
+            near_top: 0.7793746181282253,
+            kxi: 0.6016224404179976,
             kxi_dot: 1.5,
             tilt_max: 0.17,
             tilt_tau: 0.02,
             stop_decel: 1.0,
             fade_start: 0.2,
-            fade_end: 0.35,
+            fade_end: 0.22,
         }
     }
 }
@@ -264,14 +283,17 @@ impl Default for SupervisorConfig {
             eps1: 0.19,
             eps2: 0.113,
             sigma: 1.049,
-            catch1_rate: 3.0,
+            catch1_rate: 7.963124571563697,
             catch1_x: 0.35,
             catch2_rate: 2.0,
             catch2_rate1: 3.0,
+            catch2_horizon: 0.1,
+            catch2_predicted: 0.13388793532393006,
             lost1: 0.6,
-            lost2: 0.6,
+            lost2: 0.3,
             guard_x: 0.48,
             guard_decel: 12.0,
+            guard_release: 0.38,
         }
     }
 }
@@ -357,6 +379,8 @@ impl Config {
             ("stage1.lambda", self.stage1.lambda),
             ("stage1.energy_band", self.stage1.energy_band),
             ("stage1.rate_band", self.stage1.rate_band),
+            ("stage1.rate_hysteresis", self.stage1.rate_hysteresis),
+            ("supervisor.catch2_horizon", self.supervisor.catch2_horizon),
             ("stage1.kx", self.stage1.kx),
             ("stage1.kv", self.stage1.kv),
             ("stage2.kp", self.stage2.kp),
@@ -383,7 +407,19 @@ impl Config {
                 "it must be at most 0.05 s",
             ));
         }
-        if !(self.stage2.fade_end > self.stage2.fade_start) {
+        if self.stage1.fade_end.partial_cmp(&self.stage1.fade_start)
+            != Some(std::cmp::Ordering::Greater)
+            || self.stage1.stop_decel.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater)
+        {
+            return Err(invalid(
+                "stage1.fade_end",
+                self.stage1.fade_end,
+                "it must exceed stage1.fade_start (and stop_decel must be positive)",
+            ));
+        }
+        if self.stage2.fade_end.partial_cmp(&self.stage2.fade_start)
+            != Some(std::cmp::Ordering::Greater)
+        {
             return Err(invalid(
                 "stage2.fade_end",
                 self.stage2.fade_end,
@@ -419,9 +455,11 @@ impl Config {
             ("supervisor.catch1_x", s.catch1_x),
             ("supervisor.catch2_rate", s.catch2_rate),
             ("supervisor.catch2_rate1", s.catch2_rate1),
+            ("supervisor.catch2_predicted", s.catch2_predicted),
             ("supervisor.lost1", s.lost1),
             ("supervisor.lost2", s.lost2),
             ("supervisor.guard_x", s.guard_x),
+            ("supervisor.guard_release", s.guard_release),
         ] {
             if !(value.is_finite() && value > 0.0) {
                 return Err(invalid(name, value, "it must be a positive number"));
@@ -454,11 +492,33 @@ mod tests {
     }
 
     #[test]
-    fn default_toml_spells_out_the_built_in_defaults() {
-        // The file is the documentation of the working tuning: keep it complete.
+    fn default_toml_is_the_built_in_default() {
         let mut from_file = Config::preset("default").unwrap();
         from_file.description = Config::default().description;
         assert_eq!(from_file, Config::default());
+    }
+
+    #[test]
+    fn default_toml_spells_out_every_key() {
+        // The file is the documentation of the working tuning: keep it complete, so that no
+        // value silently comes from the built-in fallbacks.
+        fn keys(t: &toml::Table, prefix: &str, out: &mut Vec<String>) {
+            for (k, v) in t {
+                match v {
+                    toml::Value::Table(inner) => keys(inner, &format!("{prefix}{k}."), out),
+                    _ => out.push(format!("{prefix}{k}")),
+                }
+            }
+        }
+        let file: toml::Table = toml::from_str(PRESETS[0].1).unwrap();
+        let full: toml::Table =
+            toml::from_str(&toml::to_string(&Config::preset("default").unwrap()).unwrap()).unwrap();
+        let (mut a, mut b) = (Vec::new(), Vec::new());
+        keys(&file, "", &mut a);
+        keys(&full, "", &mut b);
+        a.sort();
+        b.sort();
+        assert_eq!(a, b);
     }
 
     #[test]

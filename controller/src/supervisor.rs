@@ -152,9 +152,15 @@ impl Supervisor {
         x * v > 0.0 && self.stop_point(x, v).abs() > self.cfg.guard_x
     }
 
-    /// The braking command of the rail guard.
-    pub fn guard_command(&self, v: f64) -> f64 {
-        -self.cfg.guard_decel * v.signum()
+    /// The command of the rail guard: brake while moving outwards, then bring the cart back
+    /// inside `guard_release` gently (a PD towards it, so it does not fly to the other end).
+    pub fn guard_command(&self, x: f64, v: f64) -> f64 {
+        if x * v > 0.0 {
+            -self.cfg.guard_decel * v.signum()
+        } else {
+            let target = (self.cfg.guard_release - 0.05).max(0.0).copysign(x);
+            (-20.0 * (x - target) - 8.0 * v).clamp(-self.cfg.guard_decel, self.cfg.guard_decel)
+        }
     }
 
     fn rod1_up(&self, s: &Vector6<f64>) -> bool {
@@ -166,6 +172,7 @@ impl Supervisor {
             && s[4].abs() <= self.cfg.eps2
             && s[5].abs() <= self.cfg.catch2_rate
             && s[3].abs() <= self.cfg.catch2_rate1
+            && (s[4] + self.cfg.catch2_horizon * s[5]).abs() <= self.cfg.catch2_predicted
     }
 
     /// The stage to enter from scratch (start, after the guard).
@@ -190,7 +197,7 @@ impl Supervisor {
                 Some((to, if why == Why::Start { Why::Start } else { why }))
             }
             Stage::RailGuard => {
-                if x * v <= 0.0 {
+                if x * v <= 0.0 && x.abs() <= c.guard_release {
                     let (to, _) = self.entry(s);
                     Some((to, Why::RailClear))
                 } else {
@@ -212,7 +219,9 @@ impl Supervisor {
             Stage::Balance => {
                 if s[2].abs() > c.lost1 {
                     Some((Stage::SwingRod1, Why::Rod1Lost))
-                } else if s[4].abs() > c.lost2 {
+                } else if (s[4] + c.catch2_horizon * s[5]).abs() > c.lost2 {
+                    // On the predicted angle: a rod 2 leaving fast is lost before the cart has
+                    // run to the rail trying to save it (the LQR's basin in th2' is narrow).
                     Some((Stage::SwingRod2, Why::Rod2Lost))
                 } else {
                     None
@@ -240,7 +249,13 @@ mod tests {
     use super::*;
 
     fn sup() -> Supervisor {
-        Supervisor::new(SupervisorConfig::default())
+        Supervisor::new(SupervisorConfig {
+            lost2: 0.6,
+            catch2_horizon: 0.1,
+            catch2_predicted: 0.12,
+            catch1_rate: 8.0,
+            ..SupervisorConfig::default()
+        })
     }
 
     #[test]
@@ -249,14 +264,17 @@ mod tests {
         let hanging = Vector6::new(0.0, 0.0, std::f64::consts::PI, 0.0, 3.1, 0.0);
         assert_eq!(s.decide(0.0, &hanging), (Stage::SwingRod1, true));
         // Rod 1 inside eps1 but too fast: stay.
-        let fast = Vector6::new(0.0, 0.0, 0.1, 5.0, 2.0, 0.0);
+        let fast = Vector6::new(0.0, 0.0, 0.1, 9.0, 2.0, 0.0);
         assert_eq!(s.decide(1.0, &fast).0, Stage::SwingRod1);
         let rod1 = Vector6::new(0.0, 0.0, 0.1, 1.0, 2.0, 0.0);
         assert_eq!(s.decide(2.0, &rod1), (Stage::SwingRod2, true));
         // Rod 2 passing upright too fast is not caught.
         let pass = Vector6::new(0.0, 0.0, 0.05, 0.0, 0.05, 4.0);
         assert_eq!(s.decide(3.0, &pass).0, Stage::SwingRod2);
-        let caught = Vector6::new(0.0, 0.0, 0.05, 0.0, 0.05, 1.0);
+        // Moving away from upright: the predicted angle is outside the LQR's basin.
+        let leaving = Vector6::new(0.0, 0.0, 0.05, 0.0, 0.05, 1.0);
+        assert_eq!(s.decide(3.5, &leaving).0, Stage::SwingRod2);
+        let caught = Vector6::new(0.0, 0.0, 0.05, 0.0, 0.05, -0.5);
         assert_eq!(s.decide(4.0, &caught), (Stage::Balance, true));
         // Between eps2 and lost2: still balancing (hysteresis).
         let wobble = Vector6::new(0.0, 0.0, 0.1, 0.0, 0.3, 0.0);
@@ -287,9 +305,13 @@ mod tests {
         // At 0.4 m moving out at 1.5 m/s the cart stops beyond 0.48 m at 12 m/s^2.
         let out = Vector6::new(0.4, 1.5, 0.0, 0.0, 0.0, 0.0);
         assert_eq!(s.decide(1.0, &out), (Stage::RailGuard, true));
-        assert!(s.guard_command(1.5) < 0.0);
-        let inward = Vector6::new(0.45, -0.01, 0.0, 0.0, 0.0, 0.0);
-        assert_eq!(s.decide(1.1, &inward), (Stage::Balance, true));
+        assert!(s.guard_command(0.4, 1.5) < 0.0);
+        // Stopped near the end: still guarded, pulled back inwards.
+        let stopped = Vector6::new(0.47, -0.01, 0.0, 0.0, 0.0, 0.0);
+        assert_eq!(s.decide(1.1, &stopped).0, Stage::RailGuard);
+        assert!(s.guard_command(0.47, 0.0) < 0.0);
+        let inward = Vector6::new(0.37, -0.2, 0.0, 0.0, 0.0, 0.0);
+        assert_eq!(s.decide(1.2, &inward), (Stage::Balance, true));
         // Moving inward fast is no reason to brake.
         assert!(!s.guard_needed(0.45, -3.0));
     }

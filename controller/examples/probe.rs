@@ -1,0 +1,29 @@
+//! Probe one run from a chosen initial state: `probe PRESET x,xd,th1,w1,th2,w2 [duration] [csv]`.
+use controller::Config;
+use controller::closed_loop::{RunConfig, run};
+
+fn main() -> anyhow::Result<()> {
+    let args: Vec<String> = std::env::args().collect();
+    let config = Config::load(&args[1])?;
+    let v: Vec<f64> = args[2]
+        .split(',')
+        .map(|s| s.parse())
+        .collect::<Result<_, _>>()?;
+    let mut rc = RunConfig::new(config);
+    rc.initial.copy_from_slice(&v);
+    rc.duration_s = args.get(3).map_or(Ok(10.0), |s| s.parse())?;
+    rc.record = args.len() > 4;
+    let r = run(&rc)?;
+    println!("{}", serde_json::to_string(&r.summary)?);
+    if let Some(p) = args.get(4) {
+        let mut f = String::from("t,x,x_dot,theta1,theta1_dot,theta2,theta2_dot,u,stage\n");
+        for r in &r.trajectory {
+            f += &format!(
+                "{},{},{},{},{},{},{},{},{}\n",
+                r.t, r.x[0], r.x[1], r.x[2], r.x[3], r.x[4], r.x[5], r.u, r.stage as u32
+            );
+        }
+        std::fs::write(p, f)?;
+    }
+    Ok(())
+}

@@ -1,0 +1,70 @@
+//! `Controller::step` allocates nothing, in every stage and with the observer on.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use bus_types::Stage;
+use controller::{Config, Controller, Measurement};
+use plant::{Limits, Model, Simulator, StateVector};
+
+struct Counting;
+
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+// SAFETY: forwards to the system allocator, only counting.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        // SAFETY: same contract as ours.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as ours.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        // SAFETY: same contract as ours.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn step_never_allocates() {
+    for estimate in [false, true] {
+        let mut controller = Controller::new(Config::preset("default").unwrap()).unwrap();
+        let mut sim = Simulator::new(
+            Model::default(),
+            Limits::default(),
+            4,
+            StateVector::new(
+                0.0,
+                0.0,
+                std::f64::consts::PI,
+                0.0,
+                std::f64::consts::PI,
+                0.0,
+            ),
+        );
+        let mut seen = [false; 5];
+        let mut during_step = 0;
+        for k in 0..15_000 {
+            let s = *sim.state();
+            let m = Measurement {
+                t: k as f64 * 0.001,
+                x: [s[0], s[1], s[2], s[3], s[4], s[5]],
+                velocities_valid: !estimate,
+            };
+            let before = ALLOCATIONS.load(Ordering::Relaxed);
+            let out = controller.step(&m);
+            during_step += ALLOCATIONS.load(Ordering::Relaxed) - before;
+            seen[out.stage as usize] = true;
+            sim.step(out.u, 0.001);
+        }
+        assert_eq!(during_step, 0, "estimate {estimate}");
+        assert!(seen[Stage::SwingRod1 as usize] && seen[Stage::SwingRod2 as usize]);
+    }
+}

@@ -1,0 +1,69 @@
+//! `controller simulate` as a command: its files and its errors.
+
+use std::process::Command;
+
+fn controller() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_controller"))
+}
+
+#[test]
+fn writes_the_summary_json_and_the_trajectory_csv() {
+    let dir = std::env::temp_dir().join(format!("ctrl-sim-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (json, csv) = (dir.join("s.json"), dir.join("t.csv"));
+    let out = controller()
+        .args(["simulate", "--duration", "2", "--kick", "1,2,0.5", "--json"])
+        .arg(&json)
+        .arg("--csv")
+        .arg(&csv)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    for key in [
+        "success",
+        "upright_time_s",
+        "max_abs_x_m",
+        "max_abs_u",
+        "stage_times_s",
+    ] {
+        assert!(v.get(key).is_some(), "missing {key} in {v}");
+    }
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(
+        lines.next(),
+        Some("t,x,x_dot,theta1,theta1_dot,theta2,theta2_dot,u,stage")
+    );
+    assert_eq!(lines.count(), 2000);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn bad_input_gets_a_one_line_error_and_exit_code_2() {
+    let dir = std::env::temp_dir().join(format!("ctrl-bad-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bad_params = dir.join("p.toml");
+    std::fs::write(&bad_params, "m2 = 0.1\nmass = 3\n").unwrap();
+    let cases: Vec<Vec<String>> = vec![
+        vec!["--preset".into(), "nope".into()],
+        vec!["--kick".into(), "1,3,2".into()],
+        vec!["--delay-ms=-1".into()],
+        vec!["--duration".into(), "NaN".into()],
+        vec!["--plant-params".into(), "/nonexistent/p.toml".into()],
+        vec!["--plant-params".into(), bad_params.display().to_string()],
+    ];
+    for args in cases {
+        let out = controller().arg("simulate").args(&args).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
