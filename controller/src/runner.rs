@@ -16,7 +16,7 @@ use std::time::Duration;
 use anyhow::{Context, anyhow, bail};
 use bus_types::{CONTRACT_VERSION, Command, CommandFlags, LoopName, Stage, State, StateFlags};
 use plant::bus::{BusArgs, ControllerEndpoint, WaitMode, shutdown};
-use plant::runner::setup_process;
+use plant::runner::{LOCKSTEP_YIELD_AFTER_NS, setup_process};
 use plant::timing::{
     self, ControllerCounters, ControllerSummary, Metric, Outcome, Recorder, Role, RunInfo,
     monotonic_ns,
@@ -83,6 +83,8 @@ pub struct ControllerLoop {
     last_seq: Option<u64>,
     last_stage: u32,
     last_state_ns: u64,
+    /// The newest state came from a lockstep plant.
+    lockstep: bool,
     started_ns: u64,
 }
 
@@ -124,6 +126,7 @@ impl ControllerLoop {
             last_seq: None,
             last_stage: Stage::Idle as u32,
             last_state_ns: 0,
+            lockstep: false,
             started_ns: 0,
         }
     }
@@ -188,6 +191,7 @@ impl ControllerLoop {
         self.rec
             .record_span(Metric::StateToController, state.t_published_ns, received_ns);
         let end_of_run = state.flags & StateFlags::END_OF_RUN != 0;
+        self.lockstep = state.flags & StateFlags::LOCKSTEP != 0;
 
         let mut command = Command::zeroed();
         command.seq = state.seq;
@@ -283,6 +287,11 @@ impl ControllerLoop {
                 );
             }
             match self.bus.wait_mode() {
+                // A lockstep plant keeps no deadline: once the state is overdue, give the core
+                // away between polls so a plant sharing it can run. Real time: pure spin.
+                WaitMode::Spin if self.lockstep && quiet >= LOCKSTEP_YIELD_AFTER_NS => {
+                    std::thread::yield_now();
+                }
                 WaitMode::Spin => core::hint::spin_loop(),
                 WaitMode::Event => {
                     // Bounded slices so a signal is seen soon even if the wait is retried.

@@ -165,6 +165,9 @@ pub struct PlantConfig {
     pub peer_timeout: Duration,
 }
 
+/// In lockstep with `--wait spin`, how long a waiter spins before it yields between polls, ns.
+pub const LOCKSTEP_YIELD_AFTER_NS: u64 = 20_000;
+
 /// More ticks than this are refused: the per-tick records (about 100 bytes each) are
 /// pre-allocated and touched before the loop starts.
 pub const MAX_TICKS: u64 = 5_000_000;
@@ -659,6 +662,11 @@ impl<B: Backend> PlantLoop<B> {
                 return;
             }
             match self.cfg.wait {
+                // Lockstep has no deadline to keep: once the answer is overdue, give the core
+                // away between polls, so a peer sharing it (two cores, other load) can run.
+                WaitMode::Spin if now - started >= LOCKSTEP_YIELD_AFTER_NS => {
+                    std::thread::yield_now();
+                }
                 WaitMode::Spin => core::hint::spin_loop(),
                 WaitMode::Event => {
                     // Bounded slices: a signal that iceoryx2 retries past is still seen soon.
