@@ -76,8 +76,9 @@ fn default_preset_swings_up_the_rapier_plant() {
     let since = rapier
         .0
         .expect("the rapier plant is not upright at the end");
-    // Measured: upright from 8.245 s, max |x| 0.384 m; on the RK4 simulator 11.212 s and
-    // 0.379 m. The swing-up's timing is sensitive to small trajectory differences.
+    // Measured (default preset of 0cc52c4): upright from 7.40 s, max |x| 0.32 m; on the RK4
+    // simulator 7.42 s and 0.29 m. The swing-up's timing is sensitive to small trajectory
+    // differences (an earlier tuning gave 8.2 s against 11.2 s), hence the margin.
     assert!(since < 14.0, "upright only from {since} s");
     assert_eq!(rapier.2, 0, "the cart hit an end stop");
 }
