@@ -124,7 +124,10 @@ fn sliding_mode_stage_3_with_a_boundary_layer_balances() {
     let mut config = Config::preset("default").unwrap();
     config.stage3.mode = controller::preset::Stage3Mode::Sliding;
     let s = balance_from(config, [0.0, 0.0, 0.05, 0.0, 0.05, 0.0]);
-    assert!(s.upright_time_s.is_some_and(|t| t < 0.5) && !s.rail_touched, "{s:?}");
+    assert!(
+        s.upright_time_s.is_some_and(|t| t < 0.5) && !s.rail_touched,
+        "{s:?}"
+    );
     assert_eq!(s.transitions.len(), 1, "{:?}", s.transitions);
     let chatter = s.chattering["balance"];
     assert!(chatter.mean_abs_du < 0.1, "{chatter:?}");
