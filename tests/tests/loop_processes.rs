@@ -150,11 +150,20 @@ fn two_loops_side_by_side_do_not_cross_talk() {
 
 #[test]
 fn realtime_run_counts_its_misses_honestly() {
-    let fx = Fixture::new("realtime");
+    realtime_counts("realtime", "event", "event");
+}
+
+#[test]
+fn realtime_run_with_a_spinning_plant_counts_its_misses_honestly() {
+    realtime_counts("rtspin", "spin", "event");
+}
+
+fn realtime_counts(tag: &str, plant_wait: &str, controller_wait: &str) {
+    let fx = Fixture::new(tag);
     let name = fx.loop_name("a");
     let mut ctl = fx.spawn(
         "controller",
-        fx.controller(&name, "c", &["--wait", "event"]),
+        fx.controller(&name, "c", &["--wait", controller_wait]),
     );
     let mut plant = fx.spawn(
         "plant",
@@ -169,7 +178,7 @@ fn realtime_run_counts_its_misses_honestly() {
                 "--duration",
                 "1",
                 "--wait",
-                "event",
+                plant_wait,
             ],
         ),
     );
@@ -417,6 +426,45 @@ fn lockstep_plant_whose_controller_dies_fails_clearly() {
     assert!(p.run.error.unwrap().contains("--peer-timeout"));
     assert_eq!(p.counters.missed, 0);
     assert_eq!(p.counters.answered, p.counters.ticks);
+}
+
+#[test]
+fn pinned_processes_close_the_loop_and_a_bad_cpu_is_refused() {
+    let fx = Fixture::new("pinned");
+    let name = fx.loop_name("a");
+    let mut ctl = fx.spawn(
+        "controller",
+        fx.controller(&name, "c", &["--wait", "event", "--cpu", "0"]),
+    );
+    let mut plant = fx.spawn(
+        "plant",
+        fx.plant(
+            &name,
+            "p",
+            &[
+                "--clock",
+                "lockstep",
+                "--duration",
+                "0.2",
+                "--wait",
+                "event",
+                "--cpu",
+                "0",
+            ],
+        ),
+    );
+    plant.wait_success(TIMEOUT);
+    ctl.wait_success(TIMEOUT);
+    assert_eq!(plant_summary(&fx.out_dir("p")).run.cpu, Some(0));
+    assert_exact_lockstep(&fx, "p", "c", 200);
+    let out = fx
+        .plant(&name, "p2", &["--cpu", "100000"])
+        .output()
+        .expect("run");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--cpu 100000"), "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
 }
 
 #[test]
