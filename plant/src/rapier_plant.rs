@@ -19,9 +19,12 @@
 //! whatever impulse the cart needs to reach it, through the multibody's joint-space inverse mass,
 //! so the rods receive the matching reaction. The cart mass `m0` is in the multibody but, as in
 //! the model, does not matter. Why this over the alternatives:
-//! * a very heavy cart pushed with `F = M u` is off by the rods' reaction over `M` (a trade
-//!   between that error and the conditioning of the mass matrix), and an end stop would need a
-//!   hand-made impulse;
+//! * a very heavy cart pushed with `F = (M + rods) u` is off by the rods' reaction over `M`, and
+//!   an end stop would need a hand-made impulse. Measured (`examples/rapier_heavy_cart.rs`, one
+//!   rapier step per period with 8 solver sub-steps): with M = 1e3 kg the hanging oscillation is
+//!   5e-4 rad off RK4 after 10 s (15 times the motor's error), with M = 1e6 kg it matches the
+//!   motor (3.3e-5 rad) with the cart velocity off by up to 6e-7 m/s; it costs about half as
+//!   much (one pipeline step per period instead of 8), the one thing it has for it;
 //! * a kinematic cart joint is left out of rapier's joint-space solve: the engine only sees its
 //!   velocity change, not an acceleration to react to, so the rods would be carried along with
 //!   unchanged joint rates instead of swinging (the `p cos th u` term would be lost).
