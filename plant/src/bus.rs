@@ -224,22 +224,14 @@ where
         let node = create_node(side, loop_name, args)?;
         let tx_service = pubsub::<Tx>(&node, tx_name)?;
         let rx_service = pubsub::<Rx>(&node, rx_name)?;
-        let publisher = tx_service.publisher_builder().create().map_err(|e| {
-            anyhow!(
-                "cannot publish on {tx_name:?} ({e:?}): is another {} running on loop {:?}?",
-                side.name(),
-                loop_name.as_str()
-            )
-        })?;
+        // Subscriber and listener first: once our publisher is visible, the peer may send, and
+        // (history 0) a sample sent before our subscriber exists would be lost. A monitor
+        // subscribing to our samples therefore never makes us look present too early.
         let subscriber = rx_service
             .subscriber_builder()
             .buffer_size(1)
             .create()
             .map_err(|e| anyhow!("cannot subscribe to {rx_name:?}: {e:?}"))?;
-        let notifier = event(&node, tx_event_name)?
-            .notifier_builder()
-            .create()
-            .map_err(|e| anyhow!("cannot notify on {tx_event_name:?}: {e:?}"))?;
         let listener = match wait {
             WaitMode::Spin => None,
             WaitMode::Event => Some(
@@ -249,6 +241,21 @@ where
                     .map_err(|e| anyhow!("cannot listen on {rx_event_name:?}: {e:?}"))?,
             ),
         };
+        let another = || {
+            format!(
+                "is another {} running on loop {:?}?",
+                side.name(),
+                loop_name.as_str()
+            )
+        };
+        let publisher = tx_service
+            .publisher_builder()
+            .create()
+            .map_err(|e| anyhow!("cannot publish on {tx_name:?} ({e:?}): {}", another()))?;
+        let notifier = event(&node, tx_event_name)?
+            .notifier_builder()
+            .create()
+            .map_err(|e| anyhow!("cannot notify on {tx_event_name:?} ({e:?}): {}", another()))?;
         Ok(Self {
             publisher,
             subscriber,
