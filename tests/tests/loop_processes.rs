@@ -626,3 +626,69 @@ fn plant_leaves_the_safe_state_when_a_new_controller_answers() {
     let rows = trajectory(&fx.out_dir("p"));
     assert_ne!(rows[rows.len() - 2].stage, 0);
 }
+
+#[test]
+fn a_monitor_on_the_bus_does_not_disturb_the_loop() {
+    use iceoryx2::prelude::*;
+    let fx = Fixture::new("monitor");
+    let name = fx.loop_name("a");
+    let mut plant = fx.spawn(
+        "plant",
+        fx.plant(
+            &name,
+            "p",
+            &[
+                "--clock",
+                "lockstep",
+                "--duration",
+                "0.3",
+                "--wait",
+                "event",
+            ],
+        ),
+    );
+    // An observer subscribes to the states before the controller exists (as `bench swingup`'s
+    // live view does); the plant must still wait for the controller itself.
+    let config = plant::bus::iox_config(&plant::bus::BusArgs {
+        iox_prefix: Some(fx.prefix.clone()),
+        iox_root: Some(fx.iox_root.clone()),
+    })
+    .unwrap();
+    let node = NodeBuilder::new()
+        .config(&config)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .unwrap();
+    let services = bus_types::LoopName::new(&name).unwrap().services();
+    let started = std::time::Instant::now();
+    let state_service = loop {
+        match node
+            .service_builder(&ServiceName::new(&services.state).unwrap())
+            .publish_subscribe::<bus_types::State>()
+            .open()
+        {
+            Ok(s) => break s,
+            Err(_) if started.elapsed() < TIMEOUT => std::thread::sleep(Duration::from_millis(10)),
+            Err(e) => panic!("state service never appeared: {e:?}"),
+        }
+    };
+    let monitor = state_service
+        .subscriber_builder()
+        .buffer_size(1)
+        .create()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(200));
+    assert!(plant.running());
+    assert!(
+        !plant.stderr().contains("running"),
+        "plant started without a controller"
+    );
+    let mut ctl = fx.spawn(
+        "controller",
+        fx.controller(&name, "c", &["--wait", "event"]),
+    );
+    plant.wait_success(TIMEOUT);
+    ctl.wait_success(TIMEOUT);
+    assert_exact_lockstep(&fx, "p", "c", 300);
+    drop(monitor);
+}
