@@ -925,9 +925,10 @@ impl<B: Backend> PlantLoop<B> {
         for (k, r) in rows.iter().enumerate() {
             let t = k as f64 * self.dt;
             let [x, xd, t1, t1d, t2, t2d] = r.x;
+            // Debug formatting: shortest round-trip digits, with an exponent for tiny values.
             writeln!(
                 traj,
-                "{t},{x},{xd},{t1},{t1d},{t2},{t2d},{},{}",
+                "{t:?},{x:?},{xd:?},{t1:?},{t1d:?},{t2:?},{t2d:?},{:?},{}",
                 r.u, r.stage
             )?;
         }

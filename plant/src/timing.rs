@@ -141,8 +141,9 @@ pub fn ticks_path(dir: &Path) -> PathBuf {
 
 /// Header of the trajectory CSV. Row k: the state published with `seq = k`, `t = k * dt`, and
 /// the command `u` (with its `stage`) the plant applied over `[t, t + dt]`; the last row (the
-/// END_OF_RUN state) carries the answer the controller gave to it, not applied. Floats are
-/// printed in Rust's shortest round-trip form, so parsing them back is exact.
+/// END_OF_RUN state) carries the answer the controller gave to it, not applied (NaN when it
+/// never came). Floats are printed in Rust's shortest round-trip form (`0.001`, `1.0`,
+/// `7.9e-18`), so parsing them back is exact.
 pub const TRAJECTORY_HEADER: &str = "t,x,x_dot,theta1,theta1_dot,theta2,theta2_dot,u,stage";
 
 /// Header of the per-tick timing CSV (all `*_ns` are CLOCK_MONOTONIC ns, 0 when not
