@@ -7,11 +7,15 @@
 //! * [`bus`]: the iceoryx2 endpoints of a loop, shared with the controller process.
 //! * [`runner`]: the `plant run` process loop: clock, bus I/O, watchdog, safe state.
 //! * [`timing`]: metric names, histograms and the file layout of a run (shared with the bench).
+//! * [`faults`]: the fault specification and its injector on the sensor and actuator paths.
+//! * [`recording`]: recordings of every bus sample, for replay.
 //! * [`rt`]: pinning, priority, memory locking and absolute-deadline sleeps.
 
+pub mod faults;
 pub mod integrator;
 pub mod model;
 pub mod rapier_plant;
+pub mod recording;
 pub mod simulator;
 
 pub use model::{Model, Params, ParamsError, StateVector};
