@@ -17,6 +17,7 @@ pub mod procs;
 pub mod report;
 pub mod rt;
 pub mod stats;
+pub mod sweep;
 pub mod swingup;
 
 use serde::{Deserialize, Serialize};

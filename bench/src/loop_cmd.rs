@@ -661,3 +661,95 @@ pub fn run(args: LoopArgs) -> anyhow::Result<ExitCode> {
     println!("wrote {}", out_dir.display());
     Ok(ExitCode::SUCCESS)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const P: u64 = 1_000_000;
+
+    /// A per-tick file of `n` ticks, every answer 5 us after its state, with `edit` applied.
+    fn ticks_csv(n: u64, edit: impl Fn(u64, &mut [i128; 7])) -> String {
+        let mut out = String::from(timing::TICKS_HEADER);
+        out.push('\n');
+        let t0 = 1_000_000_000u64;
+        for seq in 0..=n {
+            let deadline = t0 + seq * P;
+            let wake = deadline + 50_000;
+            let published = wake + 2_000;
+            let mut row = [
+                seq as i128,
+                deadline as i128,
+                wake as i128,
+                published as i128,
+                (published + 5_000) as i128,
+                seq as i128,
+                0,
+            ];
+            edit(seq, &mut row);
+            let fields: Vec<String> = row.iter().map(|v| v.to_string()).collect();
+            out.push_str(&fields.join(","));
+            out.push('\n');
+        }
+        out
+    }
+
+    #[test]
+    fn an_on_time_run_has_no_misses_and_exact_figures() {
+        let t = analyse_ticks(&ticks_csv(1000, |_, _| {}), 100, P, P).unwrap();
+        assert_eq!(t.ticks, 900);
+        let l = Stats::of(&t.lateness);
+        assert!(l.p50.abs_diff(50_000) <= 50 && l.max.abs_diff(50_000) <= 50);
+        let r = Stats::of(&t.round_trip);
+        assert_eq!(r.n, 900);
+        assert!(r.min.abs_diff(5_000) <= 5 && r.max.abs_diff(5_000) <= 5);
+        assert_eq!(t.misses_tick_late + t.misses_missing + t.misses_late, 0);
+    }
+
+    #[test]
+    fn a_skipped_tick_and_bad_answers_are_counted_with_their_causes() {
+        let csv = ticks_csv(1000, |seq, row| match seq {
+            // The plant woke 1.5 periods late for tick 500: a miss caused by the tick.
+            500 => {
+                row[2] = row[1] + (P + P / 2) as i128;
+                row[3] = row[2] + 1_000;
+                row[4] = row[3] + 5_000;
+            }
+            // No answer to state 600.
+            600 => {
+                row[4] = 0;
+                row[5] = -1;
+            }
+            // The answer to state 700 came 1.2 periods after the tick's deadline.
+            700 => row[4] = row[1] + (P + P / 5) as i128,
+            _ => {}
+        });
+        let t = analyse_ticks(&csv, 10, P, P).unwrap();
+        assert_eq!(t.ticks, 990);
+        assert_eq!(t.misses_tick_late, 1);
+        assert_eq!(t.misses_missing, 1);
+        assert_eq!(t.misses_late, 1);
+        assert_eq!(t.overrun, 1);
+        // The skipped tick is recorded with its true lateness, not dropped.
+        assert_eq!(t.lateness.len(), 990);
+        assert_eq!(Stats::of(&t.round_trip).n, 989);
+    }
+
+    #[test]
+    fn warm_up_ticks_are_excluded() {
+        let csv = ticks_csv(100, |seq, row| {
+            if seq <= 20 {
+                row[2] = row[1] + 5 * P as i128;
+            }
+        });
+        let t = analyse_ticks(&csv, 20, P, P).unwrap();
+        assert_eq!(t.ticks, 80);
+        assert_eq!(t.overrun, 0);
+    }
+
+    #[test]
+    fn a_file_without_a_needed_column_is_refused() {
+        let err = analyse_ticks("seq,wake_ns\n1,2\n", 0, P, P).unwrap_err();
+        assert!(err.to_string().contains("deadline_ns"), "{err}");
+    }
+}

@@ -17,6 +17,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Cmd {
+    /// The loop at rising rates in both wake-up modes: misses beyond the floor, highest clean rate.
+    Sweep(bench::sweep::SweepArgs),
     /// The swing-up from hanging, plant and controller as two pinned processes (the demo).
     Swingup(bench::swingup::SwingupArgs),
     /// The loop (plant + controller, real-time, pinned) beside its floors measured in the same run.
@@ -32,6 +34,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Cmd::Swingup(args) => bench::swingup::run(args),
+        Cmd::Sweep(args) => bench::sweep::run(args),
         Cmd::Loop(args) => bench::loop_cmd::run(args),
         Cmd::Floors(args) => bench::floors_cmd::run(args),
         Cmd::Pong(args) => bench::floor_pingpong::pong_main(args).map(|()| ExitCode::SUCCESS),

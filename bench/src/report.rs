@@ -442,3 +442,194 @@ pub fn stamp() -> String {
         .trim_end_matches('Z')
         .to_owned()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::WaitMode;
+    use crate::floor_periodic::SleepMethod;
+    use crate::stats::stats_of_values;
+
+    fn periodic(values: &[u64]) -> PeriodicSummary {
+        PeriodicSummary {
+            method: SleepMethod::Sleep,
+            cpu: Some(0),
+            rate_hz: 1000.0,
+            period_ns: 1_000_000,
+            warmup_ticks: 10,
+            ticks: values.len() as u64,
+            missed: 1,
+            miss_share: 1.0 / values.len() as f64,
+            lateness: stats_of_values(values.iter().copied()),
+            interval: stats_of_values([1_000_000]),
+            interval_jitter: stats_of_values([10]),
+        }
+    }
+
+    /// A report made of synthetic figures, as `bench loop` assembles it.
+    fn example() -> LoopReport {
+        let lateness: Vec<u64> = (1..=1000).map(|k| k * 100).collect();
+        let figures = LoopFigures {
+            ticks: 1000,
+            tick_lateness: stats_of_values(lateness.iter().map(|v| v + v / 10)),
+            round_trip: stats_of_values([3000, 3100, 3200]),
+            control_law: stats_of_values([500, 600, 700]),
+            ..LoopFigures::default()
+        };
+        let floors = Floors {
+            periodic: periodic(&lateness),
+            pingpong: PingPongSummary {
+                wait: WaitMode::Spin,
+                ping_cpu: Some(0),
+                pong_cpu: Some(1),
+                payload_out_bytes: 112,
+                payload_back_bytes: 72,
+                rate_hz: 1000.0,
+                pings: 1000,
+                lost: 0,
+                round_trip: stats_of_values([2500, 2600]),
+                ping_to_pong: Stats::default(),
+                pong_to_ping: Stats::default(),
+                ping_ticks: periodic(&lateness),
+            },
+        };
+        let budget = Budget {
+            misses: 3,
+            ..Budget::default()
+        };
+        let ratios = FloorRatios::of(&figures, &budget, &floors);
+        let targets = Targets::of(&figures, &ratios);
+        LoopReport {
+            schema_version: SCHEMA_VERSION,
+            command: "loop".into(),
+            started_utc: utc_now(),
+            settings: Settings {
+                seconds: 1.0,
+                warmup_seconds: 0.0,
+                rate_hz: 1000.0,
+                period_ns: 1_000_000,
+                deadline_ns: 1_000_000,
+                wait: WaitMode::Spin,
+                plant_cpu: Some(0),
+                controller_cpu: Some(1),
+                rt_priority: None,
+                mlock: false,
+                loop_name: "x".into(),
+            },
+            environment: crate::environment::capture(Some(0), Some(1), Default::default()),
+            warmup: Warmup {
+                seconds: 0.0,
+                ticks: 0,
+                excluded_from: vec![],
+                included_in: vec![],
+            },
+            loop_figures: figures,
+            budget,
+            floors,
+            ratios,
+            targets,
+            plant_summary: serde_json::json!({}),
+            controller_summary: serde_json::json!({}),
+            files: BTreeMap::new(),
+        }
+    }
+
+    const STATS_FIELDS: [&str; 8] = ["n", "min", "p50", "p90", "p99", "p999", "max", "mean"];
+
+    /// Every key of the schema table in REPORT.md, with its documented type.
+    fn documented_keys() -> Vec<(String, String)> {
+        let doc = include_str!("../REPORT.md");
+        let table = doc
+            .split("## JSON schema of `report.json`")
+            .nth(1)
+            .expect("REPORT.md has the schema section");
+        table
+            .lines()
+            .filter_map(|l| l.strip_prefix("| `"))
+            .filter_map(|l| {
+                let (key, rest) = l.split_once('`')?;
+                let ty = rest.split('|').nth(1)?.trim().to_owned();
+                Some((key.to_owned(), ty))
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_json_report_has_every_documented_key() {
+        let value = serde_json::to_value(example()).unwrap();
+        let keys = documented_keys();
+        assert!(keys.len() > 100, "only {} keys documented", keys.len());
+        for (key, ty) in &keys {
+            let mut v = &value;
+            for part in key.split('.') {
+                v = v
+                    .get(part)
+                    .unwrap_or_else(|| panic!("documented key {key:?} is not in the report"));
+            }
+            match ty.as_str() {
+                "stats" => {
+                    for f in STATS_FIELDS {
+                        assert!(v.get(f).is_some(), "{key}.{f} missing");
+                    }
+                }
+                "ratios" => {
+                    for f in ["p50", "p99", "p999"] {
+                        assert!(v.get(f).is_some(), "{key}.{f} missing");
+                    }
+                }
+                _ => {}
+            }
+        }
+    }
+
+    #[test]
+    fn every_key_of_the_report_is_documented() {
+        let value = serde_json::to_value(example()).unwrap();
+        let keys: std::collections::BTreeSet<String> =
+            documented_keys().into_iter().map(|(k, _)| k).collect();
+        // Leaves below documented objects (stats, ratios, maps, summaries) are covered by
+        // their parent's entry.
+        fn walk(v: &serde_json::Value, path: &str, keys: &std::collections::BTreeSet<String>) {
+            if keys.contains(path) {
+                return;
+            }
+            match v.as_object() {
+                Some(map) if !path.is_empty() || !map.is_empty() => {
+                    for (k, child) in map {
+                        let p = if path.is_empty() {
+                            k.clone()
+                        } else {
+                            format!("{path}.{k}")
+                        };
+                        walk(child, &p, keys);
+                    }
+                }
+                _ => panic!("report key {path:?} is not documented in REPORT.md"),
+            }
+        }
+        walk(&value, "", &keys);
+    }
+
+    #[test]
+    fn ratios_and_targets_follow_the_figures() {
+        let r = example();
+        // Lateness is 1.1x the floor's at every percentile (to histogram precision).
+        let l50 = r.ratios.tick_lateness_vs_periodic.p50.unwrap();
+        assert!((l50 - 1.1).abs() < 0.01, "{l50}");
+        assert!(r.targets.control_law_p99_under_1us);
+        // 3 loop misses against 1 floor miss in as many ticks.
+        assert!((r.ratios.misses_beyond_floor - 2.0).abs() < 1e-9);
+        assert!(!r.targets.no_misses_beyond_floor);
+        let text = table(&r);
+        assert!(text.contains("tick lateness"));
+        assert!(text.contains("misses: 3 of 1000"));
+    }
+
+    #[test]
+    fn utc_timestamps_are_well_formed() {
+        let s = utc_now();
+        assert_eq!(s.len(), 20, "{s}");
+        assert!(s.ends_with('Z') && s.as_bytes()[10] == b'T');
+        assert_eq!(stamp().len(), 15);
+    }
+}
