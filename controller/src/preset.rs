@@ -287,7 +287,7 @@ impl Default for SupervisorConfig {
             catch1_x: 0.35,
             catch2_rate: 2.0,
             catch2_rate1: 3.0,
-            catch2_horizon: 0.1,
+            catch2_horizon: 0.15,
             catch2_predicted: 0.13388793532393006,
             lost1: 0.6,
             lost2: 0.3,
