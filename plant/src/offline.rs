@@ -303,7 +303,7 @@ mod tests {
 
     #[test]
     fn init_is_parsed_and_checked() {
-        assert_eq!(parse_init("0,0,3.14,0,-3.14,0").unwrap()[4], -3.14);
+        assert_eq!(parse_init("0,0,3.5,0,-3.5,0").unwrap()[4], -3.5);
         assert!(parse_init("0,0,0").is_err());
         assert!(parse_init("0,0,0,0,0,inf").is_err());
     }
