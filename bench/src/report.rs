@@ -102,6 +102,10 @@ pub struct FloorRatios {
     pub command_to_plant_vs_pong_to_ping: Ratios,
     /// Loop misses minus the periodic floor's misses scaled to the loop's tick count.
     pub misses_beyond_floor: f64,
+    /// Loop misses minus the ping-pong floor's lost pings (answer not back by the next tick,
+    /// whatever the cause) scaled to the loop's tick count: the floor with both processes and
+    /// the transport running.
+    pub misses_beyond_pingpong_floor: f64,
 }
 
 /// The targets, each with the measured value and whether it was met.
@@ -152,6 +156,11 @@ impl FloorRatios {
         } else {
             floors.periodic.missed as f64 * figures.ticks as f64 / floors.periodic.ticks as f64
         };
+        let scaled_pingpong_misses = if floors.pingpong.pings == 0 {
+            0.0
+        } else {
+            floors.pingpong.lost as f64 * figures.ticks as f64 / floors.pingpong.pings as f64
+        };
         Self {
             tick_lateness_vs_periodic: Ratios::of(
                 &figures.tick_lateness,
@@ -167,6 +176,7 @@ impl FloorRatios {
                 &floors.pingpong.pong_to_ping,
             ),
             misses_beyond_floor: budget.misses as f64 - scaled_floor_misses,
+            misses_beyond_pingpong_floor: budget.misses as f64 - scaled_pingpong_misses,
         }
     }
 }
@@ -359,13 +369,14 @@ pub fn table(r: &LoopReport) -> String {
     );
     let _ = writeln!(
         out,
-        "floor misses: periodic {} of {} ticks, ping-pong lost {} of {} (ping side missed {}); loop misses beyond the floor: {:+.1}",
+        "floor misses: periodic {} of {} ticks, ping-pong lost {} of {} (ping side missed {}); loop misses beyond the periodic floor: {:+.1}, beyond the ping-pong floor: {:+.1}",
         fl.periodic.missed,
         fl.periodic.ticks,
         fl.pingpong.lost,
         fl.pingpong.pings,
         fl.pingpong.ping_ticks.missed,
-        r.ratios.misses_beyond_floor
+        r.ratios.misses_beyond_floor,
+        r.ratios.misses_beyond_pingpong_floor
     );
     let t = &r.targets;
     let yes = |b: bool| if b { "met" } else { "NOT met" };

@@ -47,6 +47,8 @@ pub struct SweepPoint {
     /// The periodic floor's misses scaled to the loop's tick count.
     pub floor_misses_scaled: f64,
     pub misses_beyond_floor: f64,
+    /// Loop misses minus the ping-pong floor's lost pings (scaled).
+    pub misses_beyond_pingpong_floor: f64,
     pub clean: bool,
     pub round_trip_p50_ns: u64,
     pub floor_round_trip_p50_ns: u64,
@@ -106,6 +108,7 @@ pub fn run(args: SweepArgs) -> anyhow::Result<ExitCode> {
                         loop_miss_share: r.budget.miss_share,
                         floor_misses_scaled: scaled,
                         misses_beyond_floor: r.ratios.misses_beyond_floor,
+                        misses_beyond_pingpong_floor: r.ratios.misses_beyond_pingpong_floor,
                         // The loop adds no misses beyond the floor's, and the floor itself
                         // keeps the rate (misses under 10 %): a rate the machine cannot hold
                         // even bare is not clean, whatever the loop does.
@@ -128,6 +131,7 @@ pub fn run(args: SweepArgs) -> anyhow::Result<ExitCode> {
                     loop_miss_share: 0.0,
                     floor_misses_scaled: 0.0,
                     misses_beyond_floor: 0.0,
+                    misses_beyond_pingpong_floor: 0.0,
                     clean: false,
                     round_trip_p50_ns: 0,
                     floor_round_trip_p50_ns: 0,
@@ -181,7 +185,7 @@ pub fn table(r: &SweepReport) -> String {
     let mut out = String::new();
     let _ = writeln!(
         out,
-        "{:>8} {:>6} {:>8} {:>9} {:>9} {:>10} {:>6} {:>10} {:>10} {:>7} {:>11} {:>11}",
+        "{:>8} {:>6} {:>8} {:>9} {:>9} {:>10} {:>6} {:>9} {:>10} {:>10} {:>7} {:>11} {:>11}",
         "rate Hz",
         "wait",
         "ticks",
@@ -189,6 +193,7 @@ pub fn table(r: &SweepReport) -> String {
         "miss %",
         "floor (sc)",
         "beyond",
+        "beyond pp",
         "rt p50 us",
         "floor p50",
         "ratio",
@@ -202,7 +207,7 @@ pub fn table(r: &SweepReport) -> String {
         }
         let _ = writeln!(
             out,
-            "{:>8} {:>6} {:>8} {:>9} {:>8.2}% {:>10.1} {:>+6.0} {:>10} {:>10} {:>7} {:>11} {:>11}{}",
+            "{:>8} {:>6} {:>8} {:>9} {:>8.2}% {:>10.1} {:>+6.0} {:>+9.0} {:>10} {:>10} {:>7} {:>11} {:>11}{}",
             p.rate_hz,
             p.wait.as_str(),
             p.ticks,
@@ -210,6 +215,7 @@ pub fn table(r: &SweepReport) -> String {
             p.loop_miss_share * 100.0,
             p.floor_misses_scaled,
             p.misses_beyond_floor,
+            p.misses_beyond_pingpong_floor,
             fmt_us(p.round_trip_p50_ns),
             fmt_us(p.floor_round_trip_p50_ns),
             fmt_ratio(p.round_trip_p50_ratio),
