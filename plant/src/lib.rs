@@ -8,14 +8,18 @@
 //! * [`runner`]: the `plant run` process loop: clock, bus I/O, watchdog, safe state.
 //! * [`timing`]: metric names, histograms and the file layout of a run (shared with the bench).
 //! * [`faults`]: the fault specification and its injector on the sensor and actuator paths.
+//! * [`fault_cli`]: the fault flags of `plant run`.
 //! * [`recording`]: recordings of every bus sample, for replay.
+//! * [`replay`]: the replay driver and the `plant replay` / `plant recording` commands.
 //! * [`rt`]: pinning, priority, memory locking and absolute-deadline sleeps.
 
+pub mod fault_cli;
 pub mod faults;
 pub mod integrator;
 pub mod model;
 pub mod rapier_plant;
 pub mod recording;
+pub mod replay;
 pub mod simulator;
 
 pub use model::{Model, Params, ParamsError, StateVector};

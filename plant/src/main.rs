@@ -19,6 +19,10 @@ enum Cmd {
     Simulate(plant::offline::SimulateArgs),
     /// Run the plant process on the iceoryx2 bus.
     Run(plant::runner::RunArgs),
+    /// Feed a recording's states to a controller (lockstep) and compare its commands bit for bit.
+    Replay(plant::replay::ReplayArgs),
+    /// Summarise a recording, or convert it to CSV.
+    Recording(plant::replay::RecordingArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -26,6 +30,8 @@ fn main() -> std::process::ExitCode {
     let result = match cli.command {
         Cmd::Simulate(args) => plant::offline::run(args),
         Cmd::Run(args) => plant::runner::run(args),
+        Cmd::Replay(args) => plant::replay::run(args),
+        Cmd::Recording(args) => plant::replay::recording_command(args),
     };
     match result {
         Ok(code) => code,

@@ -168,7 +168,8 @@ impl Recording {
             if line.trim().is_empty() {
                 continue;
             }
-            let entry = serde_json::from_str(&line).map_err(|e| format_error(i + 2, e.to_string()))?;
+            let entry =
+                serde_json::from_str(&line).map_err(|e| format_error(i + 2, e.to_string()))?;
             entries.push(entry);
         }
         Ok(Self { header, entries })
@@ -220,7 +221,14 @@ mod tests {
     fn sample_recording() -> Recording {
         let mut rec = Recording::with_capacity(RecordingHeader::new("t", 0.001, "test"), 4);
         let mut s = State::zeroed();
-        s.x = [0.1, 1.0 / 3.0, std::f64::consts::PI, -1e-300, 2.5e10, f64::MIN_POSITIVE];
+        s.x = [
+            0.1,
+            1.0 / 3.0,
+            std::f64::consts::PI,
+            -1e-300,
+            2.5e10,
+            f64::MIN_POSITIVE,
+        ];
         rec.entries.push(Entry::State(s));
         let mut c = Command::zeroed();
         c.u = 0.1 + 0.2;
@@ -254,10 +262,20 @@ mod tests {
         let mut header = RecordingHeader::new("t", 0.001, "test");
         header.contract_version = 99;
         std::fs::write(&path, serde_json::to_string(&header).unwrap() + "\n").unwrap();
-        assert!(Recording::read(&path).unwrap_err().to_string().contains("contract version 99"));
+        assert!(
+            Recording::read(&path)
+                .unwrap_err()
+                .to_string()
+                .contains("contract version 99")
+        );
         let good = serde_json::to_string(&RecordingHeader::new("t", 0.001, "test")).unwrap();
         std::fs::write(&path, good + "\n{\"state\": 3}\n").unwrap();
-        assert!(Recording::read(&path).unwrap_err().to_string().contains("b.diprec:2:"));
+        assert!(
+            Recording::read(&path)
+                .unwrap_err()
+                .to_string()
+                .contains("b.diprec:2:")
+        );
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -21,9 +21,12 @@
 //! Outputs and their layout: [`crate::timing`]. Exit codes: 0 completed or stopped by a signal,
 //! 1 the run failed (lockstep timeout, bus error; outputs still written), 2 bad flags or no peer.
 //!
-//! Where faults plug in (issue 6): sensor faults between `backend.read()` and `publish` in
-//! [`PlantLoop::tick`], actuator faults between the held command and `backend.write(u)`, kicks
-//! through [`Backend::inject_impulse`].
+//! Faults (issue 6, `--faults FILE` and the flags of [`FaultArgs`]) act at the bus boundary:
+//! the sensor path on every state published (a withheld state is not sent; the controller sees
+//! a seq gap and the plant counts the tick as a miss without waiting for an answer, also in
+//! lockstep), the actuator path on the command applied every tick (a dropped answer is a miss;
+//! a delayed command is applied N periods late), kicks through [`Backend::inject_impulse`]
+//! before the state of their tick is read. The trajectory keeps the true state.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -34,7 +37,10 @@ use bus_types::{CONTRACT_VERSION, Command, CommandFlags, LoopName, Stage, State,
 
 use crate::backend::{Backend, Reading, SimBackend};
 use crate::bus::{BusArgs, PlantEndpoint, WaitMode, shutdown};
+use crate::fault_cli::FaultArgs;
+use crate::faults::{FaultInjector, FaultSpec, Sensed};
 use crate::model::{Model, Params, StateVector};
+use crate::recording::{Entry, Recording, RecordingHeader};
 use crate::rt;
 use crate::simulator::{DEFAULT_SUBSTEPS, Limits, Simulator};
 use crate::timing::{
@@ -105,8 +111,14 @@ pub struct RunArgs {
     /// Lock memory with mlockall (carries on when not granted).
     #[arg(long)]
     pub mlock: bool,
+    /// Record every state published and every command received to this file (`.diprec`,
+    /// see `plant::recording`), for `plant replay`.
+    #[arg(long)]
+    pub record: Option<PathBuf>,
     #[command(flatten)]
     pub bus: BusArgs,
+    #[command(flatten)]
+    pub faults: FaultArgs,
 }
 
 /// Parses "x,x_dot,th1,th1_dot,th2,th2_dot"; each entry a number, `pi`, `-pi` or `[-]pi/N`.
@@ -307,6 +319,8 @@ pub struct PlantLoop<B: Backend> {
     rec: Recorder,
     counters: PlantCounters,
     log: Vec<TickRecord>,
+    /// Every sample on the bus, when recording (capacity reserved up front).
+    recording: Option<Recording>,
     dt: f64,
     period_ns: u64,
     /// Seq of the newest published state.
@@ -329,6 +343,14 @@ pub struct PlantLoop<B: Backend> {
     shutdown_asked: bool,
     stop: Option<StopReason>,
     ended_ns: u64,
+    /// Fault injection on the sensor and actuator paths, when asked for.
+    faults: Option<FaultInjector>,
+    command_delay_periods: u64,
+    /// The sensor path withheld state k: no answer is expected for it.
+    state_withheld: bool,
+    /// The held command as the tick began, restored when the actuator path drops the answer.
+    held_at_tick_start: Held,
+    last_applied_u: f64,
 }
 
 impl<B: Backend> std::fmt::Debug for PlantLoop<B> {
@@ -360,6 +382,7 @@ impl<B: Backend> PlantLoop<B> {
             rec: Recorder::new(),
             counters: PlantCounters::default(),
             log,
+            recording: None,
             k: 0,
             started: false,
             ended: false,
@@ -381,7 +404,78 @@ impl<B: Backend> PlantLoop<B> {
             shutdown_asked: false,
             stop: None,
             ended_ns: 0,
+            faults: None,
+            command_delay_periods: 0,
+            state_withheld: false,
+            held_at_tick_start: Held {
+                u: 0.0,
+                stage: Stage::Idle as u32,
+                seq: None,
+                received_ns: 0,
+            },
+            last_applied_u: 0.0,
         })
+    }
+
+    /// Injects the faults of `spec` from the start (allocates the injector here, not in the
+    /// loop). Kill faults are the spawning harness's job and are refused here.
+    pub fn set_faults(&mut self, spec: &FaultSpec) -> anyhow::Result<()> {
+        if self.started {
+            bail!("faults must be set before the loop starts");
+        }
+        if spec.kill.is_some() {
+            bail!("fault kill: carried out by the harness that spawns the processes");
+        }
+        if !spec.kicks.is_empty() && !self.backend.info().simulated {
+            bail!(
+                "fault kicks need a backend that can inject impulses; {} cannot",
+                self.backend.info().name
+            );
+        }
+        self.faults = Some(FaultInjector::new(spec, self.dt)?);
+        self.command_delay_periods = u64::from(spec.command_delay_periods);
+        Ok(())
+    }
+
+    /// Kicks due at the state of seq `k`, applied to the backend before it is read.
+    fn apply_due_kicks(&mut self, k: u64) {
+        let Some(f) = self.faults.as_mut() else {
+            return;
+        };
+        while let Some((rod, rate)) = f.due_kick(k) {
+            if self.backend.inject_impulse(usize::from(rod), rate) {
+                self.counters.fault_kicks += 1;
+            }
+        }
+    }
+
+    /// Records every published state and received command from now on. Room for two commands
+    /// per tick is reserved here, so recording never allocates in the loop; beyond that,
+    /// entries are counted as lost rather than stored.
+    pub fn enable_recording(&mut self, source: &str) {
+        let header = RecordingHeader::new(self.cfg.loop_name.as_str(), self.dt, source);
+        let capacity = 3 * (self.cfg.ticks as usize + 1);
+        self.recording = Some(Recording::with_capacity(header, capacity));
+    }
+
+    /// The recording, if enabled.
+    pub fn recording(&self) -> Option<&Recording> {
+        self.recording.as_ref()
+    }
+
+    fn record(&mut self, entry: Entry) {
+        if let Some(rec) = &mut self.recording {
+            if rec.entries.len() < rec.entries.capacity() {
+                rec.entries.push(entry);
+            } else {
+                self.counters.recording_lost += 1;
+            }
+        }
+    }
+
+    /// The per-tick records up to the newest published state.
+    pub fn records(&self) -> &[TickRecord] {
+        &self.log[..=self.k as usize]
     }
 
     /// The configuration.
@@ -448,6 +542,25 @@ impl<B: Backend> PlantLoop<B> {
         state.plant_time_s = k as f64 * self.dt;
         state.t_sampled_ns = t_sampled;
         state.x = reading.x;
+        // The sensor path: the bus sees the faulted sample (the log keeps the truth).
+        let mut withheld = false;
+        if let Some(f) = self.faults.as_mut() {
+            match f.sense(k, &StateVector::from_column_slice(&reading.x)) {
+                Sensed::Publish { tick, x } => {
+                    let mut sensed = [0.0; 6];
+                    sensed.copy_from_slice(x.as_slice());
+                    if sensed != reading.x {
+                        self.counters.fault_states_altered += 1;
+                    }
+                    state.x = sensed;
+                    // The time the sample was taken: older than seq's time when delayed.
+                    state.plant_time_s = tick as f64 * self.dt;
+                }
+                // The last state always goes out: it ends the controller's run.
+                Sensed::Drop => withheld = flags & StateFlags::END_OF_RUN == 0,
+            }
+        }
+        self.state_withheld = withheld;
         if k > 0 {
             let prev = &self.log[k as usize - 1];
             state.u_applied = prev.u;
@@ -459,8 +572,13 @@ impl<B: Backend> PlantLoop<B> {
             state.t_command_received_ns = self.held.received_ns;
         }
         state.t_published_ns = monotonic_ns();
-        self.bus.send(state)?;
-        self.counters.states_published += 1;
+        if withheld {
+            self.counters.fault_states_dropped += 1;
+        } else {
+            self.bus.send(state)?;
+            self.record(Entry::State(state));
+            self.counters.states_published += 1;
+        }
         let deadline_ns = if self.cfg.clock == ClockMode::Realtime {
             self.deadline(k)
         } else {
@@ -501,6 +619,7 @@ impl<B: Backend> PlantLoop<B> {
             now
         };
         self.last_wake_ns = wake;
+        self.apply_due_kicks(0);
         let reading = self.backend.read();
         let flags = self.state_flags(&reading, false)
             | if self.cfg.ticks == 0 {
@@ -570,6 +689,7 @@ impl<B: Backend> PlantLoop<B> {
     }
 
     fn take_command(&mut self, c: Command, received_ns: u64) {
+        self.record(Entry::Command(c));
         if c.contract_version != CONTRACT_VERSION {
             self.counters.bad_version_commands += 1;
             return;
@@ -646,7 +766,9 @@ impl<B: Backend> PlantLoop<B> {
         let started = monotonic_ns();
         loop {
             self.collect();
-            if self.answer.is_some() || self.rejected || self.stop.is_some() {
+            // A withheld state has no answer coming: the tick is a miss, not a wait.
+            if self.answer.is_some() || self.rejected || self.stop.is_some() || self.state_withheld
+            {
                 return;
             }
             if shutdown::requested() {
@@ -716,8 +838,36 @@ impl<B: Backend> PlantLoop<B> {
         }
         let signal = shutdown::requested();
 
+        // The actuator path, every tick (so a delay is in periods): the command the plant
+        // would apply now goes in; out comes the one to apply, or nothing (dropped).
+        let mut answered = self.answer.is_some();
+        let mut command_dropped = false;
+        let mut faulted_u = None;
+        if let Some(f) = self.faults.as_mut() {
+            match f.actuate(k, self.held.u) {
+                Some(u) => {
+                    if self.command_delay_periods > 0 {
+                        self.counters.fault_commands_delayed += 1;
+                    }
+                    faulted_u = Some(u);
+                }
+                None if k < self.command_delay_periods => {
+                    // The delay line filling: nothing was commanded that long ago.
+                    self.counters.fault_commands_delayed += 1;
+                    faulted_u = Some(0.0);
+                }
+                None => {
+                    if answered {
+                        command_dropped = true;
+                        answered = false;
+                        self.held = self.held_at_tick_start;
+                    }
+                    faulted_u = Some(self.last_applied_u);
+                }
+            }
+        }
+
         // The watchdog.
-        let answered = self.answer.is_some();
         if answered {
             self.counters.answered += 1;
             self.consecutive_misses = 0;
@@ -729,7 +879,11 @@ impl<B: Backend> PlantLoop<B> {
             }
         } else {
             self.counters.missed += 1;
-            if self.rejected {
+            if command_dropped {
+                self.counters.fault_commands_dropped += 1;
+            } else if self.state_withheld {
+                self.counters.missed_state_dropped += 1;
+            } else if self.rejected {
                 self.counters.missed_rejected += 1;
             } else if self.stale_seen {
                 self.counters.missed_stale_command += 1;
@@ -763,8 +917,9 @@ impl<B: Backend> PlantLoop<B> {
                 Stage::Idle as u32,
             )
         } else {
-            (self.held.u, self.held.stage)
+            (faulted_u.unwrap_or(self.held.u), self.held.stage)
         };
+        self.last_applied_u = u;
         {
             let record = &mut self.log[k as usize];
             record.u = u;
@@ -772,6 +927,7 @@ impl<B: Backend> PlantLoop<B> {
         }
         self.backend.write(u);
         self.backend.advance(self.dt);
+        self.apply_due_kicks(k + 1);
         let reading = self.backend.read();
         if reading.flags & StateFlags::ACTUATOR_SATURATED != 0 {
             self.counters.saturated_ticks += 1;
@@ -781,6 +937,7 @@ impl<B: Backend> PlantLoop<B> {
         self.answer = None;
         self.rejected = false;
         self.stale_seen = false;
+        self.held_at_tick_start = self.held;
 
         let last = self.k >= self.cfg.ticks || signal || self.shutdown_asked;
         let mut flags = self.state_flags(&reading, !answered);
@@ -814,7 +971,8 @@ impl<B: Backend> PlantLoop<B> {
             ClockMode::Lockstep => (self.cfg.peer_timeout.as_nanos() as u64).min(1_000_000_000),
         };
         let until = monotonic_ns() + limit_ns;
-        while self.answer.is_none() && !self.rejected && monotonic_ns() < until {
+        while self.answer.is_none() && !self.rejected && !self.state_withheld && monotonic_ns() < until
+        {
             self.collect();
             if self.answer.is_none() && self.cfg.wait == WaitMode::Event {
                 let now = monotonic_ns();
@@ -984,10 +1142,42 @@ pub fn run_with_backend<B: Backend>(
     cfg: PlantConfig,
     backend: B,
 ) -> anyhow::Result<ExitCode> {
+    let (_, summary) = execute(args, cfg, backend)?;
+    match summary.run.outcome {
+        Outcome::Completed | Outcome::Signal => Ok(ExitCode::SUCCESS),
+        Outcome::Error => {
+            eprintln!(
+                "plant: error: {}",
+                summary.run.error.as_deref().unwrap_or("unknown")
+            );
+            Ok(ExitCode::from(1))
+        }
+    }
+}
+
+/// Runs the loop to its end, writes every output the flags ask for, prints the one-line
+/// report, and hands back the loop (for callers that inspect its records, like `plant replay`).
+pub fn execute<B: Backend>(
+    args: &RunArgs,
+    cfg: PlantConfig,
+    backend: B,
+) -> anyhow::Result<(PlantLoop<B>, PlantSummary)> {
+    let faults = args.faults.resolve()?;
     shutdown::install();
     let (rt_granted, mlock_granted) = setup_process(args.cpu, args.rt_priority, args.mlock)?;
     let bus = PlantEndpoint::plant(&cfg.loop_name, &args.bus, cfg.wait)?;
     let mut plant = PlantLoop::new(cfg.clone(), backend, bus)?;
+    if let Some(spec) = &faults {
+        plant.set_faults(spec)?;
+    }
+    if args.record.is_some() {
+        let source = format!(
+            "plant run, {} backend, {} clock",
+            plant.backend().info().name,
+            cfg.clock.as_str()
+        );
+        plant.enable_recording(&source);
+    }
     plant.wait_for_peer()?;
     // One line when the loop starts, so a harness knows the peer was found.
     eprintln!(
@@ -1016,6 +1206,11 @@ pub fn run_with_backend<B: Backend>(
     if let Some(dir) = &args.out_dir {
         plant.write_outputs(dir, &summary)?;
     }
+    if let (Some(path), Some(recording)) = (&args.record, plant.recording()) {
+        recording
+            .write(path)
+            .with_context(|| format!("cannot write --record {}", path.display()))?;
+    }
     let c = &summary.counters;
     eprintln!(
         "plant: {} ({}), loop {}: {} ticks, answered {}, missed {} (none {}, stale {}, refused {}, plant late {}), late commands {}, gaps {}, safe-state entries {}, {:.0} steps/s",
@@ -1038,16 +1233,18 @@ pub fn run_with_backend<B: Backend>(
         c.safe_state_entries,
         summary.steps_per_s
     );
-    match outcome {
-        Outcome::Completed | Outcome::Signal => Ok(ExitCode::SUCCESS),
-        Outcome::Error => {
-            eprintln!(
-                "plant: error: {}",
-                summary.run.error.as_deref().unwrap_or("unknown")
-            );
-            Ok(ExitCode::from(1))
-        }
+    if faults.is_some() {
+        eprintln!(
+            "plant: faults: states withheld {} (misses {}), states altered {}, commands dropped {}, ticks on a delayed command {}, kicks {}",
+            c.fault_states_dropped,
+            c.missed_state_dropped,
+            c.fault_states_altered,
+            c.fault_commands_dropped,
+            c.fault_commands_delayed,
+            c.fault_kicks
+        );
     }
+    Ok((plant, summary))
 }
 
 #[cfg(test)]

@@ -355,8 +355,9 @@ pub struct RunInfo {
 
 /// Counters of the plant. Invariants (checked by the tests):
 /// `answered + missed == ticks`;
-/// `missed == missed_no_command + missed_stale_command + missed_rejected + missed_tick_late`;
-/// in lockstep, `missed == 0` unless the run ended on an error or a signal.
+/// `missed == missed_no_command + missed_stale_command + missed_rejected + missed_tick_late
+/// + missed_state_dropped + fault_commands_dropped`;
+/// in lockstep, `missed == 0` unless faults drop samples or the run ended on an error or a signal.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub struct PlantCounters {
     /// Periods integrated (each one tick of the schedule).
@@ -394,6 +395,9 @@ pub struct PlantCounters {
     pub max_consecutive_misses: u64,
     /// Times the watchdog put the plant into its safe state.
     pub safe_state_entries: u64,
+    /// Bus samples not recorded because the recording's reserved capacity was full.
+    #[serde(default)]
+    pub recording_lost: u64,
     /// Ticks spent in the safe state.
     pub safe_state_ticks: u64,
     /// Real-time ticks that started a whole period or more after their deadline.
@@ -402,6 +406,26 @@ pub struct PlantCounters {
     pub saturated_ticks: u64,
     /// End-stop hits of the cart.
     pub end_stop_hits: u64,
+    /// Misses of ticks whose state the sensor path withheld (no answer was expected).
+    #[serde(default)]
+    pub missed_state_dropped: u64,
+    /// Fault injection: states withheld from the bus (drops, a sample delay line filling).
+    #[serde(default)]
+    pub fault_states_dropped: u64,
+    /// Fault injection: published states whose values differ from the true state (noise,
+    /// bias, a stuck channel, delay).
+    #[serde(default)]
+    pub fault_states_altered: u64,
+    /// Fault injection: answers dropped on the actuator path (each one a miss).
+    #[serde(default)]
+    pub fault_commands_dropped: u64,
+    /// Fault injection: ticks that applied a command from the delay line (or, while it
+    /// fills, zero) instead of the newest one.
+    #[serde(default)]
+    pub fault_commands_delayed: u64,
+    /// Fault injection: kicks applied to the rods.
+    #[serde(default)]
+    pub fault_kicks: u64,
 }
 
 /// `plant-summary.json`.

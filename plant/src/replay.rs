@@ -1,0 +1,267 @@
+//! `plant replay` and `plant recording`: feed a recorded run's states to a controller and
+//! compare its commands with the recorded ones, bit for bit; print or convert recordings.
+//!
+//! The replay is a [`Backend`] like any plant: the runner publishes recorded state k as
+//! state k (lockstep), so a deterministic controller must answer exactly as it did when the
+//! run was recorded. A difference is a regression in the controller (or a non-deterministic
+//! one), and the command says at which seq it first appeared.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{Context, bail};
+use bus_types::StateFlags;
+
+use crate::backend::{Backend, BackendInfo, Health, Reading};
+use crate::bus::{BusArgs, WaitMode};
+use crate::recording::Recording;
+use crate::runner::{ClockMode, PlantConfig, RunArgs, execute};
+use crate::simulator::Limits;
+
+/// Recorded states played back in order; commands are taken and ignored.
+#[derive(Debug, Clone)]
+pub struct ReplayBackend {
+    states: Vec<([f64; 6], u32)>,
+    k: usize,
+}
+
+impl ReplayBackend {
+    /// Plays the states of `recording` (at least one).
+    pub fn new(recording: &Recording) -> anyhow::Result<Self> {
+        let states: Vec<([f64; 6], u32)> = recording.states().map(|s| (s.x, s.flags)).collect();
+        if states.is_empty() {
+            bail!("the recording holds no states");
+        }
+        Ok(Self { states, k: 0 })
+    }
+
+    /// Number of recorded states.
+    pub fn len(&self) -> usize {
+        self.states.len()
+    }
+
+    /// True when there is nothing to replay (never, by construction).
+    pub fn is_empty(&self) -> bool {
+        self.states.is_empty()
+    }
+}
+
+impl Backend for ReplayBackend {
+    fn info(&self) -> BackendInfo {
+        BackendInfo {
+            name: "replay",
+            // Time advances only when the runner steps: lockstep is possible.
+            simulated: true,
+            velocities_measured: self.states[0].1 & StateFlags::VELOCITIES_VALID != 0,
+            limits: Limits::default(),
+        }
+    }
+
+    fn read(&mut self) -> Reading {
+        let (x, flags) = self.states[self.k];
+        // The runner owns the loop flags (safe state, misses, lockstep, end of run); the
+        // backend's own are replayed as recorded.
+        let owned = StateFlags::VELOCITIES_VALID
+            | StateFlags::SIMULATED
+            | StateFlags::RAIL_END_STOP
+            | StateFlags::ACTUATOR_SATURATED;
+        Reading {
+            x,
+            flags: flags & owned,
+        }
+    }
+
+    fn write(&mut self, _u: f64) {}
+
+    fn advance(&mut self, _dt: f64) {
+        self.k = (self.k + 1).min(self.states.len() - 1);
+    }
+
+    fn health(&self) -> Health {
+        Health {
+            ok: true,
+            end_stop_hits: 0,
+            fault: None,
+        }
+    }
+}
+
+/// Arguments of `plant replay`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ReplayArgs {
+    /// The recording to play (`plant run --record FILE`).
+    #[arg(long)]
+    pub recording: PathBuf,
+    /// Loop name the controller listens on.
+    #[arg(long = "loop", default_value = "default")]
+    pub loop_name: String,
+    /// How to wait for commands.
+    #[arg(long, value_enum, default_value_t = WaitMode::Spin)]
+    pub wait: WaitMode,
+    /// Seconds to wait for the controller, and for each command.
+    #[arg(long, default_value_t = 5.0)]
+    pub peer_timeout: f64,
+    /// Where to write the replay's own summary, histograms and trajectory.
+    #[arg(long)]
+    pub out_dir: Option<PathBuf>,
+    /// Record the replay itself (a recording of a replay replays to the same commands).
+    #[arg(long)]
+    pub record: Option<PathBuf>,
+    #[command(flatten)]
+    pub bus: BusArgs,
+}
+
+/// Result of comparing replayed commands with recorded ones.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Comparison {
+    /// States that had a recorded answer.
+    pub compared: usize,
+    /// Those whose replayed answer differs in `u` (bits) or stage, or never came.
+    pub differing: usize,
+    /// The first differing seq.
+    pub first_difference: Option<u64>,
+}
+
+/// Runs `plant replay`: exit 0 when every command matches, 1 when any differs.
+pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
+    let recording = Recording::read(&args.recording)?;
+    let backend = ReplayBackend::new(&recording)?;
+    let period = recording.header.period_s;
+    if !(period.is_finite() && period > 0.0) {
+        bail!(
+            "{}: period_s {period} in the header is not a period",
+            args.recording.display()
+        );
+    }
+    let ticks = backend.len() - 1;
+    if ticks == 0 {
+        bail!(
+            "{}: one state only; nothing to replay",
+            args.recording.display()
+        );
+    }
+    let run_args = RunArgs {
+        loop_name: args.loop_name.clone(),
+        clock: ClockMode::Lockstep,
+        rate: 1.0 / period,
+        duration: ticks as f64 * period,
+        init: "0,0,0,0,0,0".to_owned(),
+        params: None,
+        substeps: 1,
+        cpu: None,
+        wait: args.wait,
+        watchdog_periods: u64::MAX / 2,
+        peer_timeout: args.peer_timeout,
+        out_dir: args.out_dir.clone(),
+        rt_priority: None,
+        mlock: false,
+        record: args.record.clone(),
+        // A replay feeds back exactly what was recorded: no faults on top.
+        faults: Default::default(),
+        bus: args.bus.clone(),
+    };
+    let mut cfg = PlantConfig::from_args(&run_args)?;
+    // The recorded run's length, exactly (the duration above may round).
+    cfg.ticks = ticks as u64;
+    let (plant, _summary) = execute(&run_args, cfg, backend).context("replay")?;
+    let cmp = compare(&recording, plant.records());
+    match cmp.first_difference {
+        None => {
+            eprintln!(
+                "plant replay: {} commands compared, all identical to {}",
+                cmp.compared,
+                args.recording.display()
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        Some(seq) => {
+            eprintln!(
+                "plant replay: {} of {} commands differ from {}; the first at seq {seq}",
+                cmp.differing,
+                cmp.compared,
+                args.recording.display()
+            );
+            Ok(ExitCode::from(1))
+        }
+    }
+}
+
+/// Compares the recorded answer to each state with the replay's (the runner's per-tick log).
+pub fn compare(recording: &Recording, replayed: &[crate::runner::TickRecord]) -> Comparison {
+    let mut cmp = Comparison {
+        compared: 0,
+        differing: 0,
+        first_difference: None,
+    };
+    let mut seen = vec![false; replayed.len()];
+    for c in recording.commands() {
+        let k = c.seq as usize;
+        if k >= replayed.len() || seen[k] {
+            continue;
+        }
+        seen[k] = true;
+        cmp.compared += 1;
+        let r = &replayed[k];
+        let same =
+            r.command_seq == Some(c.seq) && r.u.to_bits() == c.u.to_bits() && r.stage == c.stage;
+        if !same {
+            cmp.differing += 1;
+            cmp.first_difference.get_or_insert(c.seq);
+        }
+    }
+    cmp
+}
+
+/// Arguments of `plant recording`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct RecordingArgs {
+    /// The recording.
+    pub file: PathBuf,
+    /// Write `<prefix>-states.csv` and `<prefix>-commands.csv` instead of printing a summary.
+    #[arg(long)]
+    pub csv: Option<PathBuf>,
+}
+
+/// Runs `plant recording`: a summary of a recording, or its CSV conversion.
+pub fn recording_command(args: RecordingArgs) -> anyhow::Result<ExitCode> {
+    let rec = Recording::read(&args.file)?;
+    if let Some(prefix) = &args.csv {
+        let (states, commands) = rec.to_csv();
+        let path = |what: &str| PathBuf::from(format!("{}-{what}.csv", prefix.display()));
+        std::fs::write(path("states"), states)
+            .with_context(|| format!("cannot write {}", path("states").display()))?;
+        std::fs::write(path("commands"), commands)
+            .with_context(|| format!("cannot write {}", path("commands").display()))?;
+        println!(
+            "wrote {} and {}",
+            path("states").display(),
+            path("commands").display()
+        );
+        return Ok(ExitCode::SUCCESS);
+    }
+    let h = &rec.header;
+    let states = rec.states().count();
+    let commands = rec.commands().count();
+    println!(
+        "{}: {} v{}, contract v{}, loop {:?}, period {} s, {}",
+        args.file.display(),
+        h.format,
+        h.format_version,
+        h.contract_version,
+        h.loop_name,
+        h.period_s,
+        h.source
+    );
+    println!("{states} states, {commands} commands");
+    if let (Some(first), Some(last)) = (rec.states().next(), rec.states().last()) {
+        println!(
+            "first state seq {} at {} s: x = {:?}",
+            first.seq, first.plant_time_s, first.x
+        );
+        println!(
+            "last state  seq {} at {} s: x = {:?}",
+            last.seq, last.plant_time_s, last.x
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
