@@ -3,7 +3,11 @@
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
-#[command(name = "controller", version, about = "Three-stage swing-up controller for the cart with a double inverted pendulum")]
+#[command(
+    name = "controller",
+    version,
+    about = "Three-stage swing-up controller for the cart with a double inverted pendulum"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Cmd,

@@ -971,7 +971,10 @@ impl<B: Backend> PlantLoop<B> {
             ClockMode::Lockstep => (self.cfg.peer_timeout.as_nanos() as u64).min(1_000_000_000),
         };
         let until = monotonic_ns() + limit_ns;
-        while self.answer.is_none() && !self.rejected && !self.state_withheld && monotonic_ns() < until
+        while self.answer.is_none()
+            && !self.rejected
+            && !self.state_withheld
+            && monotonic_ns() < until
         {
             self.collect();
             if self.answer.is_none() && self.cfg.wait == WaitMode::Event {
