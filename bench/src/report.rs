@@ -270,6 +270,17 @@ pub fn table(r: &LoopReport) -> String {
         granted(e.mlock, e.mlock_granted),
         e.build_profile
     );
+    if s.wait == crate::WaitMode::Spin
+        && e.rt_priority_granted
+        && e.sched_rt_runtime_us.is_some_and(|v| v >= 0)
+    {
+        let _ = writeln!(
+            out,
+            "warning: spinning at SCHED_FIFO with RT throttling on (sched_rt_runtime_us = {}): the kernel takes each core away for {} ms every second; use --wait event, or turn throttling off on a dedicated machine",
+            e.sched_rt_runtime_us.unwrap_or(0),
+            (1_000_000 - e.sched_rt_runtime_us.unwrap_or(0)) / 1000
+        );
+    }
     let _ = writeln!(out, "times in us; ratio = ours / floor at p50 / p99\n");
     let f = &r.loop_figures;
     let fl = &r.floors;
