@@ -244,3 +244,70 @@ fn realtime_plant_allocates_nothing_through_misses_and_the_safe_state() {
         "controller allocated beyond its sends"
     );
 }
+
+/// As [`run_plant`], with faults injected; also returns the states published in the window.
+fn run_faulted_plant(
+    cfg: PlantConfig,
+    args: BusArgs,
+    faults: &plant::faults::FaultSpec,
+) -> (u64, u64, plant::timing::PlantCounters) {
+    let bus = PlantEndpoint::plant(&cfg.loop_name, &args, cfg.wait).unwrap();
+    let backend = cfg.sim_backend();
+    let mut p = PlantLoop::new(cfg, backend, bus).unwrap();
+    p.set_faults(faults).unwrap();
+    p.wait_for_peer().unwrap();
+    p.start().unwrap();
+    let tick = |p: &mut PlantLoop<_>| match p.tick() {
+        Ok(TickStatus::Running) => true,
+        Ok(TickStatus::Ended) => false,
+        Err(_) => panic!("plant loop stopped"),
+    };
+    for _ in 0..WARMUP {
+        assert!(tick(&mut p));
+    }
+    let published_before = p.counters().states_published;
+    let before = allocations();
+    for _ in 0..MEASURED {
+        assert!(tick(&mut p));
+    }
+    let measured = allocations() - before;
+    let published = p.counters().states_published - published_before;
+    while tick(&mut p) {}
+    p.collect_final_answer();
+    (measured, published, *p.counters())
+}
+
+#[test]
+fn lockstep_plant_allocates_nothing_while_injecting_faults() {
+    let fx = Fixture::new("allocflt");
+    let name = fx.loop_name("a");
+    let per_send = allocations_per_send(&fx);
+    // Drops leave the controller fewer states: enough ticks that it still sees its window.
+    let ticks = WARMUP + MEASURED + 400;
+    let cfg = plant_config(&name, ClockMode::Lockstep, WaitMode::Spin, ticks, 1000.0);
+    // Every path of the injector inside the measured window (ticks 200..1700).
+    let faults = plant::faults::FaultSpec::from_toml_str(
+        "seed = 4\nnoise = { theta1 = 0.001, theta2 = 0.001 }\nbias = { x = 0.001 }\n\
+         stuck = { channel = \"theta2\", from_s = 0.5, until_s = 0.6 }\n\
+         state_drops = { rate = 0.02, burst_at_s = 0.8, burst_periods = 5 }\n\
+         state_delay_periods = 2\ncommand_delay_periods = 3\n\
+         command_drops = { rate = 0.02, burst_at_s = 1.0, burst_periods = 4 }\n\
+         [[kicks]]\nt_s = 1.2\nrod = 1\nrate = 0.5\n",
+        "alloc test",
+    )
+    .unwrap();
+    let (pa, ca) = (bus_args(&fx), bus_args(&fx));
+    let plant = std::thread::spawn(move || run_faulted_plant(cfg, pa, &faults));
+    let ctl_name = name.clone();
+    let ctl = std::thread::spawn(move || run_controller(&ctl_name, ca, WaitMode::Spin, None));
+    let (plant_allocs, published, counters) = plant.join().unwrap();
+    let (ctl_allocs, ctl_measured) = ctl.join().unwrap();
+    assert_eq!(counters.fault_kicks, 1);
+    assert!(counters.fault_states_dropped > 5 && counters.fault_commands_dropped > 4);
+    assert_eq!(
+        plant_allocs,
+        published * per_send,
+        "faulted plant allocated beyond its sends"
+    );
+    assert_eq!(ctl_allocs, ctl_measured * per_send);
+}

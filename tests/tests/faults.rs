@@ -1,0 +1,409 @@
+//! Fault injection on the real processes (issue 6): each fault class does what it says and is
+//! counted. Lockstep runs only, checked by exact counts or bit for bit against the in-process
+//! closed loop (same seed, same faults), never by wall time.
+
+use std::time::{Duration, Instant};
+
+use bus_types::{CONTRACT_VERSION, CommandFlags, LoopName, State, StateFlags};
+use controller::closed_loop::{self, Kick, RunConfig};
+use plant::bus::{BusArgs, PlantEndpoint, WaitMode};
+use plant::model::wrap_angle;
+use tests::{Fixture, TIMEOUT, TrajectoryRow, controller_summary, plant_summary, trajectory};
+
+/// Long enough for the default preset to swing up and hold (it balances after about 16 s).
+const SWING_UP_S: f64 = 30.0;
+
+fn in_process(f: impl FnOnce(&mut RunConfig)) -> closed_loop::RunResult {
+    let mut cfg = RunConfig::new(controller::Config::load("default").expect("default preset"));
+    cfg.duration_s = SWING_UP_S;
+    cfg.record = true;
+    f(&mut cfg);
+    closed_loop::run(&cfg).expect("in-process run")
+}
+
+/// Runs a lockstep loop with `plant_extra` flags; returns the plant's trajectory.
+fn lockstep(fx: &Fixture, duration_s: f64, plant_extra: &[&str]) -> Vec<TrajectoryRow> {
+    let name = fx.loop_name("a");
+    let duration = duration_s.to_string();
+    let mut ctl = fx.spawn("controller", fx.controller(&name, "c", &["--wait", "spin"]));
+    let mut args = vec![
+        "--clock",
+        "lockstep",
+        "--wait",
+        "spin",
+        "--duration",
+        &duration,
+    ];
+    args.extend_from_slice(plant_extra);
+    let mut plant = fx.spawn("plant", fx.plant(&name, "p", &args));
+    plant.wait_success(TIMEOUT);
+    ctl.wait_success(TIMEOUT);
+    trajectory(&fx.out_dir("p"))
+}
+
+fn assert_states_bit_identical(bus: &[TrajectoryRow], local: &[closed_loop::Row]) {
+    assert_eq!(bus.len(), local.len() + 1, "bus rows: the states 0..=N");
+    for (k, (b, l)) in bus.iter().zip(local).enumerate() {
+        for i in 0..6 {
+            assert_eq!(
+                b.x[i].to_bits(),
+                l.x[i].to_bits(),
+                "state[{i}] at step {k}: bus {} vs in-process {}",
+                b.x[i],
+                l.x[i]
+            );
+        }
+    }
+}
+
+fn upright_at_end(rows: &[TrajectoryRow]) -> bool {
+    rows[rows.len() - 2000..]
+        .iter()
+        .all(|r| wrap_angle(r.x[2]).abs() <= 0.05 && wrap_angle(r.x[4]).abs() <= 0.05)
+}
+
+#[test]
+fn noise_changes_the_commands_but_the_swing_up_still_succeeds() {
+    let clean = in_process(|_| {});
+    let noisy = in_process(|c| {
+        c.noise_rad = 0.001;
+        c.seed = 5;
+    });
+    let fx = Fixture::new("fnoise");
+    let rows = lockstep(
+        &fx,
+        SWING_UP_S,
+        &["--noise-rad", "0.001", "--fault-seed", "5"],
+    );
+    // Same seed, same noise: the bus run is the in-process noisy run, bit for bit.
+    assert_states_bit_identical(&rows, &noisy.trajectory);
+    for (k, (b, l)) in rows.iter().zip(&noisy.trajectory).enumerate() {
+        assert_eq!(b.u.to_bits(), l.u.to_bits(), "u at step {k}");
+    }
+    let differing = rows
+        .iter()
+        .zip(&clean.trajectory)
+        .filter(|(b, c)| b.u != c.u)
+        .count();
+    assert!(
+        differing > rows.len() / 2,
+        "noise changed only {differing} commands"
+    );
+    assert!(upright_at_end(&rows), "not upright over the last 2 s");
+    assert!(rows.iter().all(|r| r.x[0].abs() < 0.5), "rail touched");
+    let p = plant_summary(&fx.out_dir("p"));
+    let pc = p.counters;
+    assert_eq!(pc.missed, 0);
+    // Every state carries noise on both angles.
+    assert_eq!(pc.fault_states_altered, pc.states_published);
+    assert_eq!(pc.fault_states_dropped, 0);
+}
+
+#[test]
+fn a_burst_of_dropped_states_is_a_gap_for_the_controller_and_misses_for_the_plant() {
+    let fx = Fixture::new("fsdrop");
+    lockstep(&fx, 1.0, &["--state-drop-burst", "0.5,7"]);
+    let pc = plant_summary(&fx.out_dir("p")).counters;
+    let cc = controller_summary(&fx.out_dir("c")).counters;
+    assert_eq!(pc.ticks, 1000);
+    assert_eq!(pc.fault_states_dropped, 7);
+    assert_eq!(pc.states_published, 1001 - 7);
+    assert_eq!(pc.missed, 7);
+    assert_eq!(pc.missed_state_dropped, 7);
+    assert_eq!(pc.answered, 1000 - 7);
+    assert_eq!(pc.max_consecutive_misses, 7);
+    assert_eq!(pc.safe_state_entries, 0);
+    assert_eq!(cc.state_seq_gaps, 7);
+    assert_eq!(cc.states_received, 1001 - 7);
+    assert!(cc.end_of_run);
+}
+
+#[test]
+fn random_state_drops_are_counted_the_same_on_both_sides() {
+    let fx = Fixture::new("fsrate");
+    lockstep(
+        &fx,
+        1.0,
+        &["--state-drop-rate", "0.05", "--fault-seed", "11"],
+    );
+    let pc = plant_summary(&fx.out_dir("p")).counters;
+    let c = controller_summary(&fx.out_dir("c"));
+    let cc = c.counters;
+    assert!(
+        (20..=90).contains(&pc.fault_states_dropped),
+        "{} of 1001 dropped at 5 %",
+        pc.fault_states_dropped
+    );
+    assert_eq!(pc.missed, pc.fault_states_dropped);
+    assert_eq!(pc.missed_state_dropped, pc.fault_states_dropped);
+    assert_eq!(pc.states_published + pc.fault_states_dropped, 1001);
+    assert_eq!(cc.states_received, pc.states_published);
+    // Every drop is a gap, except drops before the controller's first state.
+    assert_eq!(
+        cc.state_seq_gaps + c.first_seq.unwrap(),
+        pc.fault_states_dropped
+    );
+}
+
+#[test]
+fn a_state_delay_withholds_the_first_samples_and_alters_the_rest() {
+    let fx = Fixture::new("fsdelay");
+    lockstep(&fx, 1.0, &["--state-delay", "2"]);
+    let pc = plant_summary(&fx.out_dir("p")).counters;
+    let c = controller_summary(&fx.out_dir("c"));
+    // The delay line fills over states 0 and 1: no answer is expected for them.
+    assert_eq!(pc.fault_states_dropped, 2);
+    assert_eq!(pc.missed_state_dropped, 2);
+    assert_eq!(pc.missed, 2);
+    assert_eq!(c.first_seq, Some(2));
+    assert_eq!(c.counters.state_seq_gaps, 0);
+    assert_eq!(c.counters.states_received, 1001 - 2);
+    // Once the cart moves, every sample differs from the true state of its seq.
+    assert!(pc.fault_states_altered > 900, "{}", pc.fault_states_altered);
+}
+
+#[test]
+fn a_command_delay_applies_every_command_n_periods_late() {
+    let local = in_process(|c| c.delay_steps = 3);
+    let fx = Fixture::new("fcdelay");
+    let rows = lockstep(&fx, SWING_UP_S, &["--command-delay", "3"]);
+    // The bus plant applies what the in-process loop applies: the command of 3 periods ago.
+    assert_states_bit_identical(&rows, &local.trajectory);
+    for (k, row) in rows.iter().enumerate().take(local.trajectory.len()) {
+        let expected = if k < 3 {
+            0.0
+        } else {
+            local.trajectory[k - 3].u
+        };
+        assert_eq!(row.u.to_bits(), expected.to_bits(), "u applied at step {k}");
+    }
+    let pc = plant_summary(&fx.out_dir("p")).counters;
+    assert_eq!(pc.missed, 0);
+    assert_eq!(pc.fault_commands_delayed, pc.ticks);
+}
+
+#[test]
+fn a_burst_of_dropped_commands_holds_the_last_applied_command_and_counts_misses() {
+    let fx = Fixture::new("fcdrop");
+    let rows = lockstep(&fx, 1.0, &["--command-drop-burst", "0.4,5"]);
+    let pc = plant_summary(&fx.out_dir("p")).counters;
+    let cc = controller_summary(&fx.out_dir("c")).counters;
+    assert_eq!(pc.fault_commands_dropped, 5);
+    assert_eq!(pc.missed, 5);
+    assert_eq!(pc.answered, 995);
+    assert_eq!(pc.max_consecutive_misses, 5);
+    // The controller answered every state; the loss is on the plant's side only.
+    assert_eq!(cc.state_seq_gaps, 0);
+    assert_eq!(cc.states_answered, 1001);
+    for row in &rows[400..405] {
+        assert_eq!(
+            row.u.to_bits(),
+            rows[399].u.to_bits(),
+            "held at t {}",
+            row.t
+        );
+    }
+    assert_ne!(rows[405].u, rows[399].u);
+}
+
+#[test]
+fn a_kick_at_time_t_is_seen_in_the_trajectory() {
+    let kick = Kick {
+        t: 2.0,
+        rod: 2,
+        rate: 1.5,
+    };
+    let clean = in_process(|c| c.duration_s = 3.0);
+    let kicked = in_process(|c| {
+        c.duration_s = 3.0;
+        c.kick = Some(kick);
+    });
+    let fx = Fixture::new("fkick");
+    let rows = lockstep(&fx, 3.0, &["--kick", "2,2,1.5"]);
+    assert_states_bit_identical(&rows, &kicked.trajectory);
+    let at = 2000;
+    for (k, (b, c)) in rows.iter().zip(&clean.trajectory).enumerate().take(at) {
+        assert_eq!(b.x, c.x, "before the kick, step {k}");
+    }
+    assert_eq!(
+        rows[at].x[5],
+        clean.trajectory[at].x[5] + 1.5,
+        "rod 2's rate"
+    );
+    assert_eq!(rows[at].x[3], clean.trajectory[at].x[3], "rod 1 untouched");
+    assert_eq!(plant_summary(&fx.out_dir("p")).counters.fault_kicks, 1);
+}
+
+#[test]
+fn a_stuck_sensor_freezes_one_channel() {
+    let fx = Fixture::new("fstuck");
+    lockstep(&fx, 1.0, &["--stuck", "theta1,0.5"]);
+    let pc = plant_summary(&fx.out_dir("p")).counters;
+    // Frozen at state 500's value: states 501..=1000 differ from the truth.
+    assert_eq!(pc.fault_states_altered, 500);
+    assert_eq!(pc.missed, 0);
+}
+
+#[test]
+fn a_fault_file_is_read_and_combined_with_the_flags() {
+    let fx = Fixture::new("ffile");
+    let file = fx.dir.join("f.toml");
+    std::fs::write(
+        &file,
+        "seed = 2\nstate_drops = { burst_at_s = 0.2, burst_periods = 3 }\n[[kicks]]\nt_s = 0.5\nrod = 1\nrate = 0.5\n",
+    )
+    .unwrap();
+    let path = file.to_str().unwrap();
+    lockstep(
+        &fx,
+        1.0,
+        &["--faults", path, "--command-drop-burst", "0.7,2"],
+    );
+    let pc = plant_summary(&fx.out_dir("p")).counters;
+    assert_eq!(pc.fault_states_dropped, 3);
+    assert_eq!(pc.fault_commands_dropped, 2);
+    assert_eq!(pc.fault_kicks, 1);
+    assert_eq!(pc.missed, 5);
+}
+
+#[test]
+fn bad_fault_files_and_flags_are_refused_in_one_line_with_exit_code_2() {
+    let fx = Fixture::new("fbad");
+    let write = |name: &str, text: &str| {
+        let path = fx.dir.join(name);
+        std::fs::write(&path, text).unwrap();
+        path.to_str().unwrap().to_owned()
+    };
+    let unknown = write("unknown.toml", "nosie = { theta1 = 0.1 }\n");
+    let negative = write("negative.toml", "noise = { theta1 = -0.1 }\n");
+    let syntax = write("syntax.toml", "noise = {\n");
+    let kill = write("kill.toml", "kill = { target = \"plant\", at_s = 1 }\n");
+    let missing = fx.dir.join("missing.toml").to_str().unwrap().to_owned();
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (vec!["--faults", &unknown], "unknown field `nosie`"),
+        (vec!["--faults", &negative], "noise.theta1"),
+        (vec!["--faults", &syntax], "syntax.toml"),
+        (vec!["--faults", &kill], "kill"),
+        (vec!["--faults", &missing], "cannot read fault file"),
+        (vec!["--kick", "1,3,1"], "ROD must be 1 or 2"),
+        (vec!["--kick", "1,2"], "--kick"),
+        (vec!["--command-drop-rate", "2"], "command_drops.rate"),
+        (vec!["--noise-rad=-0.1"], "noise.theta1"),
+        (vec!["--state-delay", "5000"], "state_delay_periods"),
+        (vec!["--state-drop-burst", "1,0"], "PERIODS"),
+        (vec!["--stuck", "phi,1"], "stuck.channel"),
+    ];
+    let name = fx.loop_name("a");
+    for (flags, needle) in cases {
+        let out = fx.plant(&name, "p", &flags).output().expect("run plant");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{flags:?}: {err}");
+        assert!(err.contains(needle), "{flags:?}: {err}");
+        assert_eq!(err.lines().count(), 1, "{flags:?}: {err}");
+    }
+    // A value clap cannot parse is refused by clap, also with exit code 2.
+    let out = fx
+        .plant(&name, "p", &["--state-delay", "abc"])
+        .output()
+        .expect("run plant");
+    assert_eq!(out.status.code(), Some(2));
+}
+
+/// A test-only plant: publishes hand-made states and reads the controller's answers.
+struct FakePlant {
+    bus: PlantEndpoint,
+}
+
+impl FakePlant {
+    fn new(fx: &Fixture, name: &str) -> Self {
+        let args = BusArgs {
+            iox_prefix: Some(fx.prefix.clone()),
+            iox_root: Some(fx.iox_root.clone()),
+        };
+        let bus = PlantEndpoint::plant(&LoopName::new(name).unwrap(), &args, WaitMode::Spin)
+            .expect("fake plant endpoint");
+        bus.wait_for_peer(
+            Duration::from_secs(60),
+            &std::sync::atomic::AtomicBool::new(false),
+        )
+        .expect("controller appears");
+        Self { bus }
+    }
+
+    fn state(seq: u64) -> State {
+        let mut s = State::zeroed();
+        s.contract_version = CONTRACT_VERSION;
+        s.seq = seq;
+        s.plant_time_s = seq as f64 * 1e-3;
+        s.flags = StateFlags::VELOCITIES_VALID | StateFlags::LOCKSTEP;
+        s.x = [
+            0.0,
+            0.0,
+            std::f64::consts::PI,
+            0.0,
+            std::f64::consts::PI,
+            0.0,
+        ];
+        s
+    }
+
+    /// Sends `state` and returns the controller's answer to it.
+    fn exchange(&self, state: State) -> bus_types::Command {
+        self.bus.send(state).expect("send");
+        let started = Instant::now();
+        loop {
+            if let Some(c) = self.bus.try_receive().expect("receive")
+                && c.seq == state.seq
+            {
+                return c;
+            }
+            assert!(
+                started.elapsed() < TIMEOUT,
+                "no answer to state {}",
+                state.seq
+            );
+            std::thread::yield_now();
+        }
+    }
+}
+
+#[test]
+fn the_controller_holds_on_bad_states_and_counts_each_cause() {
+    let fx = Fixture::new("fbadst");
+    let name = fx.loop_name("a");
+    let mut ctl = fx.spawn("controller", fx.controller(&name, "c", &["--wait", "spin"]));
+    let plant = FakePlant::new(&fx, &name);
+    let good = |c: &bus_types::Command| c.flags & CommandFlags::HOLD == 0 && c.u.is_finite();
+    let hold = |c: &bus_types::Command| c.flags & CommandFlags::HOLD != 0 && c.u == 0.0;
+
+    assert!(good(&plant.exchange(FakePlant::state(0))));
+    let mut nan = FakePlant::state(1);
+    nan.x[2] = f64::NAN;
+    assert!(hold(&plant.exchange(nan)), "NaN angle");
+    let mut inf = FakePlant::state(2);
+    inf.x[0] = f64::INFINITY;
+    assert!(hold(&plant.exchange(inf)), "infinite cart position");
+    let mut bad_time = FakePlant::state(3);
+    bad_time.plant_time_s = f64::NAN;
+    assert!(hold(&plant.exchange(bad_time)), "NaN plant time");
+    let mut version = FakePlant::state(4);
+    version.contract_version = CONTRACT_VERSION + 1;
+    assert!(hold(&plant.exchange(version)), "wrong contract version");
+    assert!(good(&plant.exchange(FakePlant::state(5))), "good again");
+    // A jump of 6 in seq: counted as a gap, the state itself is good.
+    assert!(good(&plant.exchange(FakePlant::state(12))));
+    let mut last = FakePlant::state(13);
+    last.flags |= StateFlags::END_OF_RUN;
+    assert!(good(&plant.exchange(last)));
+    ctl.wait_success(TIMEOUT);
+
+    let cc = controller_summary(&fx.out_dir("c")).counters;
+    assert_eq!(cc.states_received, 8);
+    assert_eq!(cc.non_finite_states, 3);
+    assert_eq!(cc.bad_version_states, 1);
+    assert_eq!(cc.hold_commands, 4);
+    assert_eq!(cc.states_answered, 4);
+    assert_eq!(cc.commands_published, 8);
+    assert_eq!(cc.state_seq_gaps, 6);
+    assert!(cc.end_of_run);
+}
