@@ -116,6 +116,20 @@ pub struct Stage2State {
     pub last_rate_sign: f64,
     /// Low-passed tilt reference of rod 1, rad.
     pub tilt_ref: f64,
+    /// Apexes left to aim at the calmer retry target (after a lost catch).
+    pub calm_apexes: u32,
+    /// Deadbeat apex pump: the reference energy of the current half swing (last apex, or the
+    /// estimate on leaving the top), its signed amplitude, and whether the gain may be learnt
+    /// from the next apex.
+    pub ref_energy: Option<f64>,
+    pub amplitude: f64,
+    pub learn: bool,
+    /// Learnt energy per half swing at full amplitude (0 = not yet, use the preset's).
+    pub gain: f64,
+    /// Whether the previous step was near the top.
+    pub was_near_top: bool,
+    /// Time since the last turning point of rod 2, s (noise makes spurious ones).
+    pub since_apex: f64,
 }
 
 impl Stage2State {
@@ -125,6 +139,9 @@ impl Stage2State {
             apex_energy: None,
             last_rate_sign: 0.0,
             tilt_ref: tilt,
+            // The learnt pump gain belongs to the plant, not to this entry: keep it.
+            gain: self.gain,
+            ..Self::default()
         };
     }
 }
@@ -154,11 +171,64 @@ pub fn stage2(
     let (th2, w2) = (s[4], s[5]);
     // Rod 2's energy: at a turning point it is pure potential, independent of l2 and inertia.
     let rate_sign = if w2 >= 0.0 { 1.0 } else { -1.0 };
+    let near_top = th2.abs() < cfg.near_top;
+    st.since_apex += dt;
     if st.last_rate_sign != 0.0 && rate_sign != st.last_rate_sign {
-        st.apex_energy = Some(th2.cos() - 1.0);
+        let e = th2.cos() - 1.0;
+        st.apex_energy = Some(e);
+        let genuine = st.since_apex > 0.2;
+        st.since_apex = 0.0;
+        if !near_top && genuine {
+            st.calm_apexes = st.calm_apexes.saturating_sub(1);
+            if cfg.apex_deadbeat {
+                let target = if st.calm_apexes > 0 {
+                    cfg.retry_energy_target
+                } else {
+                    cfg.energy_target
+                };
+                if st.gain <= 0.0 {
+                    st.gain = cfg.apex_gain0;
+                }
+                if let Some(prev) = st.ref_energy
+                    && st.learn
+                    && st.amplitude.abs() > 0.25
+                {
+                    let measured = (e - prev) / st.amplitude;
+                    if measured > 0.0 {
+                        let w = cfg.apex_gain_smoothing;
+                        st.gain = (1.0 - w) * st.gain + w * measured.clamp(0.02, 2.0);
+                    }
+                }
+                st.ref_energy = Some(e);
+                st.learn = true;
+                st.amplitude = ((target - e) / st.gain).clamp(-1.0, 1.0);
+            }
+        }
     }
     st.last_rate_sign = rate_sign;
-    let near_top = th2.abs() < cfg.near_top;
+    if cfg.apex_deadbeat && st.was_near_top && !near_top {
+        // Leaving the top: the instantaneous estimate is still good here (little kinetic
+        // energy); it sets this half swing's amplitude, but a partial swing teaches no gain.
+        if st.gain <= 0.0 {
+            st.gain = cfg.apex_gain0;
+        }
+        let e = rod2_energy(model, s);
+        // A half swing that ended over the top still measures the gain (up to the exit).
+        if let Some(prev) = st.ref_energy
+            && st.learn
+            && st.amplitude.abs() > 0.25
+        {
+            let measured = (e - prev) / st.amplitude;
+            if measured > 0.0 {
+                let w = cfg.apex_gain_smoothing;
+                st.gain = (1.0 - w) * st.gain + w * measured.clamp(0.02, 2.0);
+            }
+        }
+        st.ref_energy = Some(e);
+        st.learn = false;
+        st.amplitude = ((cfg.energy_target - e) / st.gain).clamp(-1.0, 1.0);
+    }
+    st.was_near_top = near_top;
     if near_top {
         // Passing the top: the rod may go over, so the old apex says nothing any more.
         st.apex_energy = None;
@@ -177,7 +247,17 @@ pub fn stage2(
         } else {
             cfg.rate_band
         };
-        cfg.beta2 * soft_sign(cfg.energy_target - energy, cfg.energy_band) * soft_sign(phase, band)
+        let target = if st.calm_apexes > 0 {
+            cfg.retry_energy_target
+        } else {
+            cfg.energy_target
+        };
+        let amplitude = if cfg.apex_deadbeat && !near_top && st.ref_energy.is_some() {
+            st.amplitude
+        } else {
+            soft_sign(target - energy, cfg.energy_band)
+        };
+        cfg.beta2 * amplitude * soft_sign(phase, band)
     };
     let (xi, xi_dot) = quasi_car(model, s);
     let stop = xi + xi_dot * xi_dot.abs() / (2.0 * cfg.stop_decel);
@@ -266,12 +346,23 @@ pub fn solve_dare(
 /// Discrete-time LQR gain `K` (so `u = -K s`) for the upright linearisation of `model` sampled
 /// at `dt` with state weight `diag(q)` and input weight `r`.
 pub fn lqr_gain(model: &Model, dt: f64, q: &[f64; 6], r: f64) -> Result<[f64; 6], LqrError> {
+    lqr_gain_and_cost(model, dt, q, r).map(|(k, _)| k)
+}
+
+/// [`lqr_gain`] and the Riccati solution `P` (the cost to go `s' P s`, whose level sets are the
+/// basin the catch gates on).
+pub fn lqr_gain_and_cost(
+    model: &Model,
+    dt: f64,
+    q: &[f64; 6],
+    r: f64,
+) -> Result<([f64; 6], Matrix6<f64>), LqrError> {
     let (a, b) = model.upright_linearisation();
     let (ad, bd) = discretise(&a, &b, dt);
     let qm = Matrix6::from_diagonal(&Vector6::from_column_slice(q));
     let p = solve_dare(&ad, &bd, &qm, r)?;
     let k = (bd.transpose() * p * ad) / (r + (bd.transpose() * p * bd)[0]);
-    Ok([k[0], k[1], k[2], k[3], k[4], k[5]])
+    Ok(([k[0], k[1], k[2], k[3], k[4], k[5]], p))
 }
 
 /// Stage 3: hold both rods upright.

@@ -52,9 +52,12 @@ impl Controller {
     /// A controller for `config` (the LQR gains are computed here, once).
     pub fn new(config: Config) -> Result<Self, LqrError> {
         let model = Model::new(config.model);
-        let lqr = laws::lqr_gain(&model, config.period_s, &config.stage3.q, config.stage3.r)?;
+        let (lqr, cost) =
+            laws::lqr_gain_and_cost(&model, config.period_s, &config.stage3.q, config.stage3.r)?;
+        let mut supervisor = Supervisor::new(config.supervisor);
+        supervisor.set_basin(&cost);
         Ok(Self {
-            supervisor: Supervisor::new(config.supervisor),
+            supervisor,
             estimator: Estimator::new(model, config.period_s, &config.estimator),
             stage1: Stage1State::default(),
             stage2: Stage2State::default(),
@@ -124,6 +127,14 @@ impl Controller {
         let (stage, changed) = self.supervisor.decide(m.t, &s);
         if changed && stage == Stage::SwingRod2 {
             self.stage2.reset(s[2]);
+            if self
+                .supervisor
+                .log()
+                .last()
+                .is_some_and(|t| t.why == Why::Rod2Lost)
+            {
+                self.stage2.calm_apexes = self.config.stage2.retry_swings;
+            }
         }
         let cfg = &self.config;
         let u = match stage {
@@ -172,7 +183,7 @@ use estimator::Estimator;
 use laws::{LqrError, Stage1State, Stage2State};
 use plant::model::wrap_angle;
 use plant::{Model, StateVector};
-use supervisor::Supervisor;
+use supervisor::{Supervisor, Why};
 
 pub mod runner;
 pub mod simulate_cli;

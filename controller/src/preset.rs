@@ -131,6 +131,19 @@ pub struct Stage2Config {
     pub fade_start: f64,
     /// Predicted stop at which the outward pump is off, m.
     pub fade_end: f64,
+    /// After a lost catch, aim rod 2's energy at `retry_energy_target` for this many apexes
+    /// (a calmer swing before the next try; 0 = off).
+    pub retry_swings: u32,
+    /// Energy target of the calming swings after a lost catch, `(cos th2 - 1)` units.
+    pub retry_energy_target: f64,
+    /// Away from the top, regulate rod 2's apex energy per half swing (deadbeat): the pump
+    /// amplitude is `(target - apex) / G` (saturated at beta2), with `G` the energy a full
+    /// half swing of pumping adds, learnt online from successive apexes (model-free).
+    pub apex_deadbeat: bool,
+    /// Initial `G`, `(cos th2 - 1)` units per half swing at full amplitude.
+    pub apex_gain0: f64,
+    /// Weight of a new measurement of `G` in its running estimate (0..1).
+    pub apex_gain_smoothing: f64,
 }
 
 /// How stage 3 balances.
@@ -194,6 +207,14 @@ pub struct SupervisorConfig {
     pub guard_decel: f64,
     /// The rail guard hands back only once the cart is inside this |x|, m.
     pub guard_release: f64,
+    /// Catch inside the LQR's own basin: stage 2 -> 3 also needs `s' P s / P[th2', th2'] <=
+    /// catch2_basin` with `P` the Riccati solution of stage 3 (cart terms included), i.e. a cost
+    /// to go no larger than that of a rod 2 at upright with `sqrt(catch2_basin)` rad/s. 0 = off.
+    pub catch2_basin: f64,
+    /// With the basin gate on, drop the separate rate and predicted-angle gates of rod 2.
+    pub catch2_basin_only: bool,
+    /// Rod 2 is also lost (stage 3 -> 2) when the normalised cost to go exceeds this. 0 = off.
+    pub lost2_basin: f64,
 }
 
 /// The velocity observer.
@@ -260,6 +281,11 @@ impl Default for Stage2Config {
             stop_decel: 1.0,
             fade_start: 0.2,
             fade_end: 0.22,
+            retry_swings: 0,
+            retry_energy_target: -0.05,
+            apex_deadbeat: true,
+            apex_gain0: 0.5,
+            apex_gain_smoothing: 0.8,
         }
     }
 }
@@ -294,6 +320,9 @@ impl Default for SupervisorConfig {
             guard_x: 0.48,
             guard_decel: 12.0,
             guard_release: 0.38,
+            catch2_basin: 0.0,
+            catch2_basin_only: false,
+            lost2_basin: 0.0,
         }
     }
 }

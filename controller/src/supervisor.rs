@@ -6,7 +6,7 @@
 //! Transitions are kept in a fixed-capacity log, so deciding never allocates.
 
 use bus_types::Stage;
-use nalgebra::Vector6;
+use nalgebra::{Matrix6, Vector6};
 
 use crate::preset::SupervisorConfig;
 
@@ -115,6 +115,8 @@ pub struct Supervisor {
     cfg: SupervisorConfig,
     stage: Stage,
     log: TransitionLog,
+    /// The stage-3 Riccati solution normalised by its th2' diagonal (zero until set).
+    basin: Matrix6<f64>,
 }
 
 impl Supervisor {
@@ -123,7 +125,27 @@ impl Supervisor {
             cfg,
             stage: Stage::Idle,
             log: TransitionLog::default(),
+            basin: Matrix6::zeros(),
         }
+    }
+
+    /// Sets the stage-3 Riccati solution `P` that the basin gates (`catch2_basin`,
+    /// `lost2_basin`) use; it is normalised by its th2' diagonal.
+    pub fn set_basin(&mut self, p: &Matrix6<f64>) {
+        let n = p[(5, 5)];
+        self.basin = if n > 0.0 { p / n } else { Matrix6::zeros() };
+    }
+
+    /// The normalised LQR cost to go `s' P s / P[5, 5]` ((rad/s)^2 of a rod 2 at upright).
+    #[inline]
+    pub fn basin_level(&self, s: &Vector6<f64>) -> f64 {
+        let mut v = 0.0;
+        for i in 0..6 {
+            for j in 0..6 {
+                v += s[i] * self.basin[(i, j)] * s[j];
+            }
+        }
+        v
     }
 
     /// The active stage.
@@ -168,11 +190,16 @@ impl Supervisor {
     }
 
     fn both_up(&self, s: &Vector6<f64>) -> bool {
-        s[2].abs() <= self.cfg.eps1
-            && s[4].abs() <= self.cfg.eps2
-            && s[5].abs() <= self.cfg.catch2_rate
-            && s[3].abs() <= self.cfg.catch2_rate1
-            && (s[4] + self.cfg.catch2_horizon * s[5]).abs() <= self.cfg.catch2_predicted
+        let c = &self.cfg;
+        let inside = s[2].abs() <= c.eps1 && s[4].abs() <= c.eps2;
+        let rate_gates = s[5].abs() <= c.catch2_rate
+            && s[3].abs() <= c.catch2_rate1
+            && (s[4] + c.catch2_horizon * s[5]).abs() <= c.catch2_predicted;
+        if c.catch2_basin > 0.0 {
+            inside && (c.catch2_basin_only || rate_gates) && self.basin_level(s) <= c.catch2_basin
+        } else {
+            inside && rate_gates
+        }
     }
 
     /// The stage to enter from scratch (start, after the guard).
@@ -219,7 +246,9 @@ impl Supervisor {
             Stage::Balance => {
                 if s[2].abs() > c.lost1 {
                     Some((Stage::SwingRod1, Why::Rod1Lost))
-                } else if (s[4] + c.catch2_horizon * s[5]).abs() > c.lost2 {
+                } else if (s[4] + c.catch2_horizon * s[5]).abs() > c.lost2
+                    || (c.lost2_basin > 0.0 && self.basin_level(s) > c.lost2_basin)
+                {
                     // On the predicted angle: a rod 2 leaving fast is lost before the cart has
                     // run to the rail trying to save it (the LQR's basin in th2' is narrow).
                     Some((Stage::SwingRod2, Why::Rod2Lost))
