@@ -12,7 +12,7 @@ use std::process::ExitCode;
 use anyhow::{Context, bail};
 use bus_types::StateFlags;
 
-use crate::backend::{Backend, BackendInfo, Health, Reading};
+use crate::backend::{Backend, BackendInfo, BackendKind, Health, Reading};
 use crate::bus::{BusArgs, WaitMode};
 use crate::recording::Recording;
 use crate::runner::{ClockMode, PlantConfig, RunArgs, execute};
@@ -147,7 +147,10 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         duration: ticks as f64 * period,
         init: "0,0,0,0,0,0".to_owned(),
         params: None,
+        // The replay backend is neither engine; these only fill the flags.
+        backend: BackendKind::Sim,
         substeps: 1,
+        engine_substeps: 1,
         cpu: None,
         wait: args.wait,
         watchdog_periods: u64::MAX / 2,

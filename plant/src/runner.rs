@@ -35,11 +35,12 @@ use std::time::Duration;
 use anyhow::{Context, anyhow, bail};
 use bus_types::{CONTRACT_VERSION, Command, CommandFlags, LoopName, Stage, State, StateFlags};
 
-use crate::backend::{Backend, Reading, SimBackend};
+use crate::backend::{Backend, BackendKind, Reading, SimBackend};
 use crate::bus::{BusArgs, PlantEndpoint, WaitMode, shutdown};
 use crate::fault_cli::FaultArgs;
 use crate::faults::{FaultInjector, FaultSpec, Sensed};
 use crate::model::{Model, Params, StateVector};
+use crate::rapier_plant::{DEFAULT_ENGINE_SUBSTEPS, RapierBackend, RapierPlant};
 use crate::recording::{Entry, Recording, RecordingHeader};
 use crate::rt;
 use crate::simulator::{DEFAULT_SUBSTEPS, Limits, Simulator};
@@ -69,6 +70,9 @@ impl ClockMode {
 /// Arguments of `plant run`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct RunArgs {
+    /// The plant behind the loop: our RK4 simulator, or the rapier multibody.
+    #[arg(long, value_enum, default_value_t = BackendKind::Sim)]
+    pub backend: BackendKind,
     /// Loop name: picks the bus services (`dip/<loop>/...`).
     #[arg(long = "loop", default_value = "default")]
     pub loop_name: String,
@@ -87,9 +91,12 @@ pub struct RunArgs {
     /// Plant parameters (TOML, Table 1 when absent).
     #[arg(long)]
     pub params: Option<PathBuf>,
-    /// RK4 sub-steps per period.
+    /// RK4 sub-steps per period (`--backend sim`).
     #[arg(long, default_value_t = DEFAULT_SUBSTEPS)]
     pub substeps: u32,
+    /// Engine steps per period (`--backend rapier`).
+    #[arg(long, default_value_t = DEFAULT_ENGINE_SUBSTEPS)]
+    pub engine_substeps: u32,
     /// Pin the process to this CPU.
     #[arg(long)]
     pub cpu: Option<usize>,
@@ -1133,9 +1140,27 @@ pub fn setup_process(
 
 /// Runs `plant run`.
 pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
-    let cfg = PlantConfig::from_args(&args)?;
-    let backend = cfg.sim_backend();
-    run_with_backend(&args, cfg, backend)
+    let mut cfg = PlantConfig::from_args(&args)?;
+    match args.backend {
+        BackendKind::Sim => {
+            let backend = cfg.sim_backend();
+            run_with_backend(&args, cfg, backend)
+        }
+        BackendKind::Rapier => {
+            if args.engine_substeps == 0 {
+                bail!("--engine-substeps must be at least 1");
+            }
+            // The summary's `substeps` then counts engine steps.
+            cfg.substeps = args.engine_substeps;
+            let backend = RapierBackend::new(RapierPlant::with_substeps(
+                cfg.params,
+                cfg.limits,
+                cfg.substeps,
+                StateVector::from_row_slice(&cfg.init),
+            ));
+            run_with_backend(&args, cfg, backend)
+        }
+    }
 }
 
 /// Runs the plant process around any [`Backend`] (the simulator, another engine, a driver):

@@ -1,0 +1,103 @@
+//! The second plant over the bus: `plant run --backend rapier` in lockstep with the controller
+//! swings up, and reproduces the in-process loop on the same rapier plant bit for bit (the bus
+//! adds transport, never arithmetic, whichever backend is behind the seam).
+
+use controller::{Config, Controller, Measurement};
+use plant::model::{Params, StateVector, wrap_angle};
+use plant::rapier_plant::RapierPlant;
+use plant::simulator::Limits;
+use tests::{Fixture, TIMEOUT, plant_summary, trajectory};
+
+const DURATION_S: f64 = 15.0;
+
+/// `(x_k, u_k)` for k = 0..N, and the final state, from the in-process loop.
+fn in_process() -> (Vec<([f64; 6], f64)>, [f64; 6]) {
+    let config = Config::load("default").expect("default preset");
+    let dt = config.period_s;
+    let mut controller = Controller::new(config).expect("controller");
+    let start = StateVector::new(
+        0.0,
+        0.0,
+        std::f64::consts::PI,
+        0.0,
+        std::f64::consts::PI,
+        0.0,
+    );
+    let mut plant = RapierPlant::new(Params::default(), Limits::default(), start);
+    let mut rows = Vec::new();
+    for k in 0..(DURATION_S / dt).round() as usize {
+        let s = plant.state();
+        let x = [s[0], s[1], s[2], s[3], s[4], s[5]];
+        let u = controller
+            .step(&Measurement {
+                t: k as f64 * dt,
+                x,
+                velocities_valid: true,
+            })
+            .u;
+        rows.push((x, u));
+        plant.step(u, dt);
+    }
+    let s = plant.state();
+    (rows, [s[0], s[1], s[2], s[3], s[4], s[5]])
+}
+
+#[test]
+fn lockstep_swing_up_of_the_rapier_plant_over_the_bus_matches_the_in_process_loop() {
+    let (reference, final_state) = in_process();
+
+    let fx = Fixture::new("rapier");
+    let name = fx.loop_name("a");
+    let duration = DURATION_S.to_string();
+    let mut ctl = fx.spawn(
+        "controller",
+        fx.controller(&name, "c", &["--preset", "default", "--wait", "spin"]),
+    );
+    let mut plant = fx.spawn(
+        "plant",
+        fx.plant(
+            &name,
+            "p",
+            &[
+                "--backend",
+                "rapier",
+                "--clock",
+                "lockstep",
+                "--duration",
+                &duration,
+                "--wait",
+                "spin",
+            ],
+        ),
+    );
+    plant.wait_success(TIMEOUT);
+    ctl.wait_success(TIMEOUT);
+
+    let p = plant_summary(&fx.out_dir("p"));
+    assert_eq!(p.backend, "rapier");
+    assert_eq!(p.counters.missed, 0);
+    let rows = trajectory(&fx.out_dir("p"));
+    assert_eq!(
+        rows.len(),
+        reference.len() + 1,
+        "bus rows: the states 0..=N"
+    );
+    for (k, (bus, (x, u))) in rows.iter().zip(&reference).enumerate() {
+        for (i, (b, l)) in bus.x.iter().zip(x).enumerate() {
+            assert_eq!(
+                b.to_bits(),
+                l.to_bits(),
+                "state[{i}] at step {k}: bus {b} vs in-process {l}"
+            );
+        }
+        assert_eq!(bus.u.to_bits(), u.to_bits(), "u at step {k}");
+    }
+    assert_eq!(rows.last().unwrap().x, final_state);
+
+    // Swung up: upright over the last 2 s, rail never touched.
+    let upright_at_end = rows[rows.len() - 2000..]
+        .iter()
+        .all(|r| wrap_angle(r.x[2]).abs() <= 0.05 && wrap_angle(r.x[4]).abs() <= 0.05);
+    assert!(upright_at_end, "rods not upright over the last 2 s");
+    assert_eq!(p.counters.end_stop_hits, 0);
+}
