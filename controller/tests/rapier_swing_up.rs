@@ -76,8 +76,8 @@ fn default_preset_swings_up_the_rapier_plant() {
     let since = rapier
         .0
         .expect("the rapier plant is not upright at the end");
-    // Measured (default preset of 0cc52c4): upright from 7.40 s, max |x| 0.32 m; on the RK4
-    // simulator 7.42 s and 0.29 m. The swing-up's timing is sensitive to small trajectory
+    // Measured (default preset of 7905c1e): upright from 7.695 s, max |x| 0.343 m; on the RK4
+    // simulator 7.700 s and 0.342 m. The swing-up's timing is sensitive to small trajectory
     // differences (an earlier tuning gave 8.2 s against 11.2 s), hence the margin.
     assert!(since < 14.0, "upright only from {since} s");
     assert_eq!(rapier.2, 0, "the cart hit an end stop");
