@@ -7,6 +7,7 @@
 //! * [`procs`], [`iox`]: spawning and reaping processes, private iceoryx2 namespaces.
 
 pub mod environment;
+pub mod faults_cmd;
 pub mod floor_periodic;
 pub mod floor_pingpong;
 pub mod floors_cmd;

@@ -25,6 +25,8 @@ enum Cmd {
     Loop(bench::loop_cmd::LoopArgs),
     /// Measure only the floors (bare periodic loop, raw iceoryx2 ping-pong).
     Floors(bench::floors_cmd::FloorsArgs),
+    /// Fault-injection campaign: fault classes x seeds, plant and controller as processes.
+    Faults(bench::faults_cmd::FaultsArgs),
     /// The pong side of the ping-pong floor (spawned by the harness).
     #[command(name = "__pong", hide = true)]
     Pong(bench::floor_pingpong::PongArgs),
@@ -37,6 +39,7 @@ fn main() -> ExitCode {
         Cmd::Sweep(args) => bench::sweep::run(args),
         Cmd::Loop(args) => bench::loop_cmd::run(args),
         Cmd::Floors(args) => bench::floors_cmd::run(args),
+        Cmd::Faults(args) => bench::faults_cmd::run(args),
         Cmd::Pong(args) => bench::floor_pingpong::pong_main(args).map(|()| ExitCode::SUCCESS),
     };
     match result {

@@ -14,6 +14,10 @@ struct Cli {
 }
 
 #[derive(Subcommand)]
+#[allow(
+    clippy::large_enum_variant,
+    reason = "parsed once at start-up; `run`'s many flags are no cost"
+)]
 enum Cmd {
     /// Integrate an open-loop input file offline and write the trajectory.
     Simulate(plant::offline::SimulateArgs),

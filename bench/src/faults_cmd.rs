@@ -1,0 +1,666 @@
+//! `bench faults`: a fault-injection campaign over a matrix of fault classes x seeds, with the
+//! plant and controller as processes (issue 6, item 5).
+//!
+//! Lockstep by default, so a case is fast and its outcome reproducible. The classes of the
+//! controller's robustness campaign (`mismatch`, `delay`, `noise`, `kick`; see
+//! [`controller::campaign`]) are also run in-process with the same case and seed, and the
+//! outcome of both is reported side by side (in lockstep they must agree). The other classes
+//! exist only on the bus (dropped and delayed samples, a command outage past the watchdog).
+//!
+//! ```text
+//! bench faults                       # every class, 4 seeds each
+//! bench faults --cases 20 --classes noise,kick --json out/faults.json
+//! ```
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command as Process, ExitCode, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use controller::campaign::{self, Case, KICK_T};
+use controller::closed_loop::{self, Kick};
+use plant::timing::{self, PlantSummary, Role};
+use plant::{Limits, Params};
+use serde::Serialize;
+
+use crate::iox::IoxScope;
+use crate::procs::{self, Reaped};
+use crate::swingup::{judge, read_trajectory};
+
+/// The fault classes, in table order.
+pub const CLASSES: [&str; 11] = [
+    "nominal",
+    "mismatch",
+    "delay",
+    "noise",
+    "kick",
+    "combined",
+    "state-drops",
+    "command-drops",
+    "state-delay",
+    "command-burst",
+    "stuck",
+];
+
+/// Run length of every case, s of plant time (the kick comes at [`KICK_T`]).
+pub const DURATION_S: f64 = KICK_T + 10.0;
+
+/// Arguments of `bench faults`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct FaultsArgs {
+    /// Seeds per fault class (the Monte Carlo size).
+    #[arg(long, default_value_t = 4)]
+    pub cases: u64,
+    /// Comma-separated classes to run (default: all of them).
+    #[arg(long, value_delimiter = ',')]
+    pub classes: Vec<String>,
+    /// First seed; case i of a class uses seed `seed + i`.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Plant clock: lockstep (fast, reproducible) or realtime (1 kHz).
+    #[arg(long, default_value = "lockstep", value_parser = ["lockstep", "realtime"])]
+    pub clock: String,
+    /// Controller preset.
+    #[arg(long, default_value = "default")]
+    pub preset: String,
+    /// Write every case and the per-class rates as JSON here.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Where the processes write their outputs (default: a fresh `out/faults-<stamp>`).
+    #[arg(long)]
+    pub out_dir: Option<PathBuf>,
+    /// Skip the in-process reference runs of the campaign classes.
+    #[arg(long)]
+    pub no_reference: bool,
+    /// No progress lines.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// One case of the matrix: what the plant and controller are told.
+#[derive(Debug, Clone, Serialize)]
+pub struct FaultCase {
+    pub class: String,
+    pub seed: u64,
+    /// Human-readable fault.
+    pub fault: String,
+    /// Extra `plant run` flags.
+    pub plant_flags: Vec<String>,
+    /// The plant's true parameters, when they differ from the controller's.
+    #[serde(skip)]
+    pub plant_params: Option<Params>,
+    pub estimate_velocities: bool,
+    /// When the fault starts, s (for the recovery time), if it has a start.
+    pub fault_at_s: Option<f64>,
+    /// The same case for the in-process closed loop, for the classes it supports.
+    #[serde(skip)]
+    pub reference: Option<Case>,
+}
+
+/// splitmix64: a few reproducible draws per case without another dependency.
+fn mix(state: &mut u64) -> u64 {
+    *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    let mut z = *state;
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// A uniform draw in `[lo, hi)`.
+fn uniform(state: &mut u64, lo: f64, hi: f64) -> f64 {
+    lo + (hi - lo) * ((mix(state) >> 11) as f64 / (1u64 << 53) as f64)
+}
+
+fn flags(list: &[&str]) -> Vec<String> {
+    list.iter().map(|s| (*s).to_owned()).collect()
+}
+
+/// Builds case `seed` of `class`.
+pub fn make_case(class: &str, seed: u64) -> anyhow::Result<FaultCase> {
+    let mut rng = seed ^ 0xD1B5_4A32_D192_ED03;
+    let mut case = FaultCase {
+        class: class.to_owned(),
+        seed,
+        fault: String::new(),
+        plant_flags: Vec::new(),
+        plant_params: None,
+        estimate_velocities: false,
+        fault_at_s: None,
+        reference: None,
+    };
+    let mut reference = campaign::named_cases()
+        .into_iter()
+        .next()
+        .context("the campaign has no nominal case")?;
+    reference.seed = seed;
+    match class {
+        "nominal" => {
+            case.fault = "none".into();
+            case.reference = Some(reference);
+        }
+        "mismatch" => {
+            // The campaign's random mismatch: each of m2, m3, l1, l2 within +-20 %.
+            let m = [0; 4].map(|_| uniform(&mut rng, -0.2, 0.2));
+            reference.mismatch = m;
+            case.fault = format!(
+                "m2 {:+.0}% m3 {:+.0}% l1 {:+.0}% l2 {:+.0}%",
+                m[0] * 100.0,
+                m[1] * 100.0,
+                m[2] * 100.0,
+                m[3] * 100.0
+            );
+            case.plant_params = Some(reference.plant());
+            case.reference = Some(reference);
+        }
+        "delay" => {
+            let ms = 1 + mix(&mut rng) % 2;
+            reference.delay_ms = ms as f64;
+            case.fault = format!("command delay {ms} ms");
+            case.plant_flags = flags(&["--command-delay", &ms.to_string()]);
+            case.reference = Some(reference);
+        }
+        "noise" => {
+            reference.noise_rad = 1e-3;
+            reference.estimate_velocities = true;
+            case.fault = "1 mrad on both angles, estimated velocities".into();
+            case.plant_flags = flags(&["--noise-rad", "0.001", "--fault-seed", &seed.to_string()]);
+            case.estimate_velocities = true;
+            case.reference = Some(reference);
+        }
+        "kick" => {
+            let rod = 1 + (mix(&mut rng) % 2) as usize;
+            let rate = if mix(&mut rng).is_multiple_of(2) {
+                2.0
+            } else {
+                -2.0
+            };
+            reference.kick = Some(Kick {
+                t: KICK_T,
+                rod,
+                rate,
+            });
+            case.fault = format!("kick rod {rod} {rate:+} rad/s at {KICK_T} s");
+            case.plant_flags = flags(&["--kick", &format!("{KICK_T},{rod},{rate}")]);
+            case.fault_at_s = Some(KICK_T);
+            case.reference = Some(reference);
+        }
+        "combined" => {
+            // The controller campaign's random combinations (mismatch, delay, noise with
+            // estimated velocities, kick), one per seed.
+            let reference = campaign::random_cases(1, seed)
+                .pop()
+                .context("the campaign made no random case")?;
+            case.fault = reference.name.trim_start_matches("#0 ").to_owned();
+            if reference.mismatch != [0.0; 4] {
+                case.plant_params = Some(reference.plant());
+            }
+            let periods = (reference.delay_ms).round() as u64;
+            if periods > 0 {
+                case.plant_flags
+                    .extend(flags(&["--command-delay", &periods.to_string()]));
+            }
+            if reference.noise_rad > 0.0 {
+                case.plant_flags.extend(flags(&[
+                    "--noise-rad",
+                    &reference.noise_rad.to_string(),
+                    "--fault-seed",
+                    &reference.seed.to_string(),
+                ]));
+            }
+            case.estimate_velocities = reference.estimate_velocities;
+            if let Some(k) = reference.kick {
+                case.plant_flags
+                    .extend(flags(&["--kick", &format!("{},{},{}", k.t, k.rod, k.rate)]));
+                case.fault_at_s = Some(k.t);
+            }
+            case.reference = Some(reference);
+        }
+        "state-drops" => {
+            case.fault = "2 % of states dropped".into();
+            case.plant_flags = flags(&[
+                "--state-drop-rate",
+                "0.02",
+                "--fault-seed",
+                &seed.to_string(),
+            ]);
+        }
+        "command-drops" => {
+            case.fault = "2 % of commands dropped".into();
+            case.plant_flags = flags(&[
+                "--command-drop-rate",
+                "0.02",
+                "--fault-seed",
+                &seed.to_string(),
+            ]);
+        }
+        "state-delay" => {
+            let n = 1 + mix(&mut rng) % 2;
+            case.fault = format!("state delay {n} periods");
+            case.plant_flags = flags(&["--state-delay", &n.to_string()]);
+        }
+        "command-burst" => {
+            // Longer than the watchdog (20 periods): the plant brakes, then resumes.
+            let at = (uniform(&mut rng, 20.0, 22.0) * 1000.0).round() / 1000.0;
+            let n = 30 + mix(&mut rng) % 71;
+            case.fault = format!("commands lost for {n} periods at {at} s");
+            case.plant_flags = flags(&["--command-drop-burst", &format!("{at},{n}")]);
+            case.fault_at_s = Some(at);
+        }
+        "stuck" => {
+            let at = (uniform(&mut rng, 20.0, 22.0) * 1000.0).round() / 1000.0;
+            let ms = 20 + mix(&mut rng) % 81;
+            let channel = if mix(&mut rng).is_multiple_of(2) {
+                "theta1"
+            } else {
+                "theta2"
+            };
+            let until = at + ms as f64 * 1e-3;
+            case.fault = format!("{channel} stuck for {ms} ms at {at} s");
+            case.plant_flags = flags(&["--stuck", &format!("{channel},{at},{until}")]);
+            case.fault_at_s = Some(at);
+        }
+        other => bail!(
+            "--classes: unknown class {other:?}; known: {}",
+            CLASSES.join(", ")
+        ),
+    }
+    Ok(case)
+}
+
+/// What one case did.
+#[derive(Debug, Clone, Serialize)]
+pub struct CaseResult {
+    pub class: String,
+    pub seed: u64,
+    pub fault: String,
+    pub success: bool,
+    pub upright_time_s: Option<f64>,
+    pub max_abs_x_m: f64,
+    pub rail_touched: bool,
+    pub safe_state_entries: u64,
+    /// From the fault's start until the rods are back in the upright band for good (0 when
+    /// they never left it); `None` when they never came back, or the fault has no start.
+    pub recovery_s: Option<f64>,
+    pub missed: u64,
+    pub states_withheld: u64,
+    pub commands_dropped: u64,
+    pub kicks: u64,
+    /// The in-process closed loop on the same case and seed: its success, and whether its
+    /// final state equals the bus run's bit for bit.
+    pub in_process_success: Option<bool>,
+    pub in_process_identical: Option<bool>,
+    pub wall_s: f64,
+}
+
+/// Success rate of one class.
+#[derive(Debug, Clone, Serialize)]
+pub struct ClassRate {
+    pub class: String,
+    pub cases: u64,
+    pub successes: u64,
+    pub success_rate: f64,
+    /// Cases whose in-process outcome differs from the bus outcome.
+    pub in_process_disagreements: u64,
+}
+
+/// The campaign's JSON.
+#[derive(Debug, Clone, Serialize)]
+pub struct FaultsReport {
+    pub command: String,
+    pub clock: String,
+    pub preset: String,
+    pub duration_s: f64,
+    pub cases: Vec<CaseResult>,
+    pub classes: Vec<ClassRate>,
+}
+
+/// The recovery time: from `at` to the start of the final stretch in the upright band, if that
+/// stretch lasts to the end of the run.
+fn recovery_time(rows: &[crate::swingup::TrajRow], at: f64) -> Option<f64> {
+    use plant::model::wrap_angle;
+    let up = |r: &crate::swingup::TrajRow| {
+        wrap_angle(r.x[2]).abs() <= closed_loop::UPRIGHT_BAND
+            && wrap_angle(r.x[4]).abs() <= closed_loop::UPRIGHT_BAND
+    };
+    let last_down = rows.iter().rposition(|r| !up(r));
+    match last_down {
+        None => Some(0.0),
+        Some(i) if i + 1 >= rows.len() => None,
+        Some(i) => Some((rows[i + 1].t - at).max(0.0)),
+    }
+}
+
+struct Binaries {
+    plant: PathBuf,
+    controller: PathBuf,
+}
+
+fn run_case(
+    bins: &Binaries,
+    args: &FaultsArgs,
+    case: &FaultCase,
+    index: usize,
+    out_root: &Path,
+) -> anyhow::Result<CaseResult> {
+    let started = Instant::now();
+    let scope = IoxScope::new("fa");
+    let loop_name = format!("faults-{}-{index}", std::process::id());
+    let dir = out_root.join(format!("{index:03}-{}-{}", case.class, case.seed));
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let wait = if args.clock == "lockstep" {
+        "spin"
+    } else {
+        "event"
+    };
+    let common = |cmd: &mut Process| {
+        cmd.arg("--loop")
+            .arg(&loop_name)
+            .arg("--wait")
+            .arg(wait)
+            .arg("--out-dir")
+            .arg(&dir)
+            .arg("--peer-timeout")
+            .arg("20")
+            .args(scope.args())
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped());
+    };
+    let mut controller_cmd = Process::new(&bins.controller);
+    controller_cmd.arg("run").arg("--preset").arg(&args.preset);
+    if case.estimate_velocities {
+        controller_cmd.arg("--estimate-velocities");
+    }
+    common(&mut controller_cmd);
+    let mut controller = Reaped::new(
+        controller_cmd
+            .spawn()
+            .with_context(|| format!("cannot start {}", bins.controller.display()))?,
+        "controller",
+    );
+    let mut plant_cmd = Process::new(&bins.plant);
+    plant_cmd
+        .arg("run")
+        .arg("--clock")
+        .arg(&args.clock)
+        .arg("--duration")
+        .arg(DURATION_S.to_string())
+        .args(&case.plant_flags);
+    if let Some(params) = &case.plant_params {
+        let path = dir.join("plant-params.toml");
+        std::fs::write(&path, toml::to_string(params)?)
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        plant_cmd.arg("--params").arg(&path);
+    }
+    common(&mut plant_cmd);
+    let mut plant = Reaped::new(
+        plant_cmd
+            .spawn()
+            .with_context(|| format!("cannot start {}", bins.plant.display()))?,
+        "plant",
+    );
+    let limit = Duration::from_secs_f64(DURATION_S * 3.0 + 60.0);
+    let Some(status) = plant.wait_timeout(limit)? else {
+        plant.terminate();
+        bail!(
+            "case {index} ({}): the plant did not finish within {limit:?}",
+            case.fault
+        );
+    };
+    if !status.success() {
+        bail!(
+            "case {index} ({}): the plant exited with {status}:\n{}",
+            case.fault,
+            plant.stderr_text()
+        );
+    }
+    if controller.wait_timeout(Duration::from_secs(20))?.is_none() {
+        controller.terminate();
+    }
+    let summary: PlantSummary = timing::read_json(&timing::summary_path(&dir, Role::Plant))?;
+    let rows = read_trajectory(&timing::trajectory_path(&dir))?;
+    let dt = 1.0 / summary.rate_hz;
+    let judged = judge(
+        &rows,
+        dt,
+        Limits::default().rail_half_length,
+        summary.counters.end_stop_hits,
+    );
+    let c = summary.counters;
+    let (in_process_success, in_process_identical) = match (&case.reference, args.no_reference) {
+        (Some(reference), false) => {
+            let config = controller::Config::load(&args.preset)?;
+            let mut rc = reference.run_config(&config);
+            rc.duration_s = DURATION_S;
+            let local = closed_loop::run(&rc)?;
+            (
+                Some(local.summary.success),
+                // From the CSV, not the JSON summary: its floats parse back exactly.
+                Some(
+                    rows.last()
+                        .is_some_and(|r| r.x == local.summary.final_state),
+                ),
+            )
+        }
+        _ => (None, None),
+    };
+    Ok(CaseResult {
+        class: case.class.clone(),
+        seed: case.seed,
+        fault: case.fault.clone(),
+        success: judged.success,
+        upright_time_s: judged.upright_time_s,
+        max_abs_x_m: judged.max_abs_x_m,
+        rail_touched: judged.rail_touched,
+        safe_state_entries: c.safe_state_entries,
+        recovery_s: case.fault_at_s.and_then(|at| recovery_time(&rows, at)),
+        missed: c.missed,
+        states_withheld: c.fault_states_dropped,
+        commands_dropped: c.fault_commands_dropped,
+        kicks: c.fault_kicks,
+        in_process_success,
+        in_process_identical,
+        wall_s: started.elapsed().as_secs_f64(),
+    })
+}
+
+fn opt(v: Option<f64>, unit: &str) -> String {
+    v.map_or_else(|| "-".into(), |v| format!("{v:.2}{unit}"))
+}
+
+fn yes_no(v: Option<bool>) -> &'static str {
+    match v {
+        Some(true) => "yes",
+        Some(false) => "no",
+        None => "-",
+    }
+}
+
+fn print_table(results: &[CaseResult], rates: &[ClassRate]) {
+    println!(
+        "{:<14} {:>5} {:<46} {:>4} {:>8} {:>7} {:>4} {:>4} {:>9} {:>6} {:>7}",
+        "class",
+        "seed",
+        "fault",
+        "ok",
+        "upright",
+        "max|x|",
+        "rail",
+        "safe",
+        "recovery",
+        "missed",
+        "in-proc"
+    );
+    for r in results {
+        let in_proc = match (r.in_process_success, r.in_process_identical) {
+            (Some(s), Some(same)) => format!(
+                "{}{}",
+                if s { "ok" } else { "fail" },
+                if same { "=" } else { "!" }
+            ),
+            _ => "-".into(),
+        };
+        println!(
+            "{:<14} {:>5} {:<46} {:>4} {:>8} {:>6.3}m {:>4} {:>4} {:>9} {:>6} {:>7}",
+            r.class,
+            r.seed,
+            r.fault,
+            if r.success { "yes" } else { "no" },
+            opt(r.upright_time_s, "s"),
+            r.max_abs_x_m,
+            yes_no(Some(r.rail_touched)),
+            r.safe_state_entries,
+            opt(r.recovery_s, "s"),
+            r.missed,
+            in_proc
+        );
+    }
+    println!();
+    println!(
+        "{:<14} {:>6} {:>9} {:>8} {:>22}",
+        "class", "cases", "successes", "rate", "in-process disagrees"
+    );
+    for r in rates {
+        println!(
+            "{:<14} {:>6} {:>9} {:>7.0}% {:>22}",
+            r.class,
+            r.cases,
+            r.successes,
+            r.success_rate * 100.0,
+            r.in_process_disagreements
+        );
+    }
+}
+
+/// Runs `bench faults`.
+pub fn run(args: FaultsArgs) -> anyhow::Result<ExitCode> {
+    if args.cases == 0 {
+        bail!("--cases must be at least 1");
+    }
+    let classes: Vec<String> = if args.classes.is_empty() {
+        CLASSES.iter().map(|s| (*s).to_owned()).collect()
+    } else {
+        args.classes.iter().map(|s| s.trim().to_owned()).collect()
+    };
+    let mut cases = Vec::new();
+    for class in &classes {
+        for i in 0..args.cases {
+            cases.push(make_case(class, args.seed + i)?);
+        }
+    }
+    controller::Config::load(&args.preset)
+        .with_context(|| format!("--preset {:?}", args.preset))?;
+    let out_root = args
+        .out_dir
+        .clone()
+        .unwrap_or_else(|| crate::loop_cmd::default_out_dir("faults"));
+    std::fs::create_dir_all(&out_root)
+        .with_context(|| format!("cannot create {}", out_root.display()))?;
+    let (plant, controller) = procs::locate_binaries()?;
+    let bins = Binaries { plant, controller };
+    if !args.quiet {
+        eprintln!(
+            "bench faults: {} cases ({} classes x {} seeds), {} clock, {DURATION_S} s each, outputs in {}",
+            cases.len(),
+            classes.len(),
+            args.cases,
+            args.clock,
+            out_root.display()
+        );
+    }
+    let started = Instant::now();
+    let mut results = Vec::with_capacity(cases.len());
+    for (i, case) in cases.iter().enumerate() {
+        let r = run_case(&bins, &args, case, i, &out_root)?;
+        if !args.quiet {
+            eprintln!(
+                "  [{:>3}/{}] {:<14} seed {:<4} {:<5} {} ({:.1} s)",
+                i + 1,
+                cases.len(),
+                r.class,
+                r.seed,
+                if r.success { "ok" } else { "FAIL" },
+                r.fault,
+                r.wall_s
+            );
+        }
+        results.push(r);
+    }
+    let mut by_class: BTreeMap<&str, (u64, u64, u64)> = BTreeMap::new();
+    for r in &results {
+        let e = by_class.entry(r.class.as_str()).or_default();
+        e.0 += 1;
+        e.1 += u64::from(r.success);
+        e.2 += u64::from(r.in_process_success.is_some_and(|s| s != r.success));
+    }
+    let rates: Vec<ClassRate> = classes
+        .iter()
+        .filter_map(|class| {
+            by_class.get(class.as_str()).map(|&(n, ok, dis)| ClassRate {
+                class: class.clone(),
+                cases: n,
+                successes: ok,
+                success_rate: ok as f64 / n as f64,
+                in_process_disagreements: dis,
+            })
+        })
+        .collect();
+    print_table(&results, &rates);
+    if !args.quiet {
+        eprintln!(
+            "bench faults: {:.1} s in all",
+            started.elapsed().as_secs_f64()
+        );
+    }
+    let report = FaultsReport {
+        command: std::env::args().collect::<Vec<_>>().join(" "),
+        clock: args.clock.clone(),
+        preset: args.preset.clone(),
+        duration_s: DURATION_S,
+        cases: results,
+        classes: rates,
+    };
+    if let Some(path) = &args.json {
+        if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+            std::fs::create_dir_all(parent)?;
+        }
+        std::fs::write(path, serde_json::to_string_pretty(&report)?)
+            .with_context(|| format!("cannot write --json {}", path.display()))?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_class_builds_reproducible_cases() {
+        for class in CLASSES {
+            let a = make_case(class, 3).unwrap();
+            let b = make_case(class, 3).unwrap();
+            assert_eq!(a.plant_flags, b.plant_flags, "{class}");
+            assert_eq!(a.fault, b.fault, "{class}");
+        }
+        assert!(make_case("bogus", 1).is_err());
+        assert_ne!(
+            make_case("kick", 1).unwrap().fault,
+            make_case("kick", 2).unwrap().fault
+        );
+    }
+
+    #[test]
+    fn recovery_is_measured_from_the_fault_to_the_final_upright_stretch() {
+        let row = |t: f64, th: f64| crate::swingup::TrajRow {
+            t,
+            x: [0.0, 0.0, th, 0.0, th, 0.0],
+            u: 0.0,
+            stage: 0,
+        };
+        let rows = vec![row(0.0, 0.0), row(1.0, 0.3), row(2.0, 0.0), row(3.0, 0.0)];
+        assert_eq!(recovery_time(&rows, 0.5), Some(1.5));
+        assert_eq!(recovery_time(&rows[2..], 0.5), Some(0.0));
+        assert_eq!(recovery_time(&rows[..2], 0.5), None);
+    }
+}
