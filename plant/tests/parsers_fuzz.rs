@@ -20,7 +20,7 @@ proptest! {
 
     #[test]
     fn parameter_values_are_accepted_exactly_when_physical(key in prop::sample::select(vec!["m1", "l1", "m2", "l2", "g"]), value in prop::num::f64::ANY) {
-        let text = format!("{key} = {value:?}\n").replace("NaN", "nan").replace("inf", "inf");
+        let text = format!("{key} = {value:?}\n").replace("NaN", "nan");
         match Params::from_toml_str(&text, "p.toml") {
             Ok(_) => prop_assert!(value.is_finite() && value > 0.0),
             Err(e) => {
