@@ -109,8 +109,8 @@ fn monte_carlo_campaign_meets_its_measured_floor() {
     );
 }
 
-/// Measured 95/100 on seed 2024 (TUNING.md); the floor keeps a margin of 10.
-const FLOOR: usize = 85;
+/// Measured 97/100 on seed 2024 (TUNING.md); the floor keeps a margin of 10.
+const FLOOR: usize = 87;
 
 fn balance_from(config: Config, initial: [f64; 6]) -> closed_loop::Summary {
     let mut rc = RunConfig::new(config);
