@@ -55,6 +55,9 @@ pub struct SwingupArgs {
     /// Controller preset.
     #[arg(long, default_value = "default")]
     pub preset: String,
+    /// The plant behind the bus: our RK4 simulator, or the independent rapier multibody.
+    #[arg(long, value_enum, default_value_t = plant::backend::BackendKind::Sim)]
+    pub backend: plant::backend::BackendKind,
     #[arg(long, default_value_t = 0)]
     pub plant_cpu: usize,
     #[arg(long, default_value_t = 1)]
@@ -335,7 +338,12 @@ pub fn run(args: SwingupArgs) -> anyhow::Result<ExitCode> {
         .arg("--duration")
         .arg(args.duration.to_string())
         .arg("--init")
-        .arg(&args.init);
+        .arg(&args.init)
+        .arg("--backend")
+        .arg(match args.backend {
+            plant::backend::BackendKind::Sim => "sim",
+            plant::backend::BackendKind::Rapier => "rapier",
+        });
     common(&mut plant_cmd, args.plant_cpu);
     let mut plant = Reaped::new(
         plant_cmd
