@@ -126,6 +126,8 @@ pub struct Endpoint<
     subscriber: Subscriber<Ipc, Rx, ()>,
     notifier: Notifier<Ipc>,
     listener: Option<Listener<Ipc>>,
+    /// The listener's descriptor, read once (iceoryx2 locks to hand it out).
+    listener_fd: Option<i32>,
     tx_service: PubSubFactory<Ipc, Tx, ()>,
     rx_service: PubSubFactory<Ipc, Rx, ()>,
     side: Side,
@@ -241,6 +243,11 @@ where
                     .map_err(|e| anyhow!("cannot listen on {rx_event_name:?}: {e:?}"))?,
             ),
         };
+        // SAFETY: the descriptor belongs to the listener, which lives as long as the endpoint;
+        // it is only polled, never closed or read here.
+        let listener_fd = listener
+            .as_ref()
+            .map(|l| unsafe { l.file_descriptor().native_handle() });
         let another = || {
             format!(
                 "is another {} running on loop {:?}?",
@@ -261,6 +268,7 @@ where
             subscriber,
             notifier,
             listener,
+            listener_fd,
             tx_service,
             rx_service,
             side,
@@ -299,16 +307,44 @@ where
 
     /// Waits at most `timeout` for the peer's notification (event mode), or returns at once
     /// (spin mode). Returns false when a signal interrupted the wait. Allocation-free.
+    ///
+    /// The listener's own timed wait sets `SO_RCVTIMEO`, which the kernel counts in jiffies: a
+    /// 1 ms wait can last 8 ms, and a plant waiting for an answer that never comes would tick
+    /// that late. `ppoll` on the listener's descriptor sleeps on a high-resolution timer
+    /// instead; the notifications that woke it are then drained without blocking.
     #[inline]
     pub fn wait_event(&self, timeout: Duration) -> anyhow::Result<bool> {
-        let Some(listener) = &self.listener else {
+        let (Some(listener), Some(fd)) = (&self.listener, self.listener_fd) else {
             return Ok(true);
         };
-        match listener.timed_wait(|_| {}, timeout) {
-            Ok(_) => Ok(true),
-            Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => Ok(false),
-            Err(e) => Err(anyhow!("cannot wait for the peer's event: {e:?}")),
+        let mut pollfd = libc::pollfd {
+            fd,
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        let timeout = libc::timespec {
+            tv_sec: timeout.as_secs().min(i32::MAX as u64) as libc::time_t,
+            tv_nsec: libc::c_long::from(timeout.subsec_nanos() as i32),
+        };
+        // SAFETY: one valid pollfd and a valid timespec, both on the stack for the call.
+        let ready = unsafe { libc::ppoll(&mut pollfd, 1, &timeout, std::ptr::null()) };
+        if ready < 0 {
+            let err = std::io::Error::last_os_error();
+            if err.raw_os_error() == Some(libc::EINTR) {
+                return Ok(false);
+            }
+            bail!("cannot wait for the peer's event: {err}");
         }
+        if ready > 0 {
+            match listener.try_wait(|_| {}) {
+                Ok(_) => {}
+                Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => {
+                    return Ok(false);
+                }
+                Err(e) => bail!("cannot take the peer's event: {e:?}"),
+            }
+        }
+        Ok(true)
     }
 
     /// The wait mode this endpoint was opened with.
@@ -325,6 +361,14 @@ where
     pub fn peer_present(&self) -> bool {
         self.tx_service.dynamic_config().number_of_subscribers() > 0
             && self.rx_service.dynamic_config().number_of_publishers() > 0
+    }
+
+    /// The peer is alive: the ports of dead nodes (iceoryx2's node liveness: a killed
+    /// process's node is seen as dead) are removed first, then the peer's ports are counted.
+    /// Touches the file system; call it on a quiet bus, not every period.
+    pub fn peer_alive(&self) -> bool {
+        let _ = self.node.try_cleanup_dead_nodes();
+        self.peer_present()
     }
 
     /// Waits until the peer is present, at most `timeout`; `stop` (a signal) ends the wait.
