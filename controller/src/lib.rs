@@ -175,6 +175,7 @@ pub mod estimator;
 pub mod laws;
 pub mod operator;
 pub mod preset;
+pub mod state_check;
 pub mod supervisor;
 
 pub use preset::Config;

@@ -9,6 +9,8 @@ use std::path::Path;
 use plant::Params;
 use serde::{Deserialize, Serialize};
 
+use crate::state_check::StateCheckConfig;
+
 /// The shipped presets, by name.
 pub const PRESETS: [(&str, &str); 2] = [
     ("default", include_str!("../presets/default.toml")),
@@ -53,6 +55,8 @@ pub struct Config {
     pub stage3: Stage3Config,
     pub supervisor: SupervisorConfig,
     pub estimator: EstimatorConfig,
+    /// Which bus states the process loop acts on.
+    pub state_check: StateCheckConfig,
 }
 
 /// Stage 1: energy relay on rod 1 (eq 14 with the pumping sign) and weak cart centring.
@@ -239,6 +243,7 @@ impl Default for Config {
             stage3: Stage3Config::default(),
             supervisor: SupervisorConfig::default(),
             estimator: EstimatorConfig::default(),
+            state_check: StateCheckConfig::default(),
         }
     }
 }
@@ -399,6 +404,7 @@ impl Config {
             ("supervisor.guard_decel", self.supervisor.guard_decel),
             ("stage3.sliding_band", self.stage3.sliding_band),
         ];
+        let positive = positive.into_iter().chain(self.state_check.named());
         for (name, value) in positive {
             if !(value.is_finite() && value > 0.0) {
                 return Err(invalid(name, value, "it must be a positive number"));

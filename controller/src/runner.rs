@@ -1,9 +1,13 @@
 //! `controller run`: the controller process on the bus.
 //!
-//! Per state: take it off the bus, validate it (contract version, finite values, sequence),
-//! run [`Controller::step`], guard the output (finite, within the actuator limit), publish the
-//! command with its timestamps. A refused state gets a HOLD command (u = 0), never a guess.
-//! The run ends after answering the state that carries END_OF_RUN.
+//! Per state: take it off the bus, check it ([`StateCheckConfig::check`]: contract version,
+//! finite, in range, fresh), run [`Controller::step`], guard the output (finite, within the
+//! actuator limit), publish the command with its timestamps. A refused state gets a HOLD command
+//! (u = 0), never a guess. The run ends after answering the state that carries END_OF_RUN.
+//!
+//! When states stop for `--state-timeout`, the loop asks iceoryx2 whether the plant is still
+//! alive. A dead plant is counted and forgotten: the law is reset and the next plant on the loop
+//! (a restart) is a fresh start. Nothing is published while no state comes.
 //!
 //! [`ControllerLoop`] holds the loop's state; [`ControllerLoop::handle_next`] handles one state
 //! and can be driven from a test. After [`ControllerLoop::new`] the loop allocates nothing and
@@ -22,6 +26,7 @@ use plant::timing::{
     monotonic_ns,
 };
 
+use crate::state_check::{Refusal, StateCheckConfig};
 use crate::{Controller, Measurement};
 
 /// Arguments of `controller run`.
@@ -42,6 +47,10 @@ pub struct RunArgs {
     /// Seconds to wait for the plant to appear, and for each state once running.
     #[arg(long, default_value_t = 5.0)]
     pub peer_timeout: f64,
+    /// Seconds without a state before the plant's liveness is checked (and, in real time, a
+    /// state outage is counted).
+    #[arg(long, default_value_t = 0.05)]
+    pub state_timeout: f64,
     /// Where to write the summary and histograms.
     #[arg(long)]
     pub out_dir: Option<PathBuf>,
@@ -57,6 +66,9 @@ pub struct RunArgs {
     #[command(flatten)]
     pub bus: BusArgs,
 }
+
+/// The default `--state-timeout`.
+pub const DEFAULT_STATE_TIMEOUT: Duration = Duration::from_millis(50);
 
 /// What handling one state ended with.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -74,6 +86,8 @@ pub struct ControllerLoop {
     u_max: f64,
     estimate_velocities: bool,
     peer_timeout: Duration,
+    state_timeout_ns: u64,
+    check: StateCheckConfig,
     rec: Recorder,
     counters: ControllerCounters,
     first_seq: Option<u64>,
@@ -86,6 +100,11 @@ pub struct ControllerLoop {
     /// The newest state came from a lockstep plant.
     lockstep: bool,
     started_ns: u64,
+    /// No state for `--state-timeout` (cleared by the next state).
+    quiet: bool,
+    /// The plant was found dead in this quiet stretch.
+    plant_lost: bool,
+    next_liveness_check_ns: u64,
 }
 
 impl std::fmt::Debug for ControllerLoop {
@@ -94,13 +113,6 @@ impl std::fmt::Debug for ControllerLoop {
             .field("counters", &self.counters)
             .finish_non_exhaustive()
     }
-}
-
-/// Why a state was refused.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Refusal {
-    BadVersion,
-    NonFinite,
 }
 
 impl ControllerLoop {
@@ -112,12 +124,15 @@ impl ControllerLoop {
         peer_timeout: Duration,
     ) -> Self {
         let u_max = controller.config().u_max;
+        let check = controller.config().state_check;
         Self {
             bus,
             controller,
             u_max,
             estimate_velocities,
             peer_timeout,
+            state_timeout_ns: DEFAULT_STATE_TIMEOUT.as_nanos() as u64,
+            check,
             rec: Recorder::new(),
             counters: ControllerCounters::default(),
             first_seq: None,
@@ -128,7 +143,15 @@ impl ControllerLoop {
             last_state_ns: 0,
             lockstep: false,
             started_ns: 0,
+            quiet: false,
+            plant_lost: false,
+            next_liveness_check_ns: 0,
         }
+    }
+
+    /// Sets how long the bus may stay quiet before the plant's liveness is checked.
+    pub fn set_state_timeout(&mut self, timeout: Duration) {
+        self.state_timeout_ns = timeout.as_nanos().max(1) as u64;
     }
 
     /// The counters so far.
@@ -150,27 +173,12 @@ impl ControllerLoop {
         Ok(())
     }
 
-    fn validate(state: &State) -> Result<(), Refusal> {
-        if state.contract_version != CONTRACT_VERSION {
-            return Err(Refusal::BadVersion);
-        }
-        let velocities_needed = state.flags & StateFlags::VELOCITIES_VALID != 0;
-        let finite = state.plant_time_s.is_finite()
-            && state
-                .x
-                .iter()
-                .enumerate()
-                .all(|(i, v)| v.is_finite() || (!velocities_needed && i % 2 == 1));
-        if !finite {
-            return Err(Refusal::NonFinite);
-        }
-        Ok(())
-    }
-
     /// Handles one state that was taken off the bus at `received_ns`. Allocation-free.
     pub fn handle(&mut self, state: &State, received_ns: u64) -> anyhow::Result<Handled> {
         self.counters.states_received += 1;
         self.last_state_ns = received_ns;
+        self.quiet = false;
+        self.plant_lost = false;
         match self.last_seq {
             Some(last) if state.seq > last + 1 => {
                 self.counters.state_seq_gaps += state.seq - last - 1;
@@ -198,11 +206,13 @@ impl ControllerLoop {
         command.t_state_sampled_ns = state.t_sampled_ns;
         command.t_state_published_ns = state.t_published_ns;
         command.t_state_received_ns = received_ns;
-        match Self::validate(state) {
+        match self.check.check(state, received_ns) {
             Err(refusal) => {
                 match refusal {
                     Refusal::BadVersion => self.counters.bad_version_states += 1,
                     Refusal::NonFinite => self.counters.non_finite_states += 1,
+                    Refusal::OutOfRange => self.counters.out_of_range_states += 1,
+                    Refusal::Stale => self.counters.stale_states += 1,
                 }
                 self.counters.hold_commands += 1;
                 command.flags = CommandFlags::HOLD;
@@ -279,6 +289,9 @@ impl ControllerLoop {
             }
             let now = monotonic_ns();
             let quiet = now.saturating_sub(self.last_state_ns);
+            if quiet >= self.state_timeout_ns {
+                self.on_quiet_bus(now);
+            }
             if quiet >= timeout_ns {
                 bail!(
                     "no state from the plant for {:.1} s (--peer-timeout); last seq {:?}",
@@ -299,6 +312,34 @@ impl ControllerLoop {
                     self.bus.wait_event(Duration::from_nanos(slice))?;
                 }
             }
+        }
+    }
+
+    /// No state for `--state-timeout`: count the outage once, and (at most once per
+    /// `--state-timeout`) ask iceoryx2 whether the plant is alive. Off the steady-state path.
+    fn on_quiet_bus(&mut self, now: u64) {
+        if !self.quiet {
+            self.quiet = true;
+            // A lockstep plant keeps no pace, so its pauses are not outages.
+            if !self.lockstep {
+                self.counters.state_outages += 1;
+            }
+        }
+        if self.plant_lost || now < self.next_liveness_check_ns {
+            return;
+        }
+        self.next_liveness_check_ns = now + self.state_timeout_ns;
+        if !self.bus.peer_alive() {
+            self.plant_lost = true;
+            self.counters.plant_losses += 1;
+            // The next plant on the loop is a fresh start, not a continuation.
+            self.controller.reset();
+            let last = self.last_seq.take();
+            eprintln!(
+                "controller: the plant is gone (its node is dead or closed) after seq {}; waiting up to {:.1} s (--peer-timeout) for a plant",
+                last.map_or_else(|| "none".into(), |k| k.to_string()),
+                self.peer_timeout.as_secs_f64()
+            );
         }
     }
 
@@ -366,8 +407,13 @@ impl ControllerLoop {
 pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     let loop_name =
         LoopName::new(&args.loop_name).map_err(|e| anyhow!("--loop {:?}: {e}", args.loop_name))?;
-    if !(args.peer_timeout.is_finite() && args.peer_timeout > 0.0) {
-        bail!("--peer-timeout {}: must be positive", args.peer_timeout);
+    for (flag, value) in [
+        ("--peer-timeout", args.peer_timeout),
+        ("--state-timeout", args.state_timeout),
+    ] {
+        if !(value.is_finite() && value > 0.0) {
+            bail!("{flag} {value}: must be positive");
+        }
     }
     let controller = Controller::from_preset(&args.preset)
         .with_context(|| format!("--preset {:?}", args.preset))?;
@@ -380,6 +426,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         args.estimate_velocities,
         Duration::from_secs_f64(args.peer_timeout),
     );
+    ctl.set_state_timeout(Duration::from_secs_f64(args.state_timeout));
     ctl.wait_for_peer()?;
     eprintln!(
         "controller: loop {loop_name} running (preset {})",
@@ -415,7 +462,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     }
     let c = &summary.counters;
     eprintln!(
-        "controller: {}, loop {}: {} states, {} answered, {} gaps, {} regressions, {} refused, {} holds, {} clamped",
+        "controller: {}, loop {}: {} states, {} answered, {} gaps, {} regressions, {} refused ({} version, {} non-finite, {} out of range, {} stale), {} holds, {} clamped, {} outages, {} plant losses",
         match outcome {
             Outcome::Completed => "completed",
             Outcome::Signal => "stopped by signal",
@@ -426,9 +473,15 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         c.states_answered,
         c.state_seq_gaps,
         c.state_seq_regressions,
-        c.bad_version_states + c.non_finite_states,
+        c.bad_version_states + c.non_finite_states + c.out_of_range_states + c.stale_states,
+        c.bad_version_states,
+        c.non_finite_states,
+        c.out_of_range_states,
+        c.stale_states,
         c.hold_commands,
         c.clamped_outputs,
+        c.state_outages,
+        c.plant_losses,
     );
     match outcome {
         Outcome::Completed | Outcome::Signal => Ok(ExitCode::SUCCESS),

@@ -45,7 +45,8 @@ use crate::recording::{Entry, Recording, RecordingHeader};
 use crate::rt;
 use crate::simulator::{DEFAULT_SUBSTEPS, Limits, Simulator};
 use crate::timing::{
-    self, Metric, Outcome, PlantCounters, PlantSummary, Recorder, Role, RunInfo, monotonic_ns,
+    self, Metric, Outcome, PlantCounters, PlantEvent, PlantEventKind, PlantSummary, Recorder, Role,
+    RunInfo, monotonic_ns,
 };
 
 /// How plant time advances.
@@ -186,6 +187,14 @@ pub struct PlantConfig {
 
 /// In lockstep with `--wait spin`, how long a waiter spins before it yields between polls, ns.
 pub const LOCKSTEP_YIELD_AFTER_NS: u64 = 20_000;
+
+/// In lockstep, how long an answer may be overdue before the controller's liveness is checked
+/// (and again every such interval), ns. Off the steady-state path: a live controller answers in
+/// microseconds.
+pub const LIVENESS_CHECK_NS: u64 = 20_000_000;
+
+/// Room reserved for [`PlantSummary::events`]; more are counted as lost.
+pub const MAX_EVENTS: usize = 256;
 
 /// More ticks than this are refused: the per-tick records (about 100 bytes each) are
 /// pre-allocated and touched before the loop starts.
@@ -358,6 +367,13 @@ pub struct PlantLoop<B: Backend> {
     /// The held command as the tick began, restored when the actuator path drops the answer.
     held_at_tick_start: Held,
     last_applied_u: f64,
+    /// The controller is gone (found by iceoryx2 liveness); in lockstep the plant then ticks at
+    /// its period's pace until a command answers again.
+    controller_lost: bool,
+    lost_since_ns: u64,
+    /// The next paced deadline while the controller is gone (lockstep).
+    paced_next_ns: u64,
+    events: Vec<PlantEvent>,
 }
 
 impl<B: Backend> std::fmt::Debug for PlantLoop<B> {
@@ -421,7 +437,38 @@ impl<B: Backend> PlantLoop<B> {
                 received_ns: 0,
             },
             last_applied_u: 0.0,
+            controller_lost: false,
+            lost_since_ns: 0,
+            paced_next_ns: 0,
+            events: Vec::with_capacity(MAX_EVENTS),
         })
+    }
+
+    /// Logs `kind` at the current tick (into room reserved up front: no allocation).
+    fn event(&mut self, kind: PlantEventKind) {
+        if self.events.len() < self.events.capacity() {
+            self.events.push(PlantEvent {
+                seq: self.k,
+                t_s: self.k as f64 * self.dt,
+                kind,
+            });
+        } else {
+            self.counters.events_lost += 1;
+        }
+    }
+
+    /// The events so far.
+    pub fn events(&self) -> &[PlantEvent] {
+        &self.events
+    }
+
+    /// No answer, and iceoryx2 says the controller is gone.
+    fn lose_controller(&mut self, now: u64) {
+        self.controller_lost = true;
+        self.lost_since_ns = now;
+        self.paced_next_ns = now + self.period_ns;
+        self.counters.controller_losses += 1;
+        self.event(PlantEventKind::ControllerLost);
     }
 
     /// Injects the faults of `spec` from the start (allocates the injector here, not in the
@@ -771,6 +818,7 @@ impl<B: Backend> PlantLoop<B> {
     fn wait_for_answer(&mut self) {
         let timeout_ns = self.cfg.peer_timeout.as_nanos() as u64;
         let started = monotonic_ns();
+        let mut next_liveness_check = started + LIVENESS_CHECK_NS;
         loop {
             self.collect();
             // A withheld state has no answer coming: the tick is a miss, not a wait.
@@ -782,6 +830,14 @@ impl<B: Backend> PlantLoop<B> {
                 return;
             }
             let now = monotonic_ns();
+            if now >= next_liveness_check {
+                next_liveness_check = now + LIVENESS_CHECK_NS;
+                if !self.bus.peer_alive() {
+                    // A dead controller answers nothing: plant time goes on at its own pace.
+                    self.lose_controller(now);
+                    return;
+                }
+            }
             if now - started >= timeout_ns {
                 self.fail(anyhow!(
                     "lockstep: no command answering state {} within {:.1} s (--peer-timeout); is the controller alive?",
@@ -809,6 +865,31 @@ impl<B: Backend> PlantLoop<B> {
         }
     }
 
+    /// Lockstep without a controller: one period of wall time per tick (so the watchdog, the
+    /// brake and a restart take the time they would on a rig), taking commands meanwhile.
+    /// Fails once none has answered for `--peer-timeout`.
+    fn wait_paced(&mut self) {
+        let now = monotonic_ns();
+        // After a stall, carry on from now rather than race through the missed periods.
+        let deadline = self.paced_next_ns.max(now);
+        self.paced_next_ns = deadline + self.period_ns;
+        self.wait_until(deadline);
+        let now = monotonic_ns();
+        if self.answer.is_none()
+            && now - self.lost_since_ns >= self.cfg.peer_timeout.as_nanos() as u64
+        {
+            self.fail(anyhow!(
+                "lockstep: the controller is gone (since seq {}) and none answered within {:.1} s (--peer-timeout)",
+                self.events
+                    .iter()
+                    .rev()
+                    .find(|e| e.kind == PlantEventKind::ControllerLost)
+                    .map_or(self.k, |e| e.seq),
+                self.cfg.peer_timeout.as_secs_f64()
+            ));
+        }
+    }
+
     /// One period: wait for the answer to state k (lockstep) or for the next deadline (real
     /// time), apply the command, integrate, publish state k+1. Allocation-free.
     pub fn tick(&mut self) -> Result<TickStatus, StopReason> {
@@ -820,6 +901,10 @@ impl<B: Backend> PlantLoop<B> {
         }
         let k = self.k;
         let wake_ns = match self.cfg.clock {
+            ClockMode::Lockstep if self.controller_lost => {
+                self.wait_paced();
+                monotonic_ns()
+            }
             ClockMode::Lockstep => {
                 self.wait_for_answer();
                 monotonic_ns()
@@ -876,12 +961,17 @@ impl<B: Backend> PlantLoop<B> {
 
         // The watchdog.
         if answered {
+            if self.controller_lost {
+                self.controller_lost = false;
+                self.event(PlantEventKind::ControllerBack);
+            }
             self.counters.answered += 1;
             self.consecutive_misses = 0;
             if self.safe {
                 self.fresh_in_safe += 1;
                 if self.fresh_in_safe >= self.cfg.watchdog_periods {
                     self.safe = false;
+                    self.event(PlantEventKind::SafeStateLeft);
                 }
             }
         } else {
@@ -894,6 +984,8 @@ impl<B: Backend> PlantLoop<B> {
                 self.counters.missed_rejected += 1;
             } else if self.stale_seen {
                 self.counters.missed_stale_command += 1;
+            } else if self.controller_lost {
+                self.counters.missed_peer_absent += 1;
             } else if self.cfg.clock == ClockMode::Realtime
                 && self.log[k as usize].published_ns >= self.deadline(k + 1)
             {
@@ -910,7 +1002,10 @@ impl<B: Backend> PlantLoop<B> {
             if !self.safe && self.consecutive_misses >= self.cfg.watchdog_periods {
                 self.safe = true;
                 self.counters.safe_state_entries += 1;
+                self.event(PlantEventKind::SafeStateEntered);
             }
+            // Real time needs no liveness query: the watchdog brakes whatever the cause, and
+            // the query (iceoryx2 lists its nodes) would allocate in the loop.
         }
 
         let (u, stage) = if self.safe {
@@ -1071,6 +1166,7 @@ impl<B: Backend> PlantLoop<B> {
             } else {
                 0.0
             },
+            events: self.events.clone(),
         }
     }
 
@@ -1241,7 +1337,7 @@ pub fn execute<B: Backend>(
     }
     let c = &summary.counters;
     eprintln!(
-        "plant: {} ({}), loop {}: {} ticks, answered {}, missed {} (none {}, stale {}, refused {}, plant late {}), late commands {}, gaps {}, safe-state entries {}, {:.0} steps/s",
+        "plant: {} ({}), loop {}: {} ticks, answered {}, missed {} (none {}, stale {}, refused {}, plant late {}, controller gone {}), late commands {}, gaps {}, safe-state entries {}, {:.0} steps/s",
         match outcome {
             Outcome::Completed => "completed",
             Outcome::Signal => "stopped by signal",
@@ -1256,11 +1352,18 @@ pub fn execute<B: Backend>(
         c.missed_stale_command,
         c.missed_rejected,
         c.missed_tick_late,
+        c.missed_peer_absent,
         c.late_commands,
         c.command_seq_gaps,
         c.safe_state_entries,
         summary.steps_per_s
     );
+    for e in &summary.events {
+        eprintln!(
+            "plant: event at seq {} ({:.3} s): {:?}",
+            e.seq, e.t_s, e.kind
+        );
+    }
     if faults.is_some() {
         eprintln!(
             "plant: faults: states withheld {} (misses {}), states altered {}, commands dropped {}, ticks on a delayed command {}, kicks {}",

@@ -426,6 +426,41 @@ pub struct PlantCounters {
     /// Fault injection: kicks applied to the rods.
     #[serde(default)]
     pub fault_kicks: u64,
+    /// Misses while the controller was gone (lockstep then ticks at the period's pace).
+    #[serde(default)]
+    pub missed_peer_absent: u64,
+    /// Times the controller was found gone (its iceoryx2 node dead or its ports closed) while
+    /// a lockstep plant waited for its answer. Real time asks no such question: its watchdog
+    /// brakes whatever the cause.
+    #[serde(default)]
+    pub controller_losses: u64,
+    /// Events not kept because the event list's reserved room was full.
+    #[serde(default)]
+    pub events_lost: u64,
+}
+
+/// What happened to the loop, and when (the plant's log of its watchdog and its peer).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PlantEventKind {
+    /// No answer came and iceoryx2 reports the controller's node dead or its ports closed.
+    ControllerLost,
+    /// A command answered a state again after the controller was lost.
+    ControllerBack,
+    /// The watchdog braked: `watchdog_periods` ticks in a row without a valid command.
+    SafeStateEntered,
+    /// Valid commands for `watchdog_periods` ticks in a row: the controller drives again.
+    SafeStateLeft,
+}
+
+/// One entry of [`PlantSummary::events`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PlantEvent {
+    /// Seq of the tick it happened in (the state the tick started from).
+    pub seq: u64,
+    /// Plant time of that state, s.
+    pub t_s: f64,
+    pub kind: PlantEventKind,
 }
 
 /// `plant-summary.json`.
@@ -455,6 +490,9 @@ pub struct PlantSummary {
     pub metrics: BTreeMap<String, Stats>,
     /// Steps per second of wall time over the loop (lockstep throughput).
     pub steps_per_s: f64,
+    /// The watchdog's and the peer's events, in order.
+    #[serde(default)]
+    pub events: Vec<PlantEvent>,
 }
 
 /// Counters of the controller.
@@ -480,6 +518,19 @@ pub struct ControllerCounters {
     pub non_finite_outputs: u64,
     /// Law outputs beyond the actuator limit (clamped before publishing).
     pub clamped_outputs: u64,
+    /// States refused for a finite value beyond its bound (the preset's `[state_check]`).
+    #[serde(default)]
+    pub out_of_range_states: u64,
+    /// Real-time states refused as older than `state_check.max_age_s` when received.
+    #[serde(default)]
+    pub stale_states: u64,
+    /// Real time: stretches of more than `--state-timeout` without a state.
+    #[serde(default)]
+    pub state_outages: u64,
+    /// Times the plant was found gone (its iceoryx2 node dead or its ports closed) while no
+    /// state came; the law is reset and the next plant is a fresh start.
+    #[serde(default)]
+    pub plant_losses: u64,
     /// The END_OF_RUN state was answered.
     pub end_of_run: bool,
 }

@@ -24,6 +24,40 @@ fn profile_dir() -> PathBuf {
 
 static BUILD: Once = Once::new();
 
+/// An extra subscriber to a loop's states (what a live view or a harness sees).
+pub struct StateMonitor {
+    subscriber: iceoryx2::port::subscriber::Subscriber<
+        iceoryx2::prelude::ipc::Service,
+        bus_types::State,
+        (),
+    >,
+    _node: iceoryx2::prelude::Node<iceoryx2::prelude::ipc::Service>,
+}
+
+impl StateMonitor {
+    /// Waits for the first state that satisfies `pred` (polling every 100 us); panics after
+    /// [`TIMEOUT`].
+    pub fn wait_for(
+        &self,
+        what: &str,
+        mut pred: impl FnMut(&bus_types::State) -> bool,
+    ) -> bus_types::State {
+        let started = Instant::now();
+        loop {
+            while let Ok(Some(sample)) = self.subscriber.receive() {
+                if pred(sample.payload()) {
+                    return *sample.payload();
+                }
+            }
+            assert!(
+                started.elapsed() < TIMEOUT,
+                "no state with {what} within {TIMEOUT:?}"
+            );
+            std::thread::sleep(Duration::from_micros(100));
+        }
+    }
+}
+
 /// Path of a workspace binary (`plant`, `controller`), built first if needed.
 ///
 /// `cargo test --workspace` builds every binary before the tests run; for `cargo test -p tests`
@@ -118,6 +152,48 @@ impl Fixture {
     /// The output directory of one process.
     pub fn out_dir(&self, which: &str) -> PathBuf {
         self.dir.join(which)
+    }
+
+    /// An observer of `loop_name`'s states on this fixture's bus (waits for the service).
+    pub fn state_monitor(&self, loop_name: &str) -> StateMonitor {
+        use iceoryx2::prelude::*;
+        let config = plant::bus::iox_config(&plant::bus::BusArgs {
+            iox_prefix: Some(self.prefix.clone()),
+            iox_root: Some(self.iox_root.clone()),
+        })
+        .expect("iceoryx2 config");
+        let node = NodeBuilder::new()
+            .config(&config)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .expect("monitor node");
+        let services = bus_types::LoopName::new(loop_name)
+            .expect("loop name")
+            .services();
+        let name = ServiceName::new(&services.state).expect("service name");
+        let started = Instant::now();
+        let service = loop {
+            match node
+                .service_builder(&name)
+                .publish_subscribe::<bus_types::State>()
+                .open()
+            {
+                Ok(s) => break s,
+                Err(_) if started.elapsed() < TIMEOUT => {
+                    std::thread::sleep(Duration::from_millis(10));
+                }
+                Err(e) => panic!("state service of {loop_name} never appeared: {e:?}"),
+            }
+        };
+        let subscriber = service
+            .subscriber_builder()
+            .buffer_size(1)
+            .create()
+            .expect("monitor subscriber");
+        StateMonitor {
+            subscriber,
+            _node: node,
+        }
     }
 
     /// `plant run` with this fixture's bus flags, `--loop`, `--out-dir`, plus `extra`.

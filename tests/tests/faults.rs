@@ -392,18 +392,32 @@ fn the_controller_holds_on_bad_states_and_counts_each_cause() {
     assert!(good(&plant.exchange(FakePlant::state(5))), "good again");
     // A jump of 6 in seq: counted as a gap, the state itself is good.
     assert!(good(&plant.exchange(FakePlant::state(12))));
-    let mut last = FakePlant::state(13);
+    // Finite but beyond the preset's [state_check] bounds: a cart 3 m out, a rod at 500 rad/s.
+    let mut far = FakePlant::state(13);
+    far.x[0] = 3.0;
+    assert!(hold(&plant.exchange(far)), "cart beyond the rail");
+    let mut spinning = FakePlant::state(14);
+    spinning.x[5] = 500.0;
+    assert!(hold(&plant.exchange(spinning)), "rod 2 at 500 rad/s");
+    // A real-time state (no LOCKSTEP flag) sampled a second before it was sent is stale.
+    let mut stale = FakePlant::state(15);
+    stale.flags &= !StateFlags::LOCKSTEP;
+    stale.t_sampled_ns = plant::timing::monotonic_ns() - 1_000_000_000;
+    assert!(hold(&plant.exchange(stale)), "a state sampled 1 s ago");
+    let mut last = FakePlant::state(16);
     last.flags |= StateFlags::END_OF_RUN;
-    assert!(good(&plant.exchange(last)));
+    assert!(good(&plant.exchange(last)), "good again at the end");
     ctl.wait_success(TIMEOUT);
 
     let cc = controller_summary(&fx.out_dir("c")).counters;
-    assert_eq!(cc.states_received, 8);
+    assert_eq!(cc.states_received, 11);
     assert_eq!(cc.non_finite_states, 3);
     assert_eq!(cc.bad_version_states, 1);
-    assert_eq!(cc.hold_commands, 4);
+    assert_eq!(cc.out_of_range_states, 2);
+    assert_eq!(cc.stale_states, 1);
+    assert_eq!(cc.hold_commands, 7);
     assert_eq!(cc.states_answered, 4);
-    assert_eq!(cc.commands_published, 8);
+    assert_eq!(cc.commands_published, 11);
     assert_eq!(cc.state_seq_gaps, 6);
     assert!(cc.end_of_run);
 }

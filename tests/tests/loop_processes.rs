@@ -6,6 +6,7 @@
 use std::time::Duration;
 
 use bus_types::StateFlags;
+use plant::timing::PlantEventKind;
 use tests::{Fixture, TIMEOUT, controller_summary, plant_summary, trajectory};
 
 fn assert_exact_lockstep(fx: &Fixture, out_p: &str, out_c: &str, ticks: u64) {
@@ -386,7 +387,7 @@ fn missing_plant_is_a_clear_error_within_the_timeout() {
 }
 
 #[test]
-fn lockstep_plant_whose_controller_dies_fails_clearly() {
+fn lockstep_plant_whose_controller_dies_brakes_then_fails_clearly() {
     let fx = Fixture::new("lockdead");
     let name = fx.loop_name("a");
     let mut ctl = fx.spawn(
@@ -417,15 +418,98 @@ fn lockstep_plant_whose_controller_dies_fails_clearly() {
     let status = plant.wait(TIMEOUT);
     assert_eq!(status.code(), Some(1), "{}", plant.stderr());
     let err = plant.stderr();
-    assert!(
-        err.contains("lockstep: no command answering state"),
-        "{err}"
-    );
+    assert!(err.contains("lockstep: the controller is gone"), "{err}");
     let p = plant_summary(&fx.out_dir("p"));
     assert_eq!(p.run.outcome, plant::timing::Outcome::Error);
     assert!(p.run.error.unwrap().contains("--peer-timeout"));
-    assert_eq!(p.counters.missed, 0);
-    assert_eq!(p.counters.answered, p.counters.ticks);
+    let c = p.counters;
+    // Found dead by liveness, not by a timeout: every miss is put down to the lost controller,
+    // and the watchdog braked after exactly its limit.
+    assert_eq!(c.controller_losses, 1);
+    assert_eq!(c.answered + c.missed, c.ticks);
+    assert_eq!(c.missed, c.missed_peer_absent);
+    assert_eq!(c.safe_state_entries, 1);
+    let kinds: Vec<_> = p.events.iter().map(|e| e.kind).collect();
+    assert_eq!(
+        kinds,
+        [
+            PlantEventKind::ControllerLost,
+            PlantEventKind::SafeStateEntered
+        ]
+    );
+    assert_eq!(p.events[1].seq - p.events[0].seq + 1, p.watchdog_periods);
+}
+
+#[test]
+fn a_controller_killed_mid_swing_is_braked_out_and_a_restarted_one_swings_up_again() {
+    let fx = Fixture::new("ctlkill");
+    let name = fx.loop_name("a");
+    let mut first = fx.spawn("ctl-1", fx.controller(&name, "c1", &["--wait", "event"]));
+    let mut plant = fx.spawn(
+        "plant",
+        fx.plant(
+            &name,
+            "p",
+            &[
+                "--clock",
+                "lockstep",
+                "--duration",
+                "25",
+                "--wait",
+                "event",
+                "--peer-timeout",
+                "60",
+            ],
+        ),
+    );
+    let monitor = fx.state_monitor(&name);
+    // Mid swing-up (stage 1 or 2, the cart moving): the hardest moment to lose the controller.
+    monitor.wait_for("seq >= 3000", |s| s.seq >= 3000);
+    first.signal(libc::SIGKILL);
+    let _ = first.wait(TIMEOUT);
+    // Restart only once the plant has braked the cart to rest.
+    let parked = monitor.wait_for("the cart at rest in the safe state", |s| {
+        s.flags & StateFlags::SAFE_STATE != 0 && s.x[1].abs() < 1e-9
+    });
+    assert!(
+        parked.x[0].abs() < 0.5,
+        "cart stopped outside the rail: {parked:?}"
+    );
+    let mut second = fx.spawn("ctl-2", fx.controller(&name, "c2", &["--wait", "event"]));
+    plant.wait_success(TIMEOUT);
+    second.wait_success(TIMEOUT);
+    let p = plant_summary(&fx.out_dir("p"));
+    let c = p.counters;
+    assert_eq!(c.controller_losses, 1);
+    assert_eq!(c.end_stop_hits, 0);
+    assert_eq!(c.answered + c.missed, c.ticks);
+    assert_eq!(c.missed, c.missed_peer_absent);
+    let kinds: Vec<_> = p.events.iter().map(|e| e.kind).collect();
+    assert_eq!(
+        kinds,
+        [
+            PlantEventKind::ControllerLost,
+            PlantEventKind::SafeStateEntered,
+            PlantEventKind::ControllerBack,
+            PlantEventKind::SafeStateLeft
+        ]
+    );
+    assert_eq!(p.events[1].seq - p.events[0].seq + 1, p.watchdog_periods);
+    // The new controller swung the rods up again: upright for the last second.
+    let rows = trajectory(&fx.out_dir("p"));
+    let wrap = plant::model::wrap_angle;
+    let tail = &rows[rows.len() - 1000..];
+    assert!(
+        tail.iter()
+            .all(|r| wrap(r.x[2]).abs() < 0.2 && wrap(r.x[4]).abs() < 0.2),
+        "not upright at the end: {:?}",
+        rows.last()
+    );
+    assert!(rows.iter().all(|r| r.x[0].abs() <= 0.5));
+    // The second controller's first state came after the outage.
+    let c2 = controller_summary(&fx.out_dir("c2"));
+    assert!(c2.first_seq.unwrap() > p.events[0].seq);
+    assert!(c2.counters.end_of_run);
 }
 
 #[test]
@@ -532,6 +616,8 @@ fn a_killed_plant_is_replaced_and_the_controller_starts_over() {
     std::thread::sleep(Duration::from_millis(300));
     first.signal(libc::SIGKILL);
     let _ = first.wait(TIMEOUT);
+    // The controller finds the plant dead (iceoryx2 liveness) and waits for another one.
+    ctl.wait_for_stderr("the plant is gone", TIMEOUT);
     // The dead plant's ports are cleaned when the new one creates its node: no manual step.
     let mut second = fx.spawn(
         "plant-2",
@@ -551,7 +637,9 @@ fn a_killed_plant_is_replaced_and_the_controller_starts_over() {
     second.wait_success(TIMEOUT);
     ctl.wait_success(TIMEOUT);
     let c = controller_summary(&fx.out_dir("c"));
-    assert_eq!(c.counters.state_seq_regressions, 1);
+    assert_eq!(c.counters.plant_losses, 1);
+    // Forgotten at the loss, so the new plant's seq 0 is a fresh start, not a regression.
+    assert_eq!(c.counters.state_seq_regressions, 0);
     assert!(c.counters.end_of_run);
     assert_eq!(c.last_seq, Some(500));
     let p = plant_summary(&fx.out_dir("p2"));
