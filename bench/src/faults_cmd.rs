@@ -5,7 +5,9 @@
 //! controller's robustness campaign (`mismatch`, `delay`, `noise`, `kick`; see
 //! [`controller::campaign`]) are also run in-process with the same case and seed, and the
 //! outcome of both is reported side by side (in lockstep they must agree). The other classes
-//! exist only on the bus (dropped and delayed samples, a command outage past the watchdog).
+//! exist only on the bus (dropped and delayed samples, a command outage past the watchdog) or
+//! only between processes: the harness SIGKILLs the controller or the plant at a plant time it
+//! reads off the bus, and starts a new one after a delay.
 //!
 //! ```text
 //! bench faults                       # every class, 4 seeds each
@@ -26,10 +28,11 @@ use serde::Serialize;
 
 use crate::iox::IoxScope;
 use crate::procs::{self, Reaped};
+use crate::state_watch::StateWatch;
 use crate::swingup::{judge, read_trajectory};
 
 /// The fault classes, in table order.
-pub const CLASSES: [&str; 11] = [
+pub const CLASSES: [&str; 14] = [
     "nominal",
     "mismatch",
     "delay",
@@ -41,7 +44,31 @@ pub const CLASSES: [&str; 11] = [
     "state-delay",
     "command-burst",
     "stuck",
+    "controller-kill",
+    "controller-kill-swing",
+    "plant-kill",
 ];
+
+/// Which process a kill case ends.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum KillTarget {
+    Controller,
+    Plant,
+}
+
+/// A SIGKILL the harness sends at a plant time, and the restart after it.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct KillPlan {
+    pub target: KillTarget,
+    /// Plant time of the kill, s (the harness kills once it sees this state on the bus).
+    pub at_s: f64,
+    /// Wall time from the kill to the start of the new process, s.
+    pub restart_after_s: f64,
+}
+
+/// Run length of the plant that replaces a killed one, s.
+pub const RESTARTED_PLANT_S: f64 = 15.0;
 
 /// Run length of every case, s of plant time (the kick comes at [`KICK_T`]).
 pub const DURATION_S: f64 = KICK_T + 10.0;
@@ -93,6 +120,10 @@ pub struct FaultCase {
     pub estimate_velocities: bool,
     /// When the fault starts, s (for the recovery time), if it has a start.
     pub fault_at_s: Option<f64>,
+    /// A process kill carried out by the harness.
+    pub kill: Option<KillPlan>,
+    /// Run length of the plant, s.
+    pub duration_s: f64,
     /// The same case for the in-process closed loop, for the classes it supports.
     #[serde(skip)]
     pub reference: Option<Case>,
@@ -127,6 +158,8 @@ pub fn make_case(class: &str, seed: u64) -> anyhow::Result<FaultCase> {
         plant_params: None,
         estimate_velocities: false,
         fault_at_s: None,
+        kill: None,
+        duration_s: DURATION_S,
         reference: None,
     };
     let mut reference = campaign::named_cases()
@@ -260,6 +293,28 @@ pub fn make_case(class: &str, seed: u64) -> anyhow::Result<FaultCase> {
             case.plant_flags = flags(&["--stuck", &format!("{channel},{at},{until}")]);
             case.fault_at_s = Some(at);
         }
+        "controller-kill" | "controller-kill-swing" | "plant-kill" => {
+            // Stage 3 is held from about 8 s on; the swing-up runs before that.
+            let (target, window, restart, duration) = match class {
+                "controller-kill" => (KillTarget::Controller, (12.0, 14.0), (0.5, 3.0), 32.0),
+                "controller-kill-swing" => (KillTarget::Controller, (1.0, 7.0), (0.2, 1.5), 28.0),
+                _ => (KillTarget::Plant, (3.0, 14.0), (0.2, 2.0), 30.0),
+            };
+            let at = (uniform(&mut rng, window.0, window.1) * 1000.0).round() / 1000.0;
+            let after = (uniform(&mut rng, restart.0, restart.1) * 100.0).round() / 100.0;
+            let who = match target {
+                KillTarget::Controller => "controller",
+                KillTarget::Plant => "plant",
+            };
+            case.fault = format!("SIGKILL {who} at {at} s, restart after {after} s");
+            case.kill = Some(KillPlan {
+                target,
+                at_s: at,
+                restart_after_s: after,
+            });
+            case.fault_at_s = Some(at);
+            case.duration_s = duration;
+        }
         other => bail!(
             "--classes: unknown class {other:?}; known: {}",
             CLASSES.join(", ")
@@ -286,6 +341,18 @@ pub struct CaseResult {
     pub states_withheld: u64,
     pub commands_dropped: u64,
     pub kicks: u64,
+    /// Kill cases: the seq the kill landed at (the plant's first unanswered tick after a
+    /// controller kill; the last state seen from a killed plant).
+    pub kill_seq: Option<u64>,
+    /// Controller kills: ticks from the loss to the safe state (at most the watchdog limit).
+    pub safe_after_periods: Option<u64>,
+    /// Controller kills: the cart came to rest inside the rail before a controller came back.
+    pub cart_stopped: Option<bool>,
+    /// Kill cases: how long the loop ran without the killed side, s (plant time without a
+    /// controller; wall time from a plant's kill to its replacement's start).
+    pub outage_s: Option<f64>,
+    /// Plant kills: times the controller found the plant gone.
+    pub plant_losses: Option<u64>,
     /// The in-process closed loop on the same case and seed: its success, and whether its
     /// final state equals the bus run's bit for bit.
     pub in_process_success: Option<bool>,
@@ -367,40 +434,83 @@ fn run_case(
             .stdout(Stdio::null())
             .stderr(Stdio::piped());
     };
-    let mut controller_cmd = Process::new(&bins.controller);
-    controller_cmd.arg("run").arg("--preset").arg(&args.preset);
-    if case.estimate_velocities {
-        controller_cmd.arg("--estimate-velocities");
-    }
-    common(&mut controller_cmd);
-    let mut controller = Reaped::new(
-        controller_cmd
+    let spawn_controller = || -> anyhow::Result<Reaped> {
+        let mut cmd = Process::new(&bins.controller);
+        cmd.arg("run").arg("--preset").arg(&args.preset);
+        if case.estimate_velocities {
+            cmd.arg("--estimate-velocities");
+        }
+        common(&mut cmd);
+        let child = cmd
             .spawn()
-            .with_context(|| format!("cannot start {}", bins.controller.display()))?,
-        "controller",
-    );
-    let mut plant_cmd = Process::new(&bins.plant);
-    plant_cmd
-        .arg("run")
-        .arg("--clock")
-        .arg(&args.clock)
-        .arg("--duration")
-        .arg(DURATION_S.to_string())
-        .args(&case.plant_flags);
-    if let Some(params) = &case.plant_params {
-        let path = dir.join("plant-params.toml");
-        std::fs::write(&path, toml::to_string(params)?)
-            .with_context(|| format!("cannot write {}", path.display()))?;
-        plant_cmd.arg("--params").arg(&path);
-    }
-    common(&mut plant_cmd);
-    let mut plant = Reaped::new(
-        plant_cmd
+            .with_context(|| format!("cannot start {}", bins.controller.display()))?;
+        Ok(Reaped::new(child, "controller"))
+    };
+    let plant_params = match &case.plant_params {
+        Some(params) => {
+            let path = dir.join("plant-params.toml");
+            std::fs::write(&path, toml::to_string(params)?)
+                .with_context(|| format!("cannot write {}", path.display()))?;
+            Some(path)
+        }
+        None => None,
+    };
+    let spawn_plant = |duration_s: f64| -> anyhow::Result<Reaped> {
+        let mut cmd = Process::new(&bins.plant);
+        cmd.arg("run")
+            .arg("--clock")
+            .arg(&args.clock)
+            .arg("--duration")
+            .arg(duration_s.to_string())
+            .args(&case.plant_flags);
+        if let Some(path) = &plant_params {
+            cmd.arg("--params").arg(path);
+        }
+        common(&mut cmd);
+        let child = cmd
             .spawn()
-            .with_context(|| format!("cannot start {}", bins.plant.display()))?,
-        "plant",
-    );
-    let limit = Duration::from_secs_f64(DURATION_S * 3.0 + 60.0);
+            .with_context(|| format!("cannot start {}", bins.plant.display()))?;
+        Ok(Reaped::new(child, "plant"))
+    };
+    let mut controller = spawn_controller()?;
+    let mut plant = spawn_plant(case.duration_s)?;
+    let limit = Duration::from_secs_f64(case.duration_s * 3.0 + 60.0);
+    let mut kill_seq = None;
+    let mut plant_outage_s = None;
+    if let Some(kill) = case.kill {
+        let loop_id = bus_types::LoopName::new(&loop_name)?;
+        let mut watch = StateWatch::open(&scope, &loop_id, Duration::from_secs(60))?;
+        // The default rate: 1 kHz (the campaign runs the plant at its default).
+        let target = (kill.at_s * 1000.0).round() as u64;
+        let mut plant_ended = || plant.try_wait().ok().flatten().is_some();
+        if watch
+            .wait_for_seq(target, limit, &mut plant_ended)
+            .is_none()
+        {
+            bail!(
+                "case {index} ({}): the plant never reached {} s:\n{}",
+                case.fault,
+                kill.at_s,
+                plant.stderr_text()
+            );
+        }
+        let victim = match kill.target {
+            KillTarget::Controller => &mut controller,
+            KillTarget::Plant => &mut plant,
+        };
+        sigkill(victim);
+        let _ = victim.wait_timeout(Duration::from_secs(20))?;
+        let killed_at = Instant::now();
+        kill_seq = watch.poll();
+        std::thread::sleep(Duration::from_secs_f64(kill.restart_after_s));
+        match kill.target {
+            KillTarget::Controller => controller = spawn_controller()?,
+            KillTarget::Plant => {
+                plant = spawn_plant(RESTARTED_PLANT_S)?;
+                plant_outage_s = Some(killed_at.elapsed().as_secs_f64());
+            }
+        }
+    }
     let Some(status) = plant.wait_timeout(limit)? else {
         plant.terminate();
         bail!(
@@ -432,7 +542,7 @@ fn run_case(
         (Some(reference), false) => {
             let config = controller::Config::load(&args.preset)?;
             let mut rc = reference.run_config(&config);
-            rc.duration_s = DURATION_S;
+            rc.duration_s = case.duration_s;
             let local = closed_loop::run(&rc)?;
             (
                 Some(local.summary.success),
@@ -445,24 +555,141 @@ fn run_case(
         }
         _ => (None, None),
     };
+    let kill = judge_kill(
+        case,
+        &summary,
+        &rows,
+        &dir,
+        kill_seq,
+        plant_outage_s,
+        &judged,
+    );
     Ok(CaseResult {
         class: case.class.clone(),
         seed: case.seed,
         fault: case.fault.clone(),
-        success: judged.success,
+        success: judged.success && kill.passed,
         upright_time_s: judged.upright_time_s,
         max_abs_x_m: judged.max_abs_x_m,
         rail_touched: judged.rail_touched,
         safe_state_entries: c.safe_state_entries,
-        recovery_s: case.fault_at_s.and_then(|at| recovery_time(&rows, at)),
+        recovery_s: match case.kill {
+            Some(_) => kill.recovery_s,
+            None => case.fault_at_s.and_then(|at| recovery_time(&rows, at)),
+        },
         missed: c.missed,
         states_withheld: c.fault_states_dropped,
         commands_dropped: c.fault_commands_dropped,
         kicks: c.fault_kicks,
+        kill_seq: kill.kill_seq,
+        safe_after_periods: kill.safe_after_periods,
+        cart_stopped: kill.cart_stopped,
+        outage_s: kill.outage_s,
+        plant_losses: kill.plant_losses,
         in_process_success,
         in_process_identical,
         wall_s: started.elapsed().as_secs_f64(),
     })
+}
+
+/// What a kill case showed, beyond the swing-up's own verdict.
+#[derive(Debug, Default)]
+struct KillOutcome {
+    /// Every target of the kill was met.
+    passed: bool,
+    kill_seq: Option<u64>,
+    safe_after_periods: Option<u64>,
+    cart_stopped: Option<bool>,
+    outage_s: Option<f64>,
+    plant_losses: Option<u64>,
+    recovery_s: Option<f64>,
+}
+
+/// Judges a kill case against issue 6's targets. A killed controller: the plant brakes within
+/// the watchdog limit and the cart comes to rest inside the rail before a new controller takes
+/// over. A killed plant: the controller finds it gone, answers nothing unasked, and finishes
+/// the replacement's run.
+fn judge_kill(
+    case: &FaultCase,
+    summary: &PlantSummary,
+    rows: &[crate::swingup::TrajRow],
+    dir: &Path,
+    kill_seq: Option<u64>,
+    plant_outage_s: Option<f64>,
+    judged: &crate::swingup::SwingupSummary,
+) -> KillOutcome {
+    use plant::timing::{ControllerSummary, PlantEventKind};
+    let Some(kill) = case.kill else {
+        return KillOutcome {
+            passed: true,
+            ..KillOutcome::default()
+        };
+    };
+    let rail = Limits::default().rail_half_length;
+    match kill.target {
+        KillTarget::Controller => {
+            let find = |kind, from: u64| {
+                summary
+                    .events
+                    .iter()
+                    .find(move |e| e.kind == kind && e.seq >= from)
+            };
+            let lost = find(PlantEventKind::ControllerLost, 0);
+            let from = lost.map_or(u64::MAX, |l| l.seq);
+            let entered = find(PlantEventKind::SafeStateEntered, from);
+            let back = find(PlantEventKind::ControllerBack, from);
+            let safe_after_periods = lost.zip(entered).map(|(l, e)| e.seq - l.seq + 1);
+            let cart_stopped = entered.map(|e| {
+                let until = back.map_or(rows.len() as u64, |b| b.seq);
+                rows.iter()
+                    .enumerate()
+                    .filter(|(k, _)| (e.seq..=until).contains(&(*k as u64)))
+                    .any(|(_, r)| r.x[1].abs() < 1e-9 && r.x[0].abs() < rail)
+            });
+            KillOutcome {
+                passed: safe_after_periods.is_some_and(|n| n <= summary.watchdog_periods)
+                    && cart_stopped == Some(true)
+                    && back.is_some(),
+                kill_seq: lost.map(|l| l.seq),
+                safe_after_periods,
+                cart_stopped,
+                outage_s: lost.zip(back).map(|(l, b)| b.t_s - l.t_s),
+                plant_losses: None,
+                recovery_s: lost.and_then(|l| recovery_time(rows, l.t_s)),
+            }
+        }
+        KillTarget::Plant => {
+            let controller: Option<ControllerSummary> =
+                timing::read_json(&timing::summary_path(dir, Role::Controller)).ok();
+            let plant_losses = controller.as_ref().map(|c| c.counters.plant_losses);
+            // The controller only ever answers states: as many commands as states received.
+            let answered_only = controller.as_ref().is_some_and(|c| {
+                c.counters.commands_published == c.counters.states_received && c.counters.end_of_run
+            });
+            KillOutcome {
+                passed: plant_losses.is_some_and(|n| n >= 1) && answered_only,
+                kill_seq,
+                safe_after_periods: None,
+                cart_stopped: None,
+                outage_s: plant_outage_s,
+                plant_losses,
+                // From the kill: the gap without a plant, then the new plant's swing-up.
+                recovery_s: plant_outage_s
+                    .zip(judged.upright_time_s)
+                    .map(|(a, b)| a + b),
+            }
+        }
+    }
+}
+
+/// SIGKILL: no handler runs, nothing is flushed, the iceoryx2 node is left behind.
+fn sigkill(victim: &Reaped) {
+    if let Some(pid) = victim.id() {
+        // SAFETY: a plain syscall on our own child's pid (not yet reaped, so not reused).
+        unsafe {
+            libc::kill(pid as libc::pid_t, libc::SIGKILL);
+        }
+    }
 }
 
 fn opt(v: Option<f64>, unit: &str) -> String {
@@ -479,7 +706,7 @@ fn yes_no(v: Option<bool>) -> &'static str {
 
 fn print_table(results: &[CaseResult], rates: &[ClassRate]) {
     println!(
-        "{:<14} {:>5} {:<46} {:>4} {:>8} {:>7} {:>4} {:>4} {:>9} {:>6} {:>7}",
+        "{:<21} {:>5} {:<52} {:>4} {:>8} {:>7} {:>4} {:>4} {:>9} {:>6} {:>7}",
         "class",
         "seed",
         "fault",
@@ -502,7 +729,7 @@ fn print_table(results: &[CaseResult], rates: &[ClassRate]) {
             _ => "-".into(),
         };
         println!(
-            "{:<14} {:>5} {:<46} {:>4} {:>8} {:>6.3}m {:>4} {:>4} {:>9} {:>6} {:>7}",
+            "{:<21} {:>5} {:<52} {:>4} {:>8} {:>6.3}m {:>4} {:>4} {:>9} {:>6} {:>7}",
             r.class,
             r.seed,
             r.fault,
@@ -518,12 +745,12 @@ fn print_table(results: &[CaseResult], rates: &[ClassRate]) {
     }
     println!();
     println!(
-        "{:<14} {:>6} {:>9} {:>8} {:>22}",
+        "{:<21} {:>6} {:>9} {:>8} {:>22}",
         "class", "cases", "successes", "rate", "in-process disagrees"
     );
     for r in rates {
         println!(
-            "{:<14} {:>6} {:>9} {:>7.0}% {:>22}",
+            "{:<21} {:>6} {:>9} {:>7.0}% {:>22}",
             r.class,
             r.cases,
             r.successes,
@@ -561,7 +788,7 @@ pub fn run(args: FaultsArgs) -> anyhow::Result<ExitCode> {
     let bins = Binaries { plant, controller };
     if !args.quiet {
         eprintln!(
-            "bench faults: {} cases ({} classes x {} seeds), {} clock, {DURATION_S} s each, outputs in {}",
+            "bench faults: {} cases ({} classes x {} seeds), {} clock, {DURATION_S} s each (kill cases longer), outputs in {}",
             cases.len(),
             classes.len(),
             args.cases,
@@ -575,7 +802,7 @@ pub fn run(args: FaultsArgs) -> anyhow::Result<ExitCode> {
         let r = run_case(&bins, &args, case, i, &out_root)?;
         if !args.quiet {
             eprintln!(
-                "  [{:>3}/{}] {:<14} seed {:<4} {:<5} {} ({:.1} s)",
+                "  [{:>3}/{}] {:<21} seed {:<4} {:<5} {} ({:.1} s)",
                 i + 1,
                 cases.len(),
                 r.class,

@@ -17,6 +17,7 @@ pub mod plot;
 pub mod procs;
 pub mod report;
 pub mod rt;
+pub mod state_watch;
 pub mod stats;
 pub mod sweep;
 pub mod swingup;
