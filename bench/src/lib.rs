@@ -5,6 +5,7 @@
 //! * [`stats`]: percentile summaries; [`report`]: the JSON report and the terminal table;
 //!   [`plot`]: PNG plots.
 //! * [`procs`], [`iox`]: spawning and reaping processes, private iceoryx2 namespaces.
+//! * [`soak`]: the long real-time run: memory over time, every count, the accounting invariants.
 
 pub mod environment;
 pub mod faults_cmd;
@@ -17,6 +18,7 @@ pub mod plot;
 pub mod procs;
 pub mod report;
 pub mod rt;
+pub mod soak;
 pub mod state_watch;
 pub mod stats;
 pub mod sweep;

@@ -25,6 +25,8 @@ enum Cmd {
     Loop(bench::loop_cmd::LoopArgs),
     /// Measure only the floors (bare periodic loop, raw iceoryx2 ping-pong).
     Floors(bench::floors_cmd::FloorsArgs),
+    /// Long real-time soak (default 10 min at 1 kHz): memory growth, every miss and gap, invariants.
+    Soak(bench::soak::SoakArgs),
     /// Fault-injection campaign: fault classes x seeds, plant and controller as processes.
     Faults(bench::faults_cmd::FaultsArgs),
     /// The pong side of the ping-pong floor (spawned by the harness).
@@ -40,6 +42,7 @@ fn main() -> ExitCode {
         Cmd::Loop(args) => bench::loop_cmd::run(args),
         Cmd::Floors(args) => bench::floors_cmd::run(args),
         Cmd::Faults(args) => bench::faults_cmd::run(args),
+        Cmd::Soak(args) => bench::soak::run(args),
         Cmd::Pong(args) => bench::floor_pingpong::pong_main(args).map(|()| ExitCode::SUCCESS),
     };
     match result {

@@ -3,11 +3,14 @@
 
 use std::io::{BufRead, BufReader, Read};
 use std::path::{Path, PathBuf};
-use std::process::{Child, ExitStatus};
+use std::process::{Child, Command as Process, ExitStatus, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
+
+use crate::WaitMode;
+use crate::iox::IoxScope;
 
 /// A child process that is killed and reaped when dropped, with its stderr collected (and,
 /// optionally, each line handed to a callback as it arrives).
@@ -125,6 +128,67 @@ impl Reaped {
     pub fn name(&self) -> &str {
         &self.name
     }
+
+    /// Waits `grace` for the exit; then sends SIGTERM and waits 5 s more. `None` if it is
+    /// still running after that (the drop kills it).
+    pub fn wait_or_terminate(&mut self, grace: Duration) -> anyhow::Result<Option<ExitStatus>> {
+        match self.wait_timeout(grace)? {
+            Some(s) => Ok(Some(s)),
+            None => {
+                self.terminate();
+                self.wait_timeout(Duration::from_secs(5))
+            }
+        }
+    }
+}
+
+/// The flags every `plant run` and `controller run` of a harness loop gets: loop name, core,
+/// wake-up, output directory, peer timeout, the run's iceoryx2 namespace, priority and memory
+/// locking; stdin and stdout closed, stderr piped (for [`Reaped`] to collect).
+#[derive(Debug, Clone, Copy)]
+pub struct LoopFlags<'a> {
+    pub loop_name: &'a str,
+    pub wait: WaitMode,
+    pub out_dir: &'a Path,
+    pub scope: &'a IoxScope,
+    /// `--peer-timeout`, s.
+    pub peer_timeout_s: f64,
+    pub rt_priority: Option<i32>,
+    pub mlock: bool,
+}
+
+impl LoopFlags<'_> {
+    /// Adds the flags to `cmd`, pinned to `cpu` if given.
+    pub fn apply(&self, cmd: &mut Process, cpu: Option<usize>) {
+        cmd.arg("--loop").arg(self.loop_name);
+        if let Some(cpu) = cpu {
+            cmd.arg("--cpu").arg(cpu.to_string());
+        }
+        cmd.arg("--wait")
+            .arg(self.wait.as_str())
+            .arg("--out-dir")
+            .arg(self.out_dir)
+            .arg("--peer-timeout")
+            .arg(self.peer_timeout_s.to_string())
+            .args(self.scope.args());
+        if let Some(p) = self.rt_priority {
+            cmd.arg("--rt-priority").arg(p.to_string());
+        }
+        if self.mlock {
+            cmd.arg("--mlock");
+        }
+        cmd.stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped());
+    }
+}
+
+/// Spawns `cmd` as a [`Reaped`] child called `name`.
+pub fn spawn(cmd: &mut Process, name: &str) -> anyhow::Result<Reaped> {
+    let child = cmd
+        .spawn()
+        .with_context(|| format!("cannot start {name} ({})", cmd.get_program().display()))?;
+    Ok(Reaped::new(child, name))
 }
 
 impl Drop for Reaped {

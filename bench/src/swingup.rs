@@ -8,7 +8,7 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::{Command as Process, ExitCode, Stdio};
+use std::process::{Command as Process, ExitCode};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, anyhow, bail};
@@ -297,28 +297,16 @@ pub fn run(args: SwingupArgs) -> anyhow::Result<ExitCode> {
         args.plant_cpu,
         args.controller_cpu
     );
-    let common = |cmd: &mut Process, cpu: usize| {
-        cmd.arg("--loop")
-            .arg(loop_name.as_str())
-            .arg("--cpu")
-            .arg(cpu.to_string())
-            .arg("--wait")
-            .arg(wait.as_str())
-            .arg("--out-dir")
-            .arg(&out_dir)
-            .arg("--peer-timeout")
-            .arg("10")
-            .args(scope.args());
-        if let Some(p) = args.rt_priority {
-            cmd.arg("--rt-priority").arg(p.to_string());
-        }
-        if args.mlock {
-            cmd.arg("--mlock");
-        }
-        cmd.stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped());
+    let flags = procs::LoopFlags {
+        loop_name: loop_name.as_str(),
+        wait,
+        out_dir: &out_dir,
+        scope: &scope,
+        peer_timeout_s: 10.0,
+        rt_priority: args.rt_priority,
+        mlock: args.mlock,
     };
+    let common = |cmd: &mut Process, cpu: usize| flags.apply(cmd, Some(cpu));
     let mut controller_cmd = Process::new(&controller_bin);
     controller_cmd.arg("run").arg("--preset").arg(&args.preset);
     common(&mut controller_cmd, args.controller_cpu);
@@ -420,13 +408,7 @@ pub fn run(args: SwingupArgs) -> anyhow::Result<ExitCode> {
     if let Some(bar) = bar {
         bar.finish_and_clear();
     }
-    let controller_status = match controller.wait_timeout(Duration::from_secs(10))? {
-        Some(s) => Some(s),
-        None => {
-            controller.terminate();
-            controller.wait_timeout(Duration::from_secs(5))?
-        }
-    };
+    let controller_status = controller.wait_or_terminate(Duration::from_secs(10))?;
     if !plant_status.is_some_and(|s| s.success()) {
         bail!(
             "the plant failed ({plant_status:?}):\n{}",
