@@ -16,7 +16,7 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::{Command as Process, ExitCode, Stdio};
+use std::process::{Command as Process, ExitCode};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
@@ -416,23 +416,18 @@ fn run_case(
     let dir = out_root.join(format!("{index:03}-{}-{}", case.class, case.seed));
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let wait = if args.clock == "lockstep" {
-        "spin"
+        crate::WaitMode::Spin
     } else {
-        "event"
+        crate::WaitMode::Event
     };
-    let common = |cmd: &mut Process| {
-        cmd.arg("--loop")
-            .arg(&loop_name)
-            .arg("--wait")
-            .arg(wait)
-            .arg("--out-dir")
-            .arg(&dir)
-            .arg("--peer-timeout")
-            .arg("20")
-            .args(scope.args())
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped());
+    let flags = procs::LoopFlags {
+        loop_name: &loop_name,
+        wait,
+        out_dir: &dir,
+        scope: &scope,
+        peer_timeout_s: 20.0,
+        rt_priority: None,
+        mlock: false,
     };
     let spawn_controller = || -> anyhow::Result<Reaped> {
         let mut cmd = Process::new(&bins.controller);
@@ -440,11 +435,8 @@ fn run_case(
         if case.estimate_velocities {
             cmd.arg("--estimate-velocities");
         }
-        common(&mut cmd);
-        let child = cmd
-            .spawn()
-            .with_context(|| format!("cannot start {}", bins.controller.display()))?;
-        Ok(Reaped::new(child, "controller"))
+        flags.apply(&mut cmd, None);
+        procs::spawn(&mut cmd, "controller")
     };
     let plant_params = match &case.plant_params {
         Some(params) => {
@@ -466,11 +458,8 @@ fn run_case(
         if let Some(path) = &plant_params {
             cmd.arg("--params").arg(path);
         }
-        common(&mut cmd);
-        let child = cmd
-            .spawn()
-            .with_context(|| format!("cannot start {}", bins.plant.display()))?;
-        Ok(Reaped::new(child, "plant"))
+        flags.apply(&mut cmd, None);
+        procs::spawn(&mut cmd, "plant")
     };
     let mut controller = spawn_controller()?;
     let mut plant = spawn_plant(case.duration_s)?;
