@@ -37,6 +37,17 @@ pub fn rod2_energy(model: &Model, s: &Vector6<f64>) -> f64 {
     0.5 * c.d * s[5] * s[5] / (c.p2 * c.g) + s[4].cos() - 1.0
 }
 
+/// Energy of both rods normalised by `(p1 + p2) g`: 0 both upright at rest, -2 both hanging.
+#[inline]
+pub fn total_energy(model: &Model, s: &Vector6<f64>) -> f64 {
+    let c = model.coefficients();
+    model.energy(s) / ((c.p1 + c.p2) * c.g) - 1.0
+}
+
+/// Boundary layer of the drain's sign, rad/s (a relay with no layer would chatter where the
+/// rods' power changes sign).
+const SETTLE_RATE_BAND: f64 = 0.5;
+
 /// Memory of stage 1: the relay's last sign (for its hysteresis).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Stage1State {
@@ -66,7 +77,14 @@ pub fn stage1(model: &Model, cfg: &Stage1Config, st: &mut Stage1State, s: &Vecto
         }
         st.relay_sign
     };
-    let pump = cfg.lambda * soft_sign(cfg.energy_target - e, cfg.energy_band) * sign;
+    let pump = if cfg.settle_energy > 0.0 && total_energy(model, s) > cfg.settle_energy {
+        // dE/dt = u (p1 th1' cos th1 + p2 th2' cos th2): push against it.
+        let c = model.coefficients();
+        let power = (c.p1 * s[3] * s[2].cos() + c.p2 * s[5] * s[4].cos()) / (c.p1 + c.p2);
+        -cfg.settle_gain * soft_sign(power, SETTLE_RATE_BAND)
+    } else {
+        cfg.lambda * soft_sign(cfg.energy_target - e, cfg.energy_band) * sign
+    };
     // Rail-aware: fade an outward pump when the cart would stop near the rail end.
     let stop = s[0] + s[1] * s[1].abs() / (2.0 * cfg.stop_decel);
     let fade = if pump * stop > 0.0 {
@@ -443,6 +461,39 @@ mod tests {
         assert!(radius < 1.0, "spectral radius {radius}");
         // The rod gains have opposite signs with th2's larger (NOTES-paper.md).
         assert!(k[2] * k[4] < 0.0 && k[4].abs() > k[2].abs(), "K = {k:?}");
+    }
+
+    #[test]
+    fn stage1_drains_rods_that_have_far_too_much_energy() {
+        let model = Model::default();
+        let cfg = Stage1Config {
+            kx: 0.0,
+            kv: 0.0,
+            ..Stage1Config::default()
+        };
+        let c = *model.coefficients();
+        for s in [
+            Vector6::new(0.0, 0.0, 0.3, 15.0, -2.0, -20.0),
+            Vector6::new(0.0, 0.0, -2.9, -12.0, 1.0, 18.0),
+            Vector6::new(0.0, 0.0, 1.2, 9.0, 0.2, 14.0),
+        ] {
+            assert!(total_energy(&model, &s) > cfg.settle_energy, "{s:?}");
+            let u = stage1(&model, &cfg, &mut Stage1State::default(), &s);
+            // The energy's rate under u, by finite difference of the model's own dynamics.
+            let h = 1e-6;
+            let rate = |u: f64| {
+                let next = s + model.derivative(&s, u) * h;
+                (model.energy(&next) - model.energy(&s)) / h
+            };
+            let de = rate(u) - rate(0.0);
+            assert!(u != 0.0 && de < 0.0, "{s:?}: u {u}, dE/dt from u {de}");
+            let power = c.p1 * s[3] * s[2].cos() + c.p2 * s[5] * s[4].cos();
+            assert!(
+                (de - u * power).abs() < 1e-3 * (u * power).abs().max(1.0),
+                "{de} vs {}",
+                u * power
+            );
+        }
     }
 
     #[test]

@@ -84,6 +84,13 @@ pub struct Stage1Config {
     pub fade_start: f64,
     /// Predicted stop at which the outward pump is off, m.
     pub fade_end: f64,
+    /// Drain first: above this energy of both rods together (normalised by `(p1 + p2) g`: 0
+    /// both upright at rest, -2 both hanging at rest) stage 1 takes energy out of the rods
+    /// instead of pumping rod 1 (0 = off). A controller that restarts on falling, spinning rods
+    /// meets such states; pumping rod 1 then only feeds the chaos.
+    pub settle_energy: f64,
+    /// Amplitude of the drain, m/s^2.
+    pub settle_gain: f64,
 }
 
 /// How stage 2 holds rod 1.
@@ -261,6 +268,8 @@ impl Default for Stage1Config {
             stop_decel: 3.0,
             fade_start: 0.25,
             fade_end: 0.4,
+            settle_energy: 0.5,
+            settle_gain: 6.0,
         }
     }
 }
