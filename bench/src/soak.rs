@@ -96,6 +96,57 @@ pub struct SoakArgs {
     /// No progress lines.
     #[arg(long)]
     pub quiet: bool,
+    /// Seconds of each floor (bare periodic loop, raw iceoryx2 ping-pong) measured before the
+    /// soak on the same cores, rate, wake-up and priority (0 = none).
+    #[arg(long, default_value_t = 30.0)]
+    pub floor_s: f64,
+}
+
+/// The floors measured in the same run, before the soak.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SoakFloors {
+    pub periodic: crate::floor_periodic::PeriodicSummary,
+    pub pingpong: crate::floor_pingpong::PingPongSummary,
+}
+
+/// Measures both floors for `seconds` with the soak's settings.
+fn measure_floors(
+    seconds: f64,
+    rate_hz: f64,
+    wait: WaitMode,
+    plant_cpu: Option<usize>,
+    controller_cpu: Option<usize>,
+    rt_priority: Option<i32>,
+    mlock: bool,
+) -> anyhow::Result<SoakFloors> {
+    use crate::floor_periodic::{self, SleepMethod};
+    use crate::floor_pingpong::{self, PingPongConfig};
+    let period_ns = (1e9 / rate_hz).round() as u64;
+    let ticks = (seconds * rate_hz).round().max(1.0) as u64;
+    let warmup_ticks = (rate_hz.round() as u64).min(ticks);
+    let method = SleepMethod::for_wait(wait);
+    if let Some(p) = rt_priority {
+        crate::rt::try_rt_priority(p);
+    }
+    let periodic = floor_periodic::measure(method, plant_cpu, period_ns, warmup_ticks, ticks)?;
+    let cfg = PingPongConfig {
+        wait,
+        rate_hz,
+        warmup_ticks,
+        ticks,
+        ping_cpu: plant_cpu,
+        pong_cpu: controller_cpu,
+        rt_priority,
+        mlock,
+    };
+    let pingpong = floor_pingpong::measure(&cfg)?;
+    if rt_priority.is_some() {
+        crate::rt::reset_scheduler();
+    }
+    Ok(SoakFloors {
+        periodic: periodic.summary(method, plant_cpu, warmup_ticks),
+        pingpong: pingpong.summary(&cfg),
+    })
 }
 
 /// One process's memory from `/proc/<pid>/status`, KiB.
@@ -363,6 +414,9 @@ pub struct SoakReport {
     /// Percentiles from the summaries (ns), keyed by metric, each from the process that
     /// observes it ([`TIMING_ROWS`]).
     pub timing: BTreeMap<String, Stats>,
+    /// The floors measured before the soak (`--floor-s`), to read the timing against.
+    #[serde(default)]
+    pub floors: Option<SoakFloors>,
     pub invariants: Vec<Invariant>,
     pub files: BTreeMap<String, String>,
 }
@@ -596,6 +650,28 @@ pub fn run(args: SoakArgs) -> anyhow::Result<ExitCode> {
         cpu_name(plant_cpu),
         cpu_name(controller_cpu)
     );
+    if !(args.floor_s.is_finite() && args.floor_s >= 0.0) {
+        bail!("--floor-s {}: must be 0 or more", args.floor_s);
+    }
+    let floors = if args.floor_s > 0.0 {
+        if !args.quiet {
+            eprintln!(
+                "bench soak: floors first, {} s each (bare periodic loop, raw iceoryx2 ping-pong)",
+                args.floor_s
+            );
+        }
+        Some(measure_floors(
+            args.floor_s,
+            args.rate,
+            args.wait,
+            plant_cpu,
+            controller_cpu,
+            args.rt_priority,
+            args.mlock,
+        )?)
+    } else {
+        None
+    };
     let flags = LoopFlags {
         loop_name: loop_name.as_str(),
         wait: args.wait,
@@ -863,6 +939,7 @@ pub fn run(args: SoakArgs) -> anyhow::Result<ExitCode> {
         plant: plant_part,
         controller: controller_part,
         timing: timing_map,
+        floors,
         invariants: checks,
         files,
     };
@@ -1128,6 +1205,62 @@ pub fn table(r: &SoakReport) -> String {
                 );
             }
         }
+    }
+
+    if let (Some(f), Some(p)) = (&r.floors, &r.plant) {
+        let _ = writeln!(
+            s,
+            "\nbeside the floors of this run ({} s each before the soak, same cores, rate, wake-up, priority)",
+            f.periodic.ticks as f64 / f.periodic.rate_hz
+        );
+        let _ = writeln!(
+            s,
+            "  {:<34} {:>9} {:>9} {:>9} {:>9} {:>11}",
+            "", "p50", "p99", "p99.9", "max", "p50 ratio"
+        );
+        let row = |s: &mut String, name: &str, loop_stats: Option<&Stats>, floor: &Stats| {
+            if let Some(l) = loop_stats {
+                let _ = writeln!(
+                    s,
+                    "  {name:<34} {:>9} {:>9} {:>9} {:>9} {:>10.2}x",
+                    fmt_us(l.p50),
+                    fmt_us(l.p99),
+                    fmt_us(l.p999),
+                    fmt_us(l.max),
+                    l.p50 as f64 / floor.p50.max(1) as f64
+                );
+            }
+            let _ = writeln!(
+                s,
+                "  {:<34} {:>9} {:>9} {:>9} {:>9}",
+                "  floor",
+                fmt_us(floor.p50),
+                fmt_us(floor.p99),
+                fmt_us(floor.p999),
+                fmt_us(floor.max)
+            );
+        };
+        row(
+            &mut s,
+            "tick lateness (periodic floor)",
+            r.timing.get("tick_lateness"),
+            &f.periodic.lateness,
+        );
+        row(
+            &mut s,
+            "round trip (ping-pong floor)",
+            r.timing.get("round_trip"),
+            &f.pingpong.round_trip,
+        );
+        let ticks = p.counters.ticks.max(1) as f64;
+        let _ = writeln!(
+            s,
+            "  misses: loop {:.4} % of ticks (overrun {:.4} %); periodic floor {:.4} %; ping-pong floor lost {:.4} %",
+            100.0 * p.counters.missed as f64 / ticks,
+            100.0 * p.counters.ticks_overrun as f64 / ticks,
+            100.0 * f.periodic.miss_share,
+            100.0 * f.pingpong.lost as f64 / f.pingpong.pings.max(1) as f64
+        );
     }
 
     let _ = writeln!(s, "\ninvariants");

@@ -21,7 +21,15 @@ fn a_short_soak_counts_everything_and_every_invariant_holds() {
     let _ = std::fs::remove_dir_all(&dir);
     let json = dir.join("soak.json");
     let out = Command::new(env!("CARGO_BIN_EXE_bench"))
-        .args(["soak", "--duration-s", "3", "--quiet", "--out-dir"])
+        .args([
+            "soak",
+            "--duration-s",
+            "3",
+            "--floor-s",
+            "0.5",
+            "--quiet",
+            "--out-dir",
+        ])
         .arg(&dir)
         .arg("--json")
         .arg(&json)
@@ -47,6 +55,10 @@ fn a_short_soak_counts_everything_and_every_invariant_holds() {
     assert_eq!(r["ok"], true, "{stdout}");
     assert_eq!(r["failures"].as_array().map(Vec::len), Some(0), "{stdout}");
     assert_eq!(u(&r, "settings.planned_ticks"), 3000);
+    // The floors of the same run: 0.5 s at 1 kHz each, every tick and ping counted.
+    assert_eq!(u(&r, "floors.periodic.ticks"), 500);
+    assert_eq!(u(&r, "floors.pingpong.pings"), 500);
+    assert!(stdout.contains("beside the floors of this run"), "{stdout}");
 
     // The invariants: all there, none violated.
     let inv = r["invariants"].as_array().expect("invariants");
