@@ -3,7 +3,7 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::{Command as Process, ExitCode, Stdio};
+use std::process::{Command as Process, ExitCode};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
@@ -169,37 +169,19 @@ pub fn run_once(
     let scope = IoxScope::new("lp");
     let loop_name = format!("bench-{}", std::process::id());
     let duration = opts.seconds + opts.warmup;
-    let common = |cmd: &mut Process, cpu: usize| {
-        cmd.arg("--loop")
-            .arg(&loop_name)
-            .arg("--cpu")
-            .arg(cpu.to_string())
-            .arg("--wait")
-            .arg(wait.as_str())
-            .arg("--out-dir")
-            .arg(out_dir)
-            .arg("--peer-timeout")
-            .arg("10")
-            .args(scope.args());
-        if let Some(p) = opts.rt_priority {
-            cmd.arg("--rt-priority").arg(p.to_string());
-        }
-        if opts.mlock {
-            cmd.arg("--mlock");
-        }
-        cmd.stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped());
+    let flags = procs::LoopFlags {
+        loop_name: &loop_name,
+        wait,
+        out_dir,
+        scope: &scope,
+        peer_timeout_s: 10.0,
+        rt_priority: opts.rt_priority,
+        mlock: opts.mlock,
     };
     let mut controller_cmd = Process::new(&controller_bin);
     controller_cmd.arg("run").arg("--preset").arg(&opts.preset);
-    common(&mut controller_cmd, opts.controller_cpu);
-    let mut controller = Reaped::new(
-        controller_cmd
-            .spawn()
-            .with_context(|| format!("cannot start {}", controller_bin.display()))?,
-        "controller",
-    );
+    flags.apply(&mut controller_cmd, Some(opts.controller_cpu));
+    let mut controller = procs::spawn(&mut controller_cmd, "controller")?;
     let mut plant_cmd = Process::new(&plant_bin);
     plant_cmd
         .arg("run")
@@ -209,13 +191,8 @@ pub fn run_once(
         .arg(rate.to_string())
         .arg("--duration")
         .arg(duration.to_string());
-    common(&mut plant_cmd, opts.plant_cpu);
-    let mut plant = Reaped::new(
-        plant_cmd
-            .spawn()
-            .with_context(|| format!("cannot start {}", plant_bin.display()))?,
-        "plant",
-    );
+    flags.apply(&mut plant_cmd, Some(opts.plant_cpu));
+    let mut plant = procs::spawn(&mut plant_cmd, "plant")?;
     wait_for_loop(&mut plant, &mut controller, duration, progress)?;
     drop(scope);
 
