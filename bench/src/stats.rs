@@ -12,8 +12,12 @@ use plant::timing::{HISTOGRAM_MAX_NS, HISTOGRAM_SIGFIG};
 
 /// A fresh histogram with the workspace's bounds: 1 ns ..= 60 s, 3 significant figures.
 pub fn histogram() -> Histogram<u64> {
-    Histogram::new_with_bounds(1, HISTOGRAM_MAX_NS, HISTOGRAM_SIGFIG)
-        .expect("histogram bounds are valid")
+    let mut h = Histogram::new_with_bounds(1, HISTOGRAM_MAX_NS, HISTOGRAM_SIGFIG)
+        .expect("histogram bounds are valid");
+    // Back every page now, not at the first new extreme inside a measured loop (as the
+    // plant's and controller's recorders do).
+    h.clear();
+    h
 }
 
 /// Records `value_ns`, clamped into the histogram's range (never dropped).

@@ -182,8 +182,13 @@ impl Recorder {
         let histograms = Metric::ALL
             .iter()
             .map(|_| {
-                Histogram::new_with_bounds(1, HISTOGRAM_MAX_NS, HISTOGRAM_SIGFIG)
-                    .expect("histogram bounds are valid")
+                let mut h = Histogram::new_with_bounds(1, HISTOGRAM_MAX_NS, HISTOGRAM_SIGFIG)
+                    .expect("histogram bounds are valid");
+                // Write every count now: the allocator hands out zero pages that are backed only
+                // on the first write, so the first new extreme in the loop would take a page
+                // fault (and show as RSS growth in a soak).
+                h.clear();
+                h
             })
             .collect();
         Self { histograms }
