@@ -48,8 +48,9 @@ pub struct RunArgs {
     #[arg(long, default_value_t = 5.0)]
     pub peer_timeout: f64,
     /// Seconds without a state before the plant's liveness is checked (and, in real time, a
-    /// state outage is counted).
-    #[arg(long, default_value_t = 0.05)]
+    /// state outage is counted). Longer than the host stalls of a shared VM (up to ~150 ms
+    /// seen): the query allocates inside iceoryx2, so it should not run on every stall.
+    #[arg(long, default_value_t = 0.25)]
     pub state_timeout: f64,
     /// Where to write the summary and histograms.
     #[arg(long)]
@@ -68,7 +69,7 @@ pub struct RunArgs {
 }
 
 /// The default `--state-timeout`.
-pub const DEFAULT_STATE_TIMEOUT: Duration = Duration::from_millis(50);
+pub const DEFAULT_STATE_TIMEOUT: Duration = Duration::from_millis(250);
 
 /// What handling one state ended with.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -994,7 +994,12 @@ impl<B: Backend> PlantLoop<B> {
                 self.counters.missed_no_command += 1;
             }
             self.consecutive_misses += 1;
-            self.fresh_in_safe = 0;
+            // Leaving the safe state needs as many answers as the watchdog's limit, with no
+            // outage in between that would trip it again; a single late answer (a host stall)
+            // does not start the count over.
+            if self.consecutive_misses >= self.cfg.watchdog_periods {
+                self.fresh_in_safe = 0;
+            }
             self.counters.max_consecutive_misses = self
                 .counters
                 .max_consecutive_misses

@@ -421,3 +421,79 @@ fn the_controller_holds_on_bad_states_and_counts_each_cause() {
     assert_eq!(cc.state_seq_gaps, 6);
     assert!(cc.end_of_run);
 }
+
+#[test]
+fn a_pause_in_real_time_states_is_an_outage_and_a_live_plant_is_not_lost() {
+    let fx = Fixture::new("fpause");
+    let name = fx.loop_name("a");
+    let mut ctl = fx.spawn(
+        "controller",
+        fx.controller(&name, "c", &["--wait", "event", "--state-timeout", "0.2"]),
+    );
+    let plant = FakePlant::new(&fx, &name);
+    // Real-time states (no LOCKSTEP flag), stamped as they are sent.
+    let realtime = |seq: u64| {
+        let mut s = FakePlant::state(seq);
+        s.flags &= !StateFlags::LOCKSTEP;
+        s.t_sampled_ns = plant::timing::monotonic_ns();
+        s
+    };
+    for seq in 0..10 {
+        plant.exchange(realtime(seq));
+    }
+    // Five times the state timeout without a state, the plant's node alive all along.
+    std::thread::sleep(Duration::from_secs(1));
+    for seq in 10..20 {
+        plant.exchange(realtime(seq));
+    }
+    let mut last = realtime(20);
+    last.flags |= StateFlags::END_OF_RUN;
+    plant.exchange(last);
+    ctl.wait_success(TIMEOUT);
+
+    let cc = controller_summary(&fx.out_dir("c")).counters;
+    assert!(cc.state_outages >= 1, "{cc:?}");
+    assert_eq!(cc.plant_losses, 0, "{cc:?}");
+    assert_eq!(cc.states_received, 21);
+    assert_eq!(cc.states_answered + cc.stale_states, cc.states_received);
+    assert_eq!(cc.commands_published, 21);
+}
+
+#[test]
+fn the_plant_leaves_the_safe_state_through_scattered_drops() {
+    use plant::timing::PlantEventKind;
+    let fx = Fixture::new("fleave");
+    // An outage of 50 periods at 1 s trips the watchdog; 30 % of the commands are lost all along.
+    lockstep(
+        &fx,
+        3.0,
+        &[
+            "--command-drop-burst",
+            "1.0,50",
+            "--command-drop-rate",
+            "0.3",
+            "--fault-seed",
+            "5",
+        ],
+    );
+    let p = plant_summary(&fx.out_dir("p"));
+    let kinds: Vec<_> = p.events.iter().map(|e| e.kind).collect();
+    assert_eq!(
+        kinds,
+        [
+            PlantEventKind::SafeStateEntered,
+            PlantEventKind::SafeStateLeft
+        ],
+        "{:?}",
+        p.events
+    );
+    // Back after 20 answers with no 20-miss run between them: about 29 ticks past the outage
+    // with 30 % lost. Needing 20 answers in a row would take thousands (0.7^20 = 8e-4).
+    let burst_end = 1050;
+    let left = p.events[1].seq;
+    assert!(
+        left >= burst_end + p.watchdog_periods - 1 && left < burst_end + 100,
+        "left the safe state at seq {left}"
+    );
+    assert_eq!(p.counters.safe_state_entries, 1);
+}
