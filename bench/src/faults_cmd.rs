@@ -70,6 +70,9 @@ pub struct KillPlan {
 /// Run length of the plant that replaces a killed one, s.
 pub const RESTARTED_PLANT_S: f64 = 15.0;
 
+/// Plant time a restarted controller gets to swing the rods up again, s.
+pub const KILL_RECOVERY_S: f64 = 30.0;
+
 /// Run length of every case, s of plant time (the kick comes at [`KICK_T`]).
 pub const DURATION_S: f64 = KICK_T + 10.0;
 
@@ -295,10 +298,10 @@ pub fn make_case(class: &str, seed: u64) -> anyhow::Result<FaultCase> {
         }
         "controller-kill" | "controller-kill-swing" | "plant-kill" => {
             // Stage 3 is held from about 8 s on; the swing-up runs before that.
-            let (target, window, restart, duration) = match class {
-                "controller-kill" => (KillTarget::Controller, (12.0, 14.0), (0.5, 3.0), 32.0),
-                "controller-kill-swing" => (KillTarget::Controller, (1.0, 7.0), (0.2, 1.5), 28.0),
-                _ => (KillTarget::Plant, (3.0, 14.0), (0.2, 2.0), 30.0),
+            let (target, window, restart) = match class {
+                "controller-kill" => (KillTarget::Controller, (12.0, 14.0), (0.5, 3.0)),
+                "controller-kill-swing" => (KillTarget::Controller, (1.0, 7.0), (0.2, 1.5)),
+                _ => (KillTarget::Plant, (3.0, 14.0), (0.2, 2.0)),
             };
             let at = (uniform(&mut rng, window.0, window.1) * 1000.0).round() / 1000.0;
             let after = (uniform(&mut rng, restart.0, restart.1) * 100.0).round() / 100.0;
@@ -313,7 +316,13 @@ pub fn make_case(class: &str, seed: u64) -> anyhow::Result<FaultCase> {
                 restart_after_s: after,
             });
             case.fault_at_s = Some(at);
-            case.duration_s = duration;
+            // Room to recover: a restart can meet the rods falling fast and spinning, which takes
+            // longer to catch than the swing-up from rest.
+            case.duration_s = match target {
+                KillTarget::Controller => (at + after + KILL_RECOVERY_S).ceil(),
+                // Killed long before its end.
+                KillTarget::Plant => 30.0,
+            };
         }
         other => bail!(
             "--classes: unknown class {other:?}; known: {}",
