@@ -70,6 +70,9 @@ pub struct KillPlan {
 /// Run length of the plant that replaces a killed one, s.
 pub const RESTARTED_PLANT_S: f64 = 15.0;
 
+/// Real time: ticks a SIGKILL may take to land after the newest state the harness saw.
+pub const REALTIME_KILL_SLACK: u64 = 5;
+
 /// Plant time a restarted controller gets to swing the rods up again, s.
 pub const KILL_RECOVERY_S: f64 = 30.0;
 
@@ -496,10 +499,11 @@ fn run_case(
             KillTarget::Controller => &mut controller,
             KillTarget::Plant => &mut plant,
         };
+        // The newest state before the kill: the loss lands at or just after it.
+        kill_seq = watch.poll();
         sigkill(victim);
         let _ = victim.wait_timeout(Duration::from_secs(20))?;
         let killed_at = Instant::now();
-        kill_seq = watch.poll();
         std::thread::sleep(Duration::from_secs_f64(kill.restart_after_s));
         match kill.target {
             KillTarget::Controller => controller = spawn_controller()?,
@@ -632,11 +636,18 @@ fn judge_kill(
                     .iter()
                     .find(move |e| e.kind == kind && e.seq >= from)
             };
-            let lost = find(PlantEventKind::ControllerLost, 0);
-            let from = lost.map_or(u64::MAX, |l| l.seq);
+            // Lockstep: the plant found the loss itself, at the exact tick. Real time asks no
+            // liveness question: the loss is the harness's kill, give or take the ticks the
+            // signal takes to land.
+            let (lost_seq, slack) = match find(PlantEventKind::ControllerLost, 0) {
+                Some(l) => (Some(l.seq), 0),
+                None => (kill_seq, REALTIME_KILL_SLACK),
+            };
+            let from = lost_seq.unwrap_or(u64::MAX);
             let entered = find(PlantEventKind::SafeStateEntered, from);
-            let back = find(PlantEventKind::ControllerBack, from);
-            let safe_after_periods = lost.zip(entered).map(|(l, e)| e.seq - l.seq + 1);
+            let back = find(PlantEventKind::ControllerBack, from)
+                .or_else(|| find(PlantEventKind::SafeStateLeft, from));
+            let safe_after_periods = lost_seq.zip(entered).map(|(l, e)| e.seq - l + 1);
             let cart_stopped = entered.map(|e| {
                 let until = back.map_or(rows.len() as u64, |b| b.seq);
                 rows.iter()
@@ -644,16 +655,18 @@ fn judge_kill(
                     .filter(|(k, _)| (e.seq..=until).contains(&(*k as u64)))
                     .any(|(_, r)| r.x[1].abs() < 1e-9 && r.x[0].abs() < rail)
             });
+            let dt = 1.0 / summary.rate_hz;
+            let lost_t = lost_seq.map(|k| k as f64 * dt);
             KillOutcome {
-                passed: safe_after_periods.is_some_and(|n| n <= summary.watchdog_periods)
+                passed: safe_after_periods.is_some_and(|n| n <= summary.watchdog_periods + slack)
                     && cart_stopped == Some(true)
                     && back.is_some(),
-                kill_seq: lost.map(|l| l.seq),
+                kill_seq: lost_seq,
                 safe_after_periods,
                 cart_stopped,
-                outage_s: lost.zip(back).map(|(l, b)| b.t_s - l.t_s),
+                outage_s: lost_t.zip(back).map(|(l, b)| b.t_s - l),
                 plant_losses: None,
-                recovery_s: lost.and_then(|l| recovery_time(rows, l.t_s)),
+                recovery_s: lost_t.and_then(|t| recovery_time(rows, t)),
             }
         }
         KillTarget::Plant => {
