@@ -83,3 +83,43 @@ pub fn run(args: FloorsArgs) -> anyhow::Result<ExitCode> {
     );
     Ok(ExitCode::SUCCESS)
 }
+
+/// Measures both floors for `seconds` (plus a second's warm-up) with a loop's settings: the
+/// bare periodic loop on the plant's core, the ping-pong between the two cores, at `rate_hz`
+/// with the same wake-up and priority. Used by `bench soak` and `bench swingup`.
+pub fn measure_floors(
+    seconds: f64,
+    rate_hz: f64,
+    wait: WaitMode,
+    plant_cpu: Option<usize>,
+    controller_cpu: Option<usize>,
+    rt_priority: Option<i32>,
+    mlock: bool,
+) -> anyhow::Result<crate::report::Floors> {
+    let period_ns = (1e9 / rate_hz).round() as u64;
+    let ticks = (seconds * rate_hz).round().max(1.0) as u64;
+    let warmup_ticks = (rate_hz.round() as u64).min(ticks);
+    let method = SleepMethod::for_wait(wait);
+    if let Some(p) = rt_priority {
+        crate::rt::try_rt_priority(p);
+    }
+    let periodic = floor_periodic::measure(method, plant_cpu, period_ns, warmup_ticks, ticks)?;
+    let cfg = PingPongConfig {
+        wait,
+        rate_hz,
+        warmup_ticks,
+        ticks,
+        ping_cpu: plant_cpu,
+        pong_cpu: controller_cpu,
+        rt_priority,
+        mlock,
+    };
+    let pingpong = floor_pingpong::measure(&cfg)?;
+    if rt_priority.is_some() {
+        crate::rt::reset_scheduler();
+    }
+    Ok(crate::report::Floors {
+        periodic: periodic.summary(method, plant_cpu, warmup_ticks),
+        pingpong: pingpong.summary(&cfg),
+    })
+}

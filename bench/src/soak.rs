@@ -102,53 +102,6 @@ pub struct SoakArgs {
     pub floor_s: f64,
 }
 
-/// The floors measured in the same run, before the soak.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct SoakFloors {
-    pub periodic: crate::floor_periodic::PeriodicSummary,
-    pub pingpong: crate::floor_pingpong::PingPongSummary,
-}
-
-/// Measures both floors for `seconds` with the soak's settings.
-fn measure_floors(
-    seconds: f64,
-    rate_hz: f64,
-    wait: WaitMode,
-    plant_cpu: Option<usize>,
-    controller_cpu: Option<usize>,
-    rt_priority: Option<i32>,
-    mlock: bool,
-) -> anyhow::Result<SoakFloors> {
-    use crate::floor_periodic::{self, SleepMethod};
-    use crate::floor_pingpong::{self, PingPongConfig};
-    let period_ns = (1e9 / rate_hz).round() as u64;
-    let ticks = (seconds * rate_hz).round().max(1.0) as u64;
-    let warmup_ticks = (rate_hz.round() as u64).min(ticks);
-    let method = SleepMethod::for_wait(wait);
-    if let Some(p) = rt_priority {
-        crate::rt::try_rt_priority(p);
-    }
-    let periodic = floor_periodic::measure(method, plant_cpu, period_ns, warmup_ticks, ticks)?;
-    let cfg = PingPongConfig {
-        wait,
-        rate_hz,
-        warmup_ticks,
-        ticks,
-        ping_cpu: plant_cpu,
-        pong_cpu: controller_cpu,
-        rt_priority,
-        mlock,
-    };
-    let pingpong = floor_pingpong::measure(&cfg)?;
-    if rt_priority.is_some() {
-        crate::rt::reset_scheduler();
-    }
-    Ok(SoakFloors {
-        periodic: periodic.summary(method, plant_cpu, warmup_ticks),
-        pingpong: pingpong.summary(&cfg),
-    })
-}
-
 /// One process's memory from `/proc/<pid>/status`, KiB.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub struct ProcMem {
@@ -416,7 +369,7 @@ pub struct SoakReport {
     pub timing: BTreeMap<String, Stats>,
     /// The floors measured before the soak (`--floor-s`), to read the timing against.
     #[serde(default)]
-    pub floors: Option<SoakFloors>,
+    pub floors: Option<crate::report::Floors>,
     pub invariants: Vec<Invariant>,
     pub files: BTreeMap<String, String>,
 }
@@ -660,7 +613,7 @@ pub fn run(args: SoakArgs) -> anyhow::Result<ExitCode> {
                 args.floor_s
             );
         }
-        Some(measure_floors(
+        Some(crate::floors_cmd::measure_floors(
             args.floor_s,
             args.rate,
             args.wait,

@@ -80,6 +80,11 @@ pub struct SwingupArgs {
     /// Skip the PNG plots.
     #[arg(long)]
     pub no_plots: bool,
+    /// Real time: seconds of each floor (bare periodic loop, raw iceoryx2 ping-pong) measured
+    /// first with the same cores, rate, wake-up and priority, to read the loop's figures
+    /// against (0 = none).
+    #[arg(long, default_value_t = 5.0)]
+    pub floor_s: f64,
 }
 
 /// The swing-up summary: the keys of `controller simulate`, plus the loop's own figures.
@@ -110,6 +115,9 @@ pub struct SwingupSummary {
     pub controller_cpu: usize,
     pub rt_priority_granted: bool,
     pub mlock_granted: bool,
+    /// Real time: the floors measured before the swing-up (`--floor-s`).
+    #[serde(default)]
+    pub floors: Option<crate::report::Floors>,
     pub files: BTreeMap<String, String>,
 }
 
@@ -212,6 +220,7 @@ pub fn judge(
         controller_cpu: 0,
         rt_priority_granted: false,
         mlock_granted: false,
+        floors: None,
         files: BTreeMap::new(),
     }
 }
@@ -297,6 +306,26 @@ pub fn run(args: SwingupArgs) -> anyhow::Result<ExitCode> {
         args.plant_cpu,
         args.controller_cpu
     );
+    if !(args.floor_s.is_finite() && args.floor_s >= 0.0) {
+        bail!("--floor-s {}: must be 0 or more", args.floor_s);
+    }
+    let floors = if args.clock == Clock::Realtime && args.floor_s > 0.0 {
+        eprintln!(
+            "bench swingup: floors first, {} s each (bare periodic loop, raw iceoryx2 ping-pong)",
+            args.floor_s
+        );
+        Some(crate::floors_cmd::measure_floors(
+            args.floor_s,
+            args.rate,
+            wait,
+            Some(args.plant_cpu),
+            Some(args.controller_cpu),
+            args.rt_priority,
+            args.mlock,
+        )?)
+    } else {
+        None
+    };
     let flags = procs::LoopFlags {
         loop_name: loop_name.as_str(),
         wait,
@@ -455,6 +484,7 @@ pub fn run(args: SwingupArgs) -> anyhow::Result<ExitCode> {
     summary.controller_cpu = args.controller_cpu;
     summary.rt_priority_granted = ps.run.rt_priority_granted && cs.run.rt_priority_granted;
     summary.mlock_granted = ps.run.mlock_granted && cs.run.mlock_granted;
+    summary.floors = floors;
     let files = &mut summary.files;
     files.insert("trajectory".into(), "plant-trajectory.csv".into());
     files.insert("ticks".into(), "plant-ticks.csv".into());
@@ -574,6 +604,22 @@ fn print_report(s: &SwingupSummary) {
     line("control law", &s.control_law);
     if s.clock == Clock::Realtime {
         line("tick lateness", &s.tick_lateness);
+    }
+    if let Some(f) = &s.floors {
+        let seconds = f.periodic.ticks as f64 / f.periodic.rate_hz;
+        println!(
+            "floors of this run ({seconds} s each before the swing-up, same cores, rate, wake-up, priority):"
+        );
+        line("ping-pong RT", &f.pingpong.round_trip);
+        line("periodic late", &f.periodic.lateness);
+        let ratio = |a: &Stats, b: &Stats| a.p50 as f64 / b.p50.max(1) as f64;
+        println!(
+            "  loop over floor, p50: round trip {:.2}x, tick lateness {:.2}x; misses {:.2} % of ticks against the periodic floor's {:.2} %",
+            ratio(&s.round_trip, &f.pingpong.round_trip),
+            ratio(&s.tick_lateness, &f.periodic.lateness),
+            100.0 * s.missed as f64 / (s.duration_s * s.rate_hz).max(1.0),
+            100.0 * f.periodic.miss_share
+        );
     }
 }
 

@@ -681,7 +681,45 @@ impl<B: Backend> PlantLoop<B> {
             } else {
                 0
             };
-        self.publish(&reading, flags, wake)
+        self.publish(&reading, flags, wake)?;
+        if self.cfg.clock == ClockMode::Realtime && self.cfg.ticks > 0 {
+            self.await_first_answer();
+        }
+        Ok(())
+    }
+
+    /// Real time: the schedule starts once the controller has answered state 0 (at most
+    /// `--peer-timeout`), so a controller still connecting to the plant's ports does not cost
+    /// the first ticks and a trip into the safe state; the rig sits at rest meanwhile, as it
+    /// would with no controller at all.
+    fn await_first_answer(&mut self) {
+        let until = monotonic_ns() + self.cfg.peer_timeout.as_nanos() as u64;
+        loop {
+            self.collect();
+            let now = monotonic_ns();
+            if self.answer.is_some()
+                || self.rejected
+                || self.state_withheld
+                || shutdown::requested()
+                || now >= until
+            {
+                break;
+            }
+            match self.cfg.wait {
+                WaitMode::Spin => core::hint::spin_loop(),
+                WaitMode::Event => {
+                    let slice = Duration::from_nanos((until - now).min(50_000_000));
+                    if self.bus.wait_event(slice).is_err() {
+                        break;
+                    }
+                }
+            }
+        }
+        // The schedule from here on: state 0 stands at the start of the current period.
+        let now = monotonic_ns();
+        self.t0_ns = now / self.period_ns * self.period_ns;
+        self.last_wake_ns = now;
+        self.log[0].deadline_ns = self.t0_ns;
     }
 
     /// Sleeps (or spins) until `deadline_ns`, taking commands off the bus meanwhile in spin
