@@ -196,7 +196,11 @@ fn realtime_counts(tag: &str, plant_wait: &str, controller_wait: &str) {
         pc.missed,
         pc.missed_no_command + pc.missed_stale_command + pc.missed_rejected + pc.missed_tick_late
     );
-    assert_eq!(pc.missed_rejected, 0);
+    // A refused answer is a HOLD the controller sent, in a clean run only for a stale state
+    // (the host kept it from the controller for longer than the preset's max age).
+    let cc = c.counters;
+    assert_eq!(cc.hold_commands, cc.stale_states);
+    assert!(pc.missed_rejected <= cc.hold_commands);
     assert_eq!(pc.unexpected_commands, 0);
     assert!(pc.max_consecutive_misses <= pc.missed);
     // Every tick's lateness is recorded, late or not (no coordinated omission).
@@ -205,7 +209,6 @@ fn realtime_counts(tag: &str, plant_wait: &str, controller_wait: &str) {
     // Every command the plant took off the bus has a round trip.
     assert_eq!(p.metrics["round_trip"].n, pc.commands_received);
     // The controller cannot answer more than it published; the plant cannot take more.
-    let cc = c.counters;
     assert!(pc.commands_received <= cc.commands_published);
     assert!(pc.answered <= cc.commands_published);
     // The controller saw every state or counted it as a gap; END_OF_RUN is the last one.
