@@ -4,7 +4,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command as Process, ExitCode};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use anyhow::{Context, bail};
 use hdrhistogram::Histogram;
@@ -401,40 +401,23 @@ fn wait_for_loop(
     } else {
         None
     };
-    let started = Instant::now();
     // Peer discovery, start-up and the run itself, with room for a loaded machine.
     let limit = Duration::from_secs_f64(duration + 30.0);
-    let plant_status = loop {
-        if let Some(status) = plant.try_wait()? {
-            break Some(status);
-        }
-        if let Some(status) = controller.try_wait()?
-            && !status.success()
-        {
-            bail!(
-                "the controller exited early ({status}):\n{}",
-                controller.stderr_text()
-            );
-        }
-        if started.elapsed() > limit {
-            plant.terminate();
-            break plant.wait_timeout(Duration::from_secs(5))?;
-        }
-        if let Some(bar) = &bar {
-            bar.set_position((started.elapsed().as_secs_f64() * 10.0) as u64);
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    };
+    let plant_status = procs::wait_for_plant(
+        plant,
+        controller,
+        limit,
+        Duration::from_millis(50),
+        |elapsed| {
+            if let Some(bar) = &bar {
+                bar.set_position((elapsed.as_secs_f64() * 10.0) as u64);
+            }
+        },
+    )?;
     if let Some(bar) = bar {
         bar.finish_and_clear();
     }
-    let controller_status = match controller.wait_timeout(Duration::from_secs(10))? {
-        Some(s) => Some(s),
-        None => {
-            controller.terminate();
-            controller.wait_timeout(Duration::from_secs(5))?
-        }
-    };
+    let controller_status = controller.wait_or_terminate(Duration::from_secs(10))?;
     if !plant_status.is_some_and(|s| s.success()) {
         bail!(
             "the plant failed ({plant_status:?}):\n{}",

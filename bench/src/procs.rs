@@ -183,6 +183,38 @@ impl LoopFlags<'_> {
     }
 }
 
+/// Waits for a harness loop's plant to exit, at most `limit`, calling `each` every `poll`
+/// meanwhile (progress, a live view). A controller that fails first ends the wait with its
+/// error; at the limit the plant gets SIGTERM and 5 s more. The plant's status, if it exited.
+pub fn wait_for_plant(
+    plant: &mut Reaped,
+    controller: &mut Reaped,
+    limit: Duration,
+    poll: Duration,
+    mut each: impl FnMut(Duration),
+) -> anyhow::Result<Option<ExitStatus>> {
+    let started = Instant::now();
+    loop {
+        if let Some(status) = plant.try_wait()? {
+            return Ok(Some(status));
+        }
+        if let Some(status) = controller.try_wait()?
+            && !status.success()
+        {
+            bail!(
+                "the controller exited early ({status}):\n{}",
+                controller.stderr_text()
+            );
+        }
+        if started.elapsed() > limit {
+            plant.terminate();
+            return plant.wait_timeout(Duration::from_secs(5));
+        }
+        each(started.elapsed());
+        std::thread::sleep(poll);
+    }
+}
+
 /// Spawns `cmd` as a [`Reaped`] child called `name`.
 pub fn spawn(cmd: &mut Process, name: &str) -> anyhow::Result<Reaped> {
     let child = cmd

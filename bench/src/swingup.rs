@@ -9,7 +9,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command as Process, ExitCode};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use anyhow::{Context, anyhow, bail};
 use bus_types::{Command, LoopName, Stage, State, StateFlags, StateIndex};
@@ -382,57 +382,46 @@ pub fn run(args: SwingupArgs) -> anyhow::Result<ExitCode> {
     });
     let mut monitor: Option<Monitor> = None;
     let mut sampled_misses = 0u64;
-    let started = Instant::now();
     let limit = Duration::from_secs_f64(args.duration * 3.0 + 60.0);
-    let plant_status = loop {
-        if let Some(status) = plant.try_wait()? {
-            break Some(status);
-        }
-        if let Some(status) = controller.try_wait()?
-            && !status.success()
-        {
-            bail!(
-                "the controller exited early ({status}):\n{}",
-                controller.stderr_text()
-            );
-        }
-        if started.elapsed() > limit {
-            plant.terminate();
-            break plant.wait_timeout(Duration::from_secs(5))?;
-        }
-        if let Some(bar) = &bar {
-            if monitor.is_none() {
-                monitor = Monitor::open(&scope, &loop_name).ok();
-            }
-            if let Some(m) = &monitor {
-                let (state, command) = m.latest();
-                if let Some(s) = state {
-                    if s.flags & StateFlags::COMMAND_MISSED != 0 {
-                        sampled_misses += 1;
-                    }
-                    let stage = command
-                        .and_then(|c| Stage::from_wire(c.stage))
-                        .map_or("-", stage_name);
-                    bar.set_position(s.seq.min(total_ticks));
-                    bar.set_message(format!(
-                        "t {:5.2} s  stage {:<10}  theta1 {:+6.2}  theta2 {:+6.2} rad  x {:+5.2} m  {}{}",
-                        s.plant_time_s,
-                        stage,
-                        wrap_angle(s.x[2]),
-                        wrap_angle(s.x[4]),
-                        s.x[0],
-                        if s.flags & StateFlags::SAFE_STATE != 0 { "SAFE STATE  " } else { "" },
-                        if sampled_misses > 0 {
-                            format!("misses seen {sampled_misses}")
-                        } else {
-                            String::new()
+    let plant_status = procs::wait_for_plant(
+        &mut plant,
+        &mut controller,
+        limit,
+        Duration::from_millis(100),
+        |_| {
+            if let Some(bar) = &bar {
+                if monitor.is_none() {
+                    monitor = Monitor::open(&scope, &loop_name).ok();
+                }
+                if let Some(m) = &monitor {
+                    let (state, command) = m.latest();
+                    if let Some(s) = state {
+                        if s.flags & StateFlags::COMMAND_MISSED != 0 {
+                            sampled_misses += 1;
                         }
-                    ));
+                        let stage = command
+                            .and_then(|c| Stage::from_wire(c.stage))
+                            .map_or("-", stage_name);
+                        bar.set_position(s.seq.min(total_ticks));
+                        bar.set_message(format!(
+                            "t {:5.2} s  stage {:<10}  theta1 {:+6.2}  theta2 {:+6.2} rad  x {:+5.2} m  {}{}",
+                            s.plant_time_s,
+                            stage,
+                            wrap_angle(s.x[2]),
+                            wrap_angle(s.x[4]),
+                            s.x[0],
+                            if s.flags & StateFlags::SAFE_STATE != 0 { "SAFE STATE  " } else { "" },
+                            if sampled_misses > 0 {
+                                format!("misses seen {sampled_misses}")
+                            } else {
+                                String::new()
+                            }
+                        ));
+                    }
                 }
             }
-        }
-        std::thread::sleep(Duration::from_millis(100));
-    };
+        },
+    )?;
     drop(monitor);
     if let Some(bar) = bar {
         bar.finish_and_clear();
