@@ -24,24 +24,5 @@ pub mod stats;
 pub mod sweep;
 pub mod swingup;
 
-use serde::{Deserialize, Serialize};
-
-/// How a process waits for its peer's samples (the `--wait` of `controller run`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
-#[serde(rename_all = "lowercase")]
-pub enum WaitMode {
-    /// Busy-poll `receive()`.
-    Spin,
-    /// Block on an iceoryx2 event.
-    Event,
-}
-
-impl WaitMode {
-    /// The flag value.
-    pub const fn as_str(self) -> &'static str {
-        match self {
-            WaitMode::Spin => "spin",
-            WaitMode::Event => "event",
-        }
-    }
-}
+/// How a process waits for its peer's samples: the loop's own (`--wait` of both processes).
+pub use plant::bus::WaitMode;

@@ -35,7 +35,10 @@ const MAX_SUBSCRIBERS: usize = 8;
 const MAX_LISTENERS: usize = 8;
 
 /// How a process waits for its peer's samples.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "lowercase")]
 pub enum WaitMode {
     /// Busy-poll the subscriber: lowest latency, burns the core.
     Spin,
