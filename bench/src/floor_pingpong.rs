@@ -1,6 +1,6 @@
-//! The transport floor: raw iceoryx2 ping-pong between two pinned processes, with the loop's
-//! payloads ([`bus_types::State`] out, [`bus_types::Command`] back), the loop's QoS (buffer 1,
-//! history 0, safe overflow) and the loop's wake-up mode.
+//! The transport floor: iceoryx2 ping-pong between two pinned processes through the loop's own
+//! endpoints ([`plant::bus::Endpoint`]: the loop's payloads, [`bus_types::State`] out and
+//! [`bus_types::Command`] back, its QoS and its wake-up), with nothing else on either side.
 //!
 //! The ping side is the harness's own thread on the plant's core, paced like the plant (the
 //! periodic schedule of [`crate::floor_periodic`] with `clock_nanosleep`); at each tick it
@@ -15,15 +15,11 @@ use std::path::PathBuf;
 use std::process::{Child, Command as Process, Stdio};
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, anyhow, bail};
-use bus_types::{Command, State, StateFlags};
+use anyhow::{Context, bail};
+use bus_types::{Command, LoopName, State, StateFlags};
 use hdrhistogram::Histogram;
-use iceoryx2::port::listener::Listener;
-use iceoryx2::port::notifier::Notifier;
-use iceoryx2::port::publisher::Publisher;
-use iceoryx2::port::subscriber::Subscriber;
-use iceoryx2::prelude::*;
-use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
+use iceoryx2::prelude::ZeroCopySend;
+use plant::bus::{BusArgs, ControllerEndpoint, Endpoint, PlantEndpoint};
 use serde::{Deserialize, Serialize};
 
 use crate::WaitMode;
@@ -32,165 +28,43 @@ use crate::iox::IoxScope;
 use crate::stats::{self, Stats};
 use plant::timing::monotonic_ns;
 
-type Ipc = ipc::Service;
-
-const PING: &str = "bench-floor/ping";
-const PONG: &str = "bench-floor/pong";
-const PING_EVENT: &str = "bench-floor/ping-ready";
-const PONG_EVENT: &str = "bench-floor/pong-ready";
+/// The floor's loop name: its services are named like a loop's (`dip/bench-floor/...`), in the
+/// run's own iceoryx2 namespace.
+const FLOOR_LOOP: &str = "bench-floor";
 
 /// How long either side waits for its peer to appear, or the pong for a ping, before giving up.
 const PEER_TIMEOUT: Duration = Duration::from_secs(10);
 
-/// The ports of one side. Field order is drop order.
-struct Side<
-    Tx: ZeroCopySend + std::fmt::Debug + Copy + 'static,
-    Rx: ZeroCopySend + std::fmt::Debug + Copy + 'static,
-> {
-    publisher: Publisher<Ipc, Tx, ()>,
-    subscriber: Subscriber<Ipc, Rx, ()>,
-    notifier: Notifier<Ipc>,
-    listener: Option<Listener<Ipc>>,
-    tx_service: PubSubFactory<Ipc, Tx, ()>,
-    rx_service: PubSubFactory<Ipc, Rx, ()>,
-    _node: Node<Ipc>,
+/// The loop's own endpoints (same QoS, same wake-up), on the floor's loop name.
+fn bus_args(scope: &IoxScope) -> BusArgs {
+    BusArgs {
+        iox_prefix: Some(scope.prefix.clone()),
+        iox_root: Some(scope.root.clone()),
+    }
 }
 
-fn pubsub<T: ZeroCopySend + std::fmt::Debug + Copy + 'static>(
-    node: &Node<Ipc>,
-    name: &str,
-) -> anyhow::Result<PubSubFactory<Ipc, T, ()>> {
-    let service_name = ServiceName::new(name).map_err(|e| anyhow!("{name:?}: {e:?}"))?;
-    node.service_builder(&service_name)
-        .publish_subscribe::<T>()
-        .subscriber_max_buffer_size(1)
-        .history_size(0)
-        .enable_safe_overflow(true)
-        .max_publishers(1)
-        .max_subscribers(2)
-        .open_or_create()
-        .map_err(|e| anyhow!("cannot open or create {name:?}: {e:?}"))
-}
-
-fn event(
-    node: &Node<Ipc>,
-    name: &str,
-) -> anyhow::Result<iceoryx2::service::port_factory::event::PortFactory<Ipc>> {
-    let service_name = ServiceName::new(name).map_err(|e| anyhow!("{name:?}: {e:?}"))?;
-    node.service_builder(&service_name)
-        .event()
-        .max_notifiers(1)
-        .max_listeners(2)
-        .open_or_create()
-        .map_err(|e| anyhow!("cannot open or create event {name:?}: {e:?}"))
-}
-
-impl<Tx, Rx> Side<Tx, Rx>
+/// Waits for the next sample until `deadline_ns` as the loop does (spin: busy-poll; event:
+/// block on the peer's event, then poll). `None` when the deadline passed first.
+#[inline]
+fn receive_until<Tx, Rx>(side: &Endpoint<Tx, Rx>, deadline_ns: u64) -> anyhow::Result<Option<Rx>>
 where
     Tx: ZeroCopySend + std::fmt::Debug + Copy + 'static,
     Rx: ZeroCopySend + std::fmt::Debug + Copy + 'static,
 {
-    fn open(
-        scope: &IoxScope,
-        node_name: &str,
-        wait: WaitMode,
-        names: [&str; 4],
-    ) -> anyhow::Result<Self> {
-        let [tx, rx, tx_event, rx_event] = names;
-        let config = scope.config()?;
-        let node = NodeBuilder::new()
-            .name(&NodeName::new(node_name).map_err(|e| anyhow!("{e:?}"))?)
-            .config(&config)
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<Ipc>()
-            .map_err(|e| anyhow!("cannot create an iceoryx2 node: {e:?}"))?;
-        let tx_service = pubsub::<Tx>(&node, tx)?;
-        let rx_service = pubsub::<Rx>(&node, rx)?;
-        let publisher = tx_service
-            .publisher_builder()
-            .create()
-            .map_err(|e| anyhow!("publisher on {tx:?}: {e:?}"))?;
-        let subscriber = rx_service
-            .subscriber_builder()
-            .buffer_size(1)
-            .create()
-            .map_err(|e| anyhow!("subscriber on {rx:?}: {e:?}"))?;
-        let notifier = event(&node, tx_event)?
-            .notifier_builder()
-            .create()
-            .map_err(|e| anyhow!("notifier on {tx_event:?}: {e:?}"))?;
-        let listener = match wait {
-            WaitMode::Spin => None,
-            WaitMode::Event => Some(
-                event(&node, rx_event)?
-                    .listener_builder()
-                    .create()
-                    .map_err(|e| anyhow!("listener on {rx_event:?}: {e:?}"))?,
-            ),
-        };
-        Ok(Self {
-            publisher,
-            subscriber,
-            notifier,
-            listener,
-            tx_service,
-            rx_service,
-            _node: node,
-        })
-    }
-
-    #[inline]
-    fn send(&self, value: Tx) -> anyhow::Result<()> {
-        let sample = self
-            .publisher
-            .loan_uninit()
-            .map_err(|e| anyhow!("loan: {e:?}"))?;
-        sample
-            .write_payload(value)
-            .send()
-            .map_err(|e| anyhow!("send: {e:?}"))?;
-        self.notifier
-            .notify()
-            .map_err(|e| anyhow!("notify: {e:?}"))?;
-        Ok(())
-    }
-
-    #[inline]
-    fn try_receive(&self) -> anyhow::Result<Option<Rx>> {
-        let sample = self
-            .subscriber
-            .receive()
-            .map_err(|e| anyhow!("receive: {e:?}"))?;
-        Ok(sample.map(|s| *s.payload()))
-    }
-
-    /// Waits for the next sample until `deadline_ns` (spin: busy-poll; event: block on the
-    /// peer's event, then poll). `None` when the deadline passed first.
-    #[inline]
-    fn receive_until(&self, deadline_ns: u64) -> anyhow::Result<Option<Rx>> {
-        loop {
-            if let Some(v) = self.try_receive()? {
-                return Ok(Some(v));
-            }
-            let now = monotonic_ns();
-            if now >= deadline_ns {
-                return Ok(None);
-            }
-            match &self.listener {
-                None => core::hint::spin_loop(),
-                Some(listener) => {
-                    let timeout = Duration::from_nanos(deadline_ns - now);
-                    listener
-                        .timed_wait(|_| {}, timeout)
-                        .map_err(|e| anyhow!("wait: {e:?}"))?;
-                }
+    loop {
+        if let Some(v) = side.try_receive()? {
+            return Ok(Some(v));
+        }
+        let now = monotonic_ns();
+        if now >= deadline_ns {
+            return Ok(None);
+        }
+        match side.wait_mode() {
+            WaitMode::Spin => core::hint::spin_loop(),
+            WaitMode::Event => {
+                side.wait_event(Duration::from_nanos(deadline_ns - now))?;
             }
         }
-    }
-
-    fn peer_present(&self) -> bool {
-        self.tx_service.dynamic_config().number_of_subscribers() > 0
-            && self.rx_service.dynamic_config().number_of_publishers() > 0
     }
 }
 
@@ -291,12 +165,7 @@ fn spawn_pong(scope: &IoxScope, cfg: &PingPongConfig) -> anyhow::Result<Child> {
 /// Runs the ping-pong floor: spawns the pong, pings from this thread, reaps the pong.
 pub fn measure(cfg: &PingPongConfig) -> anyhow::Result<PingPongRecord> {
     let scope = IoxScope::new("pp");
-    let ping: Side<State, Command> = Side::open(
-        &scope,
-        "bench-ping",
-        cfg.wait,
-        [PING, PONG, PING_EVENT, PONG_EVENT],
-    )?;
+    let ping = PlantEndpoint::plant(&LoopName::new(FLOOR_LOOP)?, &bus_args(&scope), cfg.wait)?;
     let mut child = crate::procs::Reaped::new(spawn_pong(&scope, cfg)?, "pong");
     let started = Instant::now();
     while !ping.peer_present() {
@@ -337,7 +206,7 @@ pub fn measure(cfg: &PingPongConfig) -> anyhow::Result<PingPongRecord> {
             }
             let next_deadline = deadline + period_ns;
             loop {
-                match ping.receive_until(next_deadline) {
+                match receive_until(&ping, next_deadline) {
                     Ok(Some(cmd)) if cmd.seq == k => {
                         let back = monotonic_ns();
                         if k >= warmup {
@@ -420,16 +289,12 @@ pub fn pong_main(args: PongArgs) -> anyhow::Result<()> {
     let ml = args.mlock.then(crate::rt::try_mlock_all);
     eprintln!("pong: rt_priority_granted={rt:?} mlock_granted={ml:?}");
     let scope = IoxScope::borrowed(args.iox_prefix, args.iox_root);
-    let pong: Side<Command, State> = Side::open(
-        &scope,
-        "bench-pong",
-        args.wait,
-        [PONG, PING, PONG_EVENT, PING_EVENT],
-    )?;
+    let pong =
+        ControllerEndpoint::controller(&LoopName::new(FLOOR_LOOP)?, &bus_args(&scope), args.wait)?;
     let mut last_ping = Instant::now();
     loop {
         let deadline = monotonic_ns() + 100_000_000;
-        match pong.receive_until(deadline)? {
+        match receive_until(&pong, deadline)? {
             Some(state) => {
                 let received = monotonic_ns();
                 if state.flags & StateFlags::END_OF_RUN != 0 {
