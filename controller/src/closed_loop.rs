@@ -10,6 +10,7 @@
 use std::collections::{BTreeMap, VecDeque};
 
 use bus_types::Stage;
+use plant::faults::Encoders;
 use plant::model::wrap_angle;
 use plant::simulator::DEFAULT_SUBSTEPS;
 use plant::{Limits, Model, Params, Simulator, StateVector};
@@ -55,6 +56,8 @@ pub struct RunConfig {
     pub noise_x_m: f64,
     /// Measure only positions; the controller estimates the velocities.
     pub estimate_velocities: bool,
+    /// The rig's encoders (counts; positions only also makes the controller estimate).
+    pub encoders: Encoders,
     pub kick: Option<Kick>,
     pub seed: u64,
     /// Initial plant state (default: hanging at rest).
@@ -75,6 +78,7 @@ impl RunConfig {
             noise_rad: 0.0,
             noise_x_m: 0.0,
             estimate_velocities: false,
+            encoders: Encoders::default(),
             kick: None,
             seed: 0,
             initial: [
@@ -133,6 +137,8 @@ pub struct Summary {
     pub success: bool,
     /// First time after which both wrapped angles stay within 0.05 rad for at least 5 s.
     pub upright_time_s: Option<f64>,
+    /// The rods stayed within the band from `upright_time_s` to the end of the run.
+    pub held_from_upright: bool,
     pub max_abs_x_m: f64,
     pub max_abs_u: f64,
     pub stage_times_s: BTreeMap<&'static str, f64>,
@@ -188,6 +194,7 @@ pub fn run(cfg: &RunConfig) -> anyhow::Result<RunResult> {
     let steps = (cfg.duration_s / dt).round() as usize;
     let mut delay_line: VecDeque<f64> = std::iter::repeat_n(0.0, cfg.delay_steps).collect();
     let mut kicked = false;
+    let estimate = cfg.estimate_velocities || cfg.encoders.positions_only;
 
     let mut trajectory = Vec::with_capacity(if cfg.record { steps } else { 0 });
     let mut stage_steps = [0usize; 5];
@@ -210,23 +217,24 @@ pub fn run(cfg: &RunConfig) -> anyhow::Result<RunResult> {
             kicked = true;
         }
         let s = *sim.state();
-        let mut x = [s[0], s[1], s[2], s[3], s[4], s[5]];
+        let mut y = s;
         if cfg.noise_rad > 0.0 {
-            x[2] += angle_noise.sample(&mut rng);
-            x[4] += angle_noise.sample(&mut rng);
+            y[2] += angle_noise.sample(&mut rng);
+            y[4] += angle_noise.sample(&mut rng);
         }
         if cfg.noise_x_m > 0.0 {
-            x[0] += x_noise.sample(&mut rng);
+            y[0] += x_noise.sample(&mut rng);
         }
-        if cfg.estimate_velocities {
-            x[1] = 0.0;
-            x[3] = 0.0;
-            x[5] = 0.0;
+        cfg.encoders.read(&mut y);
+        if estimate {
+            y[1] = 0.0;
+            y[3] = 0.0;
+            y[5] = 0.0;
         }
         let out = controller.step(&Measurement {
             t,
-            x,
-            velocities_valid: !cfg.estimate_velocities,
+            x: [y[0], y[1], y[2], y[3], y[4], y[5]],
+            velocities_valid: !estimate,
         });
         let u = out.u;
         let applied = if cfg.delay_steps > 0 {
@@ -297,6 +305,7 @@ pub fn run(cfg: &RunConfig) -> anyhow::Result<RunResult> {
     let summary = Summary {
         success: upright_time.is_some() && held_at_end && !rail_touched,
         upright_time_s: upright_time,
+        held_from_upright: upright_time.is_some() && in_band_since == upright_time,
         max_abs_x_m: max_x,
         max_abs_u: max_u,
         stage_times_s,

@@ -158,6 +158,14 @@ impl Backend for SimBackend {
         true
     }
 
+    /// Dead-beat on an ideal actuator; behind a lag `tau` a proportional brake with time
+    /// constant `2.5 tau` instead (damping ratio 0.79 with the lag; dead-beat through a lag rings).
+    fn safe_state_command(&self, reading: &Reading, dt: f64) -> f64 {
+        let u_max = self.sim.limits().u_max;
+        let horizon = dt.max(2.5 * self.sim.model().params().actuator_tau);
+        (-reading.x[1] / horizon).clamp(-u_max, u_max)
+    }
+
     fn health(&self) -> Health {
         let state_finite = self.sim.state().iter().all(|v| v.is_finite());
         Health {
@@ -195,6 +203,42 @@ mod tests {
         let r = b.read();
         assert!(r.x[1].abs() < 1e-9, "cart still moving: {}", r.x[1]);
         assert!(r.x[0].abs() < Limits::default().rail_half_length);
+    }
+
+    #[test]
+    fn safe_state_brakes_a_cart_behind_a_lagging_actuator_without_ringing() {
+        let dt = 0.001;
+        let params = Params {
+            actuator_tau: 0.02,
+            actuator_gain: 0.8,
+            ..Params::default()
+        };
+        let mut b = SimBackend::new(Simulator::new(
+            Model::new(params),
+            Limits::default(),
+            4,
+            StateVector::from_row_slice(&[0.0, 1.2, 0.1, 0.0, 0.1, 0.0]),
+        ));
+        let mut sign_changes = 0;
+        let mut last = 0.0f64;
+        for _ in 0..1000 {
+            let r = b.read();
+            let u = b.safe_state_command(&r, dt);
+            if u.abs() > 0.01 {
+                if u * last < 0.0 {
+                    sign_changes += 1;
+                }
+                last = u;
+            }
+            b.write(u);
+            b.advance(dt);
+        }
+        let r = b.read();
+        assert!(r.x[1].abs() < 1e-6, "cart still moving: {}", r.x[1]);
+        assert!(
+            sign_changes <= 2,
+            "the brake rang: {sign_changes} sign changes"
+        );
     }
 
     #[test]

@@ -80,6 +80,51 @@ pub struct Kick {
     pub rate: f64,
 }
 
+/// The rig's encoders: positions read in whole counts, and whether velocities are measured.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Encoders {
+    /// One count of the angle encoders, rad (0 = exact; 4096 counts per turn is 1.534e-3).
+    pub angle_step_rad: f64,
+    /// One count of the cart encoder, m (0 = exact; 1e-4 for a 0.1 mm encoder).
+    pub cart_step_m: f64,
+    /// Only positions are measured: the velocities on the bus are zero and VELOCITIES_VALID is
+    /// off, so the controller estimates them.
+    pub positions_only: bool,
+}
+
+impl Encoders {
+    /// Reads the positions of `y` through the encoders (and drops its velocities when only
+    /// positions are measured).
+    #[inline]
+    pub fn read(&self, y: &mut StateVector) {
+        y[0] = quantize(y[0], self.cart_step_m);
+        y[2] = quantize(y[2], self.angle_step_rad);
+        y[4] = quantize(y[4], self.angle_step_rad);
+        if self.positions_only {
+            y[1] = 0.0;
+            y[3] = 0.0;
+            y[5] = 0.0;
+        }
+    }
+
+    /// The encoders change nothing.
+    pub fn is_ideal(&self) -> bool {
+        *self == Self::default()
+    }
+}
+
+/// `value` read by an encoder with one count of `step` (the nearest whole count; `step = 0`
+/// reads it exactly).
+#[inline]
+pub fn quantize(value: f64, step: f64) -> f64 {
+    if step > 0.0 {
+        (value / step).round() * step
+    } else {
+        value
+    }
+}
+
 /// Which process a kill fault ends.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -117,6 +162,8 @@ pub struct FaultSpec {
     pub command_delay_periods: u32,
     pub kicks: Vec<Kick>,
     pub kill: Option<Kill>,
+    /// Quantized positions, positions only.
+    pub encoders: Encoders,
 }
 
 /// Why a fault specification was refused.
@@ -232,6 +279,17 @@ impl FaultSpec {
                 ));
             }
         }
+        for (name, step, upper) in [
+            ("encoders.angle_step_rad", self.encoders.angle_step_rad, 0.5),
+            ("encoders.cart_step_m", self.encoders.cart_step_m, 0.1),
+        ] {
+            if !(step.is_finite() && (0.0..=upper).contains(&step)) {
+                return Err(invalid(
+                    name,
+                    format!("{step} must be a number in [0, {upper}] (0 = exact)"),
+                ));
+            }
+        }
         if let Some(kill) = &self.kill
             && !(kill.at_s.is_finite()
                 && kill.at_s >= 0.0
@@ -321,6 +379,7 @@ pub struct FaultInjector {
     state_line: DelayLine<StateVector>,
     command_line: DelayLine<f64>,
     noisy: bool,
+    encoders: Encoders,
 }
 
 impl FaultInjector {
@@ -364,6 +423,7 @@ impl FaultInjector {
             state_line: DelayLine::new(spec.state_delay_periods as usize + 1, StateVector::zeros()),
             command_line: DelayLine::new(spec.command_delay_periods as usize + 1, 0.0),
             noisy: noise.iter().any(|&sd| sd > 0.0),
+            encoders: spec.encoders,
         })
     }
 
@@ -394,8 +454,13 @@ impl FaultInjector {
         drops.rate > 0.0 && rand::Rng::random_bool(&mut self.rng, drops.rate)
     }
 
-    /// The sensor path for the true state `x` at tick `tick`: bias, noise, stuck channel,
-    /// delay, drops, in that order.
+    /// The encoders of the sensor path.
+    pub fn encoders(&self) -> &Encoders {
+        &self.encoders
+    }
+
+    /// The sensor path for the true state `x` at tick `tick`: bias, noise, encoders (counts,
+    /// positions only), stuck channel, delay, drops, in that order.
     pub fn sense(&mut self, tick: u64, x: &StateVector) -> Sensed {
         let t = tick as f64 * self.period_s;
         let mut y = *x;
@@ -410,6 +475,7 @@ impl FaultInjector {
                 }
             }
         }
+        self.encoders.read(&mut y);
         if let Some((channel, from, until)) = self.stuck {
             if t + 0.5 * self.period_s >= from && t < until {
                 let held = *self.stuck_value.get_or_insert(y[channel]);

@@ -16,6 +16,19 @@
 //! ```
 //!
 //! `l1`, `l2` are half-lengths (pivot to centre of mass); `m3` is a point mass at the joint.
+//!
+//! A real rig adds joint friction, in the same coordinates and with the inertia unchanged:
+//! joint 1 (cart to rod 1) acts on `th1'`, joint 2 (rod 1 to rod 2) on the relative rate
+//! `w = th2' - th1'` with the reaction on rod 1:
+//!
+//! ```text
+//! t1 = b1 th1' + c1 s(th1'),  t2 = b2 w + c2 s(w),  s(v) = tanh(v / COULOMB_WIDTH)
+//! f1 <- f1 - t1 + t2,         f2 <- f2 - t2
+//! ```
+//!
+//! so the rods lose energy at the rate `t1 th1' + t2 w` ([`Model::friction_power`]). The
+//! actuator's lag and gain (`actuator_tau`, `actuator_gain`) are not part of these equations:
+//! they sit between the command and the delivered `u` (see `simulator`).
 
 use std::path::Path;
 
@@ -43,7 +56,25 @@ pub struct Params {
     pub m3: f64,
     /// Gravitational acceleration, m/s^2.
     pub g: f64,
+    /// Viscous friction of joint 1 (cart to rod 1) on `th1'`, N m s/rad.
+    pub joint1_viscous: f64,
+    /// Viscous friction of joint 2 (rod 1 to rod 2) on `th2' - th1'`, N m s/rad.
+    pub joint2_viscous: f64,
+    /// Coulomb friction of joint 1, N m (a smoothed sign of width [`COULOMB_WIDTH`]).
+    pub joint1_coulomb: f64,
+    /// Coulomb friction of joint 2, N m.
+    pub joint2_coulomb: f64,
+    /// Time constant of the actuator's first-order lag from the commanded to the delivered
+    /// cart acceleration, s (0 = none).
+    pub actuator_tau: f64,
+    /// Delivered over commanded cart acceleration in steady state (1 = exact).
+    pub actuator_gain: f64,
 }
+
+/// Width of the smoothed sign of Coulomb friction, rad/s: `s(v) = tanh(v / COULOMB_WIDTH)`, so
+/// the friction torque reaches 76 % of its level at 0.01 rad/s (a pure sign would make the
+/// equations stiff at rest).
+pub const COULOMB_WIDTH: f64 = 0.01;
 
 impl Default for Params {
     fn default() -> Self {
@@ -79,10 +110,47 @@ impl Params {
         l2: 0.25,
         m3: 0.208,
         g: 9.8,
+        joint1_viscous: 0.0,
+        joint2_viscous: 0.0,
+        joint1_coulomb: 0.0,
+        joint2_coulomb: 0.0,
+        actuator_tau: 0.0,
+        actuator_gain: 1.0,
     };
 
-    /// Parses a TOML table with any of the keys `m0, m1, l1, m2, l2, m3, g`; missing keys keep
-    /// their Table 1 value, unknown keys are refused. `origin` names the source in errors.
+    /// The keys of a parameter file, in order.
+    pub const KEYS: [&'static str; 13] = [
+        "m0",
+        "m1",
+        "l1",
+        "m2",
+        "l2",
+        "m3",
+        "g",
+        "joint1_viscous",
+        "joint2_viscous",
+        "joint1_coulomb",
+        "joint2_coulomb",
+        "actuator_tau",
+        "actuator_gain",
+    ];
+
+    /// The rig has joint friction.
+    pub fn has_friction(&self) -> bool {
+        self.joint1_viscous != 0.0
+            || self.joint2_viscous != 0.0
+            || self.joint1_coulomb != 0.0
+            || self.joint2_coulomb != 0.0
+    }
+
+    /// The actuator is not ideal (a lag or a gain error).
+    pub fn has_actuator_dynamics(&self) -> bool {
+        self.actuator_tau != 0.0 || self.actuator_gain != 1.0
+    }
+
+    /// Parses a TOML table with any of [`Params::KEYS`]; missing keys keep their Table 1 value
+    /// (no friction, an ideal actuator), unknown keys are refused. `origin` names the source in
+    /// errors.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ParamsError> {
         let params: Self = toml::from_str(text).map_err(|e| ParamsError::Parse {
             path: origin.to_owned(),
@@ -145,6 +213,29 @@ impl Params {
                 why: "it must be a finite number in [0, 1000]",
             });
         }
+        let rig = [
+            ("joint1_viscous", self.joint1_viscous, 1.0),
+            ("joint2_viscous", self.joint2_viscous, 1.0),
+            ("joint1_coulomb", self.joint1_coulomb, 1.0),
+            ("joint2_coulomb", self.joint2_coulomb, 1.0),
+            ("actuator_tau", self.actuator_tau, 1.0),
+        ];
+        for (name, value, upper) in rig {
+            if !(value.is_finite() && (0.0..=upper).contains(&value)) {
+                return Err(ParamsError::NotPhysical {
+                    name,
+                    value,
+                    why: "it must be a finite number in [0, 1]",
+                });
+            }
+        }
+        if !(self.actuator_gain.is_finite() && (0.05..=20.0).contains(&self.actuator_gain)) {
+            return Err(ParamsError::NotPhysical {
+                name: "actuator_gain",
+                value: self.actuator_gain,
+                why: "it must be a finite number in [0.05, 20]",
+            });
+        }
         Ok(())
     }
 
@@ -196,6 +287,7 @@ pub struct Coefficients {
 pub struct Model {
     params: Params,
     c: Coefficients,
+    friction: bool,
 }
 
 impl Model {
@@ -204,6 +296,7 @@ impl Model {
         Self {
             params,
             c: params.coefficients(),
+            friction: params.has_friction(),
         }
     }
 
@@ -233,12 +326,35 @@ impl Model {
         // Angle-difference identities: two sin_cos calls instead of three on the hot path.
         let sin12 = sin1 * cos2 - cos1 * sin2;
         let cos12 = cos1 * cos2 + sin1 * sin2;
-        let f1 = p1 * (u * cos1 + g * sin1) - b * w2 * w2 * sin12;
-        let f2 = p2 * (u * cos2 + g * sin2) + b * w1 * w1 * sin12;
+        let mut f1 = p1 * (u * cos1 + g * sin1) - b * w2 * w2 * sin12;
+        let mut f2 = p2 * (u * cos2 + g * sin2) + b * w1 * w1 * sin12;
+        if self.friction {
+            // Branch, not `+ 0.0`: a frictionless model stays bit for bit what it was.
+            let (t1, t2) = self.friction_torques(w1, w2);
+            f1 += t2 - t1;
+            f2 -= t2;
+        }
         // Cramer's rule on the 2x2 mass matrix; its determinant a d - b^2 cos^2 > 0 always.
         let off = b * cos12;
         let det = a * d - off * off;
         ((d * f1 - off * f2) / det, (a * f2 - off * f1) / det)
+    }
+
+    /// Friction torques `(t1, t2)` of joints 1 and 2 at rod rates `w1`, `w2`, N m: `t1` opposes
+    /// `th1'`, `t2` opposes the relative rate `th2' - th1'`.
+    #[inline]
+    pub fn friction_torques(&self, w1: f64, w2: f64) -> (f64, f64) {
+        let p = &self.params;
+        let rel = w2 - w1;
+        let t1 = p.joint1_viscous * w1 + p.joint1_coulomb * (w1 / COULOMB_WIDTH).tanh();
+        let t2 = p.joint2_viscous * rel + p.joint2_coulomb * (rel / COULOMB_WIDTH).tanh();
+        (t1, t2)
+    }
+
+    /// The power the joints' friction takes out of the rods at state `s`, W (>= 0).
+    pub fn friction_power(&self, s: &StateVector) -> f64 {
+        let (t1, t2) = self.friction_torques(s[3], s[5]);
+        t1 * s[3] + t2 * (s[5] - s[3])
     }
 
     /// Time derivative of the state under cart acceleration `u`.

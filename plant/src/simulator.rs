@@ -1,4 +1,14 @@
-//! The simulated plant: the model integrated with its actuator limit and rail end stops.
+//! The simulated plant: the model integrated with its actuator (limit, lag, gain) and rail end
+//! stops.
+//!
+//! The actuator is a cart drive that tracks the commanded acceleration through its own loop:
+//! the command is clamped to `u_max`, then the delivered acceleration `u_d` follows
+//! `u_d' = (k u_cmd - u_d) / tau` (`k = actuator_gain`, `tau = actuator_tau`). `u_d` is part of
+//! the plant's state ([`Simulator::delivered`]). Over each RK4 sub-step of length `h` the lag is
+//! solved exactly: `u_d` moves to `target + (u_d - target) e^(-h/tau)`, and the sub-step is
+//! integrated with `u_d`'s exact mean over it, so the cart's velocity gains exactly the integral
+//! of the delivered acceleration. With `tau = 0` and `k = 1` the command is delivered as it is,
+//! bit for bit the ideal actuator.
 
 use serde::{Deserialize, Serialize};
 
@@ -51,6 +61,8 @@ pub struct Simulator {
     limits: Limits,
     substeps: u32,
     state: StateVector,
+    /// Delivered cart acceleration (the actuator's lag state), m/s^2.
+    delivered: f64,
     time: f64,
     end_stop_hits: u64,
 }
@@ -63,9 +75,16 @@ impl Simulator {
             limits,
             substeps: substeps.max(1),
             state: initial,
+            delivered: 0.0,
             time: 0.0,
             end_stop_hits: 0,
         }
+    }
+
+    /// The delivered cart acceleration: the actuator's lag state, m/s^2 (the clamped command
+    /// times the gain for an actuator without lag, after the first step).
+    pub fn delivered(&self) -> f64 {
+        self.delivered
     }
 
     /// The current state.
@@ -102,6 +121,7 @@ impl Simulator {
     /// Overwrites the state (restarting a run).
     pub fn reset(&mut self, state: StateVector) {
         self.state = state;
+        self.delivered = 0.0;
         self.time = 0.0;
         self.end_stop_hits = 0;
     }
@@ -120,13 +140,31 @@ impl Simulator {
         };
         let rail = self.limits.rail_half_length;
         let h = dt / f64::from(self.substeps);
+        let params = self.model.params();
+        let (tau, gain) = (params.actuator_tau, params.actuator_gain);
+        let target = if gain == 1.0 { clamped } else { gain * clamped };
+        // Per sub-step: the lag's decay over h and the ratio of its mean over h to its start.
+        let (decay, mean_weight) = if tau > 0.0 {
+            let decay = (-h / tau).exp();
+            (decay, tau / h * (1.0 - decay))
+        } else {
+            (0.0, 0.0)
+        };
         for _ in 0..self.substeps {
             let at_stop = self.state[0].abs() >= rail;
+            let drive = if tau > 0.0 {
+                let mean = target + (self.delivered - target) * mean_weight;
+                self.delivered = target + (self.delivered - target) * decay;
+                mean
+            } else {
+                self.delivered = target;
+                target
+            };
             // At a stop the cart cannot be accelerated further outwards.
-            let u_eff = if at_stop && clamped * self.state[0] > 0.0 {
+            let u_eff = if at_stop && drive * self.state[0] > 0.0 {
                 0.0
             } else {
-                clamped
+                drive
             };
             let mut next = rk4_step(&self.model, &self.state, u_eff, h);
             if next[0].abs() > rail {

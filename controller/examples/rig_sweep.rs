@@ -1,0 +1,81 @@
+//! Rig Monte Carlo: `cargo run --release -p controller --example rig_sweep -- [N] [SEED] [PRESET]`.
+//!
+//! Runs the named rig corners, then N random rigs (parameters +-25 %, actuator lag 0-20 ms and
+//! gain 0.8-1.2, joint friction, 4096-count encoders, positions only) with the controller told
+//! nothing, the same N rigs with the controller told their true values, and N rigs per
+//! non-ideality alone at twice its range. A rig succeeds when it is upright before 12 s and stays
+//! upright to the end of its 20 s run, the rail never touched. `RIG_SWEEP_ONLY=random` runs only
+//! the untold random rigs; `SWEEP_VERBOSE=1` prints every case.
+
+use controller::Config;
+use controller::campaign::{self, Case, Nonideality, Outcome, RigRanges};
+
+fn report(label: &str, cases: &[Case], out: &[Outcome], verbose: bool) {
+    let ok = out.iter().filter(|r| r.success).count();
+    let mut times: Vec<f64> = out
+        .iter()
+        .filter(|r| r.success)
+        .filter_map(|r| r.upright_time_s)
+        .collect();
+    times.sort_by(f64::total_cmp);
+    let median = times.get(times.len() / 2).copied().unwrap_or(f64::NAN);
+    let p90 = times.get(times.len() * 9 / 10).copied().unwrap_or(f64::NAN);
+    for (case, r) in cases.iter().zip(out) {
+        if verbose || !r.success {
+            println!(
+                "  {:<5} {} upright {:>6} max|x| {:.3} rail {} transitions {}",
+                r.success,
+                case.name,
+                r.upright_time_s.map_or("-".into(), |t| format!("{t:.2}")),
+                r.max_abs_x_m,
+                r.rail_touched,
+                r.transitions_total
+            );
+        }
+    }
+    println!(
+        "{label}: {ok}/{} ({:.1} %), upright time of successes p50 {median:.2} s p90 {p90:.2} s",
+        cases.len(),
+        100.0 * ok as f64 / cases.len().max(1) as f64
+    );
+}
+
+fn main() -> anyhow::Result<()> {
+    let args: Vec<String> = std::env::args().collect();
+    let n: usize = args.get(1).map_or(Ok(200), |s| s.parse())?;
+    let seed: u64 = args.get(2).map_or(Ok(1), |s| s.parse())?;
+    let preset = args.get(3).map_or("default", String::as_str);
+    let config = Config::load(preset)?;
+    let verbose = std::env::var("SWEEP_VERBOSE").is_ok();
+    let only_random = std::env::var("RIG_SWEEP_ONLY").is_ok_and(|v| v == "random");
+    let run = |label: &str, cases: Vec<Case>| -> anyhow::Result<()> {
+        let out = campaign::run_cases(&config, &cases)?;
+        report(label, &cases, &out, verbose);
+        Ok(())
+    };
+    if !only_random {
+        run("named rigs", campaign::rig_named_cases())?;
+    }
+    run(
+        &format!("random rigs, told nothing (seed {seed})"),
+        campaign::rig_random_cases(n, seed, &RigRanges::RIG, false),
+    )?;
+    if only_random {
+        return Ok(());
+    }
+    run(
+        &format!("random rigs, told their values (seed {seed})"),
+        campaign::rig_random_cases(n, seed, &RigRanges::RIG, true),
+    )?;
+    for (name, which) in [
+        ("lag 0-40 ms", Nonideality::Lag),
+        ("gain 0.6-1.4", Nonideality::Gain),
+        ("friction 0-2x", Nonideality::Friction),
+    ] {
+        run(
+            &format!("{name} alone (seed {seed})"),
+            campaign::rig_single_cases(which, 2.0, n, seed),
+        )?;
+    }
+    Ok(())
+}
