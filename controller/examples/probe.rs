@@ -1,4 +1,6 @@
 //! Probe one run from a chosen initial state: `probe PRESET x,xd,th1,w1,th2,w2 [duration] [csv]`.
+//! `PROBE_PLANT=FILE` gives the plant's parameters; `PROBE_RIG=1` reads it through the rig's
+//! encoders (4096 counts, 0.1 mm, positions only).
 use controller::Config;
 use controller::closed_loop::{RunConfig, run};
 
@@ -11,6 +13,12 @@ fn main() -> anyhow::Result<()> {
         .collect::<Result<_, _>>()?;
     let mut rc = RunConfig::new(config);
     rc.initial.copy_from_slice(&v);
+    if let Ok(path) = std::env::var("PROBE_PLANT") {
+        rc.plant = plant::Params::from_file(std::path::Path::new(&path))?;
+    }
+    if std::env::var("PROBE_RIG").is_ok() {
+        rc.encoders = controller::campaign::RIG_ENCODERS;
+    }
     rc.duration_s = args.get(3).map_or(Ok(10.0), |s| s.parse())?;
     rc.record = args.len() > 4;
     let r = run(&rc)?;

@@ -3,7 +3,7 @@
 //! Runs the named rig corners, then N random rigs (parameters +-25 %, actuator lag 0-20 ms and
 //! gain 0.8-1.2, joint friction, 4096-count encoders, positions only) with the controller told
 //! nothing, the same N rigs with the controller told their true values, and N rigs per
-//! non-ideality alone at twice its range. A rig succeeds when it is upright before 12 s and stays
+//! non-ideality alone at twice its range (`RIG_SWEEP_FACTOR` changes the factor). A rig succeeds when it is upright before 12 s and stays
 //! upright to the end of its 20 s run, the rail never touched. `RIG_SWEEP_ONLY=random` runs only
 //! the untold random rigs; `SWEEP_VERBOSE=1` prints every case.
 
@@ -67,14 +67,16 @@ fn main() -> anyhow::Result<()> {
         &format!("random rigs, told their values (seed {seed})"),
         campaign::rig_random_cases(n, seed, &RigRanges::RIG, true),
     )?;
+    let factor: f64 = std::env::var("RIG_SWEEP_FACTOR").map_or(Ok(2.0), |s| s.parse())?;
     for (name, which) in [
-        ("lag 0-40 ms", Nonideality::Lag),
-        ("gain 0.6-1.4", Nonideality::Gain),
-        ("friction 0-2x", Nonideality::Friction),
+        ("lag", Nonideality::Lag),
+        ("gain", Nonideality::Gain),
+        ("friction", Nonideality::Friction),
+        ("parameters", Nonideality::Params),
     ] {
         run(
-            &format!("{name} alone (seed {seed})"),
-            campaign::rig_single_cases(which, 2.0, n, seed),
+            &format!("{name} alone at {factor} x its range (seed {seed})"),
+            campaign::rig_single_cases(which, factor, n, seed),
         )?;
     }
     Ok(())

@@ -38,6 +38,7 @@ pub struct Controller {
     stage1: Stage1State,
     stage2: Stage2State,
     estimator: Estimator,
+    actuator: Actuator,
     last_u: f64,
     last_state: StateVector,
 }
@@ -59,6 +60,7 @@ impl Controller {
         Ok(Self {
             supervisor,
             estimator: Estimator::new(model, config.period_s, &config.estimator),
+            actuator: Actuator::new(&config.model, config.period_s, config.actuator.lead_tau),
             stage1: Stage1State::default(),
             stage2: Stage2State::default(),
             model,
@@ -80,6 +82,7 @@ impl Controller {
         self.stage1 = Stage1State::default();
         self.stage2 = Stage2State::default();
         self.estimator.reset();
+        self.actuator.reset();
         self.last_u = 0.0;
         self.last_state = StateVector::zeros();
     }
@@ -109,7 +112,8 @@ impl Controller {
     pub fn step(&mut self, m: &Measurement) -> ControlOutput {
         let estimated = !m.velocities_valid;
         let mut s = if estimated {
-            self.estimator.update([m.x[0], m.x[2], m.x[4]], self.last_u)
+            self.estimator
+                .update([m.x[0], m.x[2], m.x[4]], self.actuator.last_mean())
         } else {
             StateVector::from_column_slice(&m.x)
         };
@@ -118,6 +122,7 @@ impl Controller {
         if !s.iter().all(|v| v.is_finite()) {
             // A bad measurement: command nothing rather than something unsafe.
             self.last_u = 0.0;
+            self.actuator.sent(0.0);
             return ControlOutput {
                 u: 0.0,
                 stage: Stage::Idle,
@@ -154,11 +159,13 @@ impl Controller {
             Stage::Balance => laws::stage3(&cfg.stage3, &self.lqr, &s),
             Stage::RailGuard => self.supervisor.guard_command(s[0], s[1]),
         };
+        let u = self.actuator.command_for(u);
         let u = if u.is_finite() {
             u.clamp(-cfg.u_max, cfg.u_max)
         } else {
             0.0
         };
+        self.actuator.sent(u);
         self.last_u = u;
         self.last_state = s;
         ControlOutput {
@@ -169,6 +176,7 @@ impl Controller {
     }
 }
 
+pub mod actuator;
 pub mod campaign;
 pub mod closed_loop;
 pub mod estimator;
@@ -180,6 +188,7 @@ pub mod supervisor;
 
 pub use preset::Config;
 
+use actuator::Actuator;
 use estimator::Estimator;
 use laws::{LqrError, Stage1State, Stage2State};
 use plant::model::wrap_angle;

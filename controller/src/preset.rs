@@ -55,6 +55,8 @@ pub struct Config {
     pub stage3: Stage3Config,
     pub supervisor: SupervisorConfig,
     pub estimator: EstimatorConfig,
+    /// How the laws' commands go through the drive the model describes.
+    pub actuator: ActuatorConfig,
     /// Which bus states the process loop acts on.
     pub state_check: StateCheckConfig,
 }
@@ -228,6 +230,21 @@ pub struct SupervisorConfig {
     pub lost2_basin: f64,
 }
 
+/// Compensation of the drive's lag (the model's `actuator_tau`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ActuatorConfig {
+    /// The lag the compensated drive is made to have, s: the command leads the believed lag
+    /// down to this one (0 = no compensation).
+    pub lead_tau: f64,
+}
+
+impl Default for ActuatorConfig {
+    fn default() -> Self {
+        Self { lead_tau: 0.004 }
+    }
+}
+
 /// The velocity observer.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -250,6 +267,7 @@ impl Default for Config {
             stage3: Stage3Config::default(),
             supervisor: SupervisorConfig::default(),
             estimator: EstimatorConfig::default(),
+            actuator: ActuatorConfig::default(),
             state_check: StateCheckConfig::default(),
         }
     }
@@ -438,6 +456,7 @@ impl Config {
             ("stage2.kxi_dot", self.stage2.kxi_dot),
             ("stage2.tilt_tau", self.stage2.tilt_tau),
             ("stage3.sliding_gain", self.stage3.sliding_gain),
+            ("actuator.lead_tau", self.actuator.lead_tau),
         ];
         for (name, value) in non_negative {
             if !(value.is_finite() && value >= 0.0) {
