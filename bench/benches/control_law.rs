@@ -33,8 +33,9 @@ fn trajectory_states() -> (Vec<f64>, Vec<StateVector>) {
 fn benches(c: &mut Criterion) {
     let config = Config::load("default").expect("default preset");
     let model = Model::new(config.model);
-    let lqr = laws::lqr_gain(&model, config.period_s, &config.stage3.q, config.stage3.r)
-        .expect("LQR gain");
+    let lqr = *controller::Controller::new(config.clone())
+        .expect("LQR gain")
+        .lqr_gain();
     let (times, states) = trajectory_states();
     let n = states.len();
     let mut group = c.benchmark_group("control_law");
@@ -72,7 +73,7 @@ fn benches(c: &mut Criterion) {
     group.bench_function("stage3_lqr", |b| {
         b.iter(|| {
             i = (i + 1) % n;
-            black_box(laws::stage3(&config.stage3, &lqr, black_box(&states[i])))
+            black_box(laws::stage3(&config.stage3, &lqr, black_box(&states[i]), 0.0))
         })
     });
     group.bench_function("supervisor_decide", |b| {

@@ -55,6 +55,9 @@ pub struct SwingupArgs {
     /// Controller preset.
     #[arg(long, default_value = "default")]
     pub preset: String,
+    /// The rig as the controller believes it (`controller run --model`): a parameter file.
+    #[arg(long, value_name = "FILE")]
+    pub model: Option<PathBuf>,
     /// The plant behind the bus: our RK4 simulator, or the independent rapier multibody.
     #[arg(long, value_enum, default_value_t = plant::backend::BackendKind::Sim)]
     pub backend: plant::backend::BackendKind,
@@ -281,6 +284,9 @@ impl Monitor {
 
 /// Runs `bench swingup`.
 pub fn run(args: SwingupArgs) -> anyhow::Result<ExitCode> {
+    // The controller would refuse a bad model file too, but only after the floors ran.
+    controller::Config::load_with_model(&args.preset, args.model.as_deref())
+        .with_context(|| format!("--preset {:?}", args.preset))?;
     let wait = args.wait.unwrap_or(match args.clock {
         Clock::Realtime => WaitMode::Event,
         Clock::Lockstep => WaitMode::Spin,
@@ -338,6 +344,9 @@ pub fn run(args: SwingupArgs) -> anyhow::Result<ExitCode> {
     let common = |cmd: &mut Process, cpu: usize| flags.apply(cmd, Some(cpu));
     let mut controller_cmd = Process::new(&controller_bin);
     controller_cmd.arg("run").arg("--preset").arg(&args.preset);
+    if let Some(model) = &args.model {
+        controller_cmd.arg("--model").arg(model);
+    }
     common(&mut controller_cmd, args.controller_cpu);
     let mut controller = Reaped::new(
         controller_cmd

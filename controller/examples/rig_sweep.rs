@@ -5,7 +5,8 @@
 //! nothing, the same N rigs with the controller told their true values, and N rigs per
 //! non-ideality alone at twice its range (`RIG_SWEEP_FACTOR` changes the factor). A rig succeeds when it is upright before 12 s and stays
 //! upright to the end of its 20 s run, the rail never touched. `RIG_SWEEP_ONLY=random` runs only
-//! the untold random rigs; `SWEEP_VERBOSE=1` prints every case.
+//! the untold random rigs; `SWEEP_VERBOSE=1` prints every case; `RIG_SWEEP_VELOCITIES=1` gives the controller
+//! measured velocities (a diagnosis of the observer's share).
 
 use controller::Config;
 use controller::campaign::{self, Case, Nonideality, Outcome, RigRanges};
@@ -48,7 +49,15 @@ fn main() -> anyhow::Result<()> {
     let config = Config::load(preset)?;
     let verbose = std::env::var("SWEEP_VERBOSE").is_ok();
     let only_random = std::env::var("RIG_SWEEP_ONLY").is_ok_and(|v| v == "random");
-    let run = |label: &str, cases: Vec<Case>| -> anyhow::Result<()> {
+    let measured = std::env::var("RIG_SWEEP_VELOCITIES").is_ok();
+    let run = |label: &str, mut cases: Vec<Case>| -> anyhow::Result<()> {
+        if measured {
+            // A diagnosis: the same rigs with measured velocities (no observer).
+            for c in &mut cases {
+                c.encoders.positions_only = false;
+                c.estimate_velocities = false;
+            }
+        }
         let out = campaign::run_cases(&config, &cases)?;
         report(label, &cases, &out, verbose);
         Ok(())

@@ -1,5 +1,7 @@
 //! Random local search over the default preset's gains on a robustness campaign:
 //! `tune ITERATIONS SEED RANDOM_CASES [START.toml]`; writes the best preset to /tmp/tuned.toml.
+//! `TUNE_RIGS=N` adds N random rigs of the same seed (`campaign::rig_random_cases`) and lets the
+//! search move the believed drive lag and its compensation too.
 use controller::Config;
 use controller::campaign::{self, Case};
 use rand::{Rng, SeedableRng};
@@ -25,6 +27,14 @@ fn main() -> anyhow::Result<()> {
     let mut best = Config::load(args.get(4).map_or("default", String::as_str))?;
     let mut cases = campaign::named_cases();
     cases.extend(campaign::random_cases(n, seed));
+    let rigs: usize = std::env::var("TUNE_RIGS").map_or(Ok(0), |s| s.parse())?;
+    cases.extend(campaign::rig_random_cases(
+        rigs,
+        seed,
+        &campaign::RigRanges::RIG,
+        false,
+    ));
+    let choices = if rigs > 0 { 28 } else { 26 };
     let mut best_score = score(&best, &cases);
     println!("start score {best_score:.3} of {}", cases.len());
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed ^ 0x5eed);
@@ -33,7 +43,7 @@ fn main() -> anyhow::Result<()> {
         let k = rng.random_range(1..=3);
         for _ in 0..k {
             let f = (rng.random_range(-0.35f64..0.35)).exp();
-            match rng.random_range(0..26) {
+            match rng.random_range(0..choices) {
                 0 => c.stage1.lambda = (c.stage1.lambda * f).min(8.0),
                 1 => {
                     c.stage1.energy_target =
@@ -73,6 +83,8 @@ fn main() -> anyhow::Result<()> {
                     c.stage1.fade_end =
                         (c.stage1.fade_end * f).clamp(c.stage1.fade_start + 0.02, 0.48)
                 }
+                26 => c.model.actuator_tau = (c.model.actuator_tau * f).clamp(0.002, 0.04),
+                27 => c.actuator.lead_tau = (c.actuator.lead_tau * f).clamp(0.001, 0.02),
                 _ => c.supervisor.lost2 = (c.supervisor.lost2 * f).clamp(0.15, 1.0),
             }
         }

@@ -3,7 +3,7 @@
 //! State `s = [x, x', th1, th1', th2, th2']` with angles already wrapped to (-pi, pi]; all laws
 //! use the controller's own [`Model`], never the plant's.
 
-use nalgebra::{Matrix6, SMatrix, Vector6};
+use nalgebra::{DMatrix, Matrix6, SMatrix, SVector, Vector6};
 use plant::Model;
 
 use crate::preset::{Stage1Config, Stage2Config, Stage2Hold, Stage3Config, Stage3Mode};
@@ -108,10 +108,15 @@ pub fn pfl_input(model: &Model, s: &Vector6<f64>, v: f64) -> Option<f64> {
     if coef.abs() < 1e-3 * c.p1 {
         return None;
     }
-    let rhs = (c.a - c.b * c.b * c12 * c12 / c.d) * v
+    let mut rhs = (c.a - c.b * c.b * c12 * c12 / c.d) * v
         + c.b * c12 * (c.p2 * c.g * s2 + c.b * w1 * w1 * s12) / c.d
         - c.p1 * c.g * s1
         + c.b * w2 * w2 * s12;
+    if model.params().has_friction() {
+        // The joints' torques enter both rows; rod 2's row is eliminated as above.
+        let (t1, t2) = model.friction_torques(w1, w2);
+        rhs += t1 - t2 - c.b * c12 * t2 / c.d;
+    }
     Some(rhs / coef)
 }
 
@@ -313,13 +318,22 @@ pub fn stage2(
 
 /// ZOH discretisation of `s' = A s + B u` over `dt` (via the augmented matrix exponential).
 pub fn discretise(a: &Matrix6<f64>, b: &Vector6<f64>, dt: f64) -> (Matrix6<f64>, Vector6<f64>) {
-    let mut m = SMatrix::<f64, 7, 7>::zeros();
-    m.fixed_view_mut::<6, 6>(0, 0).copy_from(&(a * dt));
-    m.fixed_view_mut::<6, 1>(0, 6).copy_from(&(b * dt));
+    zoh(a, b, dt)
+}
+
+/// [`discretise`] for any state dimension (design time only: it allocates).
+pub fn zoh<const N: usize>(
+    a: &SMatrix<f64, N, N>,
+    b: &SVector<f64, N>,
+    dt: f64,
+) -> (SMatrix<f64, N, N>, SVector<f64, N>) {
+    let mut m = DMatrix::<f64>::zeros(N + 1, N + 1);
+    m.view_mut((0, 0), (N, N)).copy_from(&(a * dt));
+    m.view_mut((0, N), (N, 1)).copy_from(&(b * dt));
     let e = m.exp();
     (
-        e.fixed_view::<6, 6>(0, 0).into_owned(),
-        e.fixed_view::<6, 1>(0, 6).into_owned(),
+        SMatrix::from_fn(|i, j| e[(i, j)]),
+        SVector::from_fn(|i, _| e[(i, N)]),
     )
 }
 
@@ -335,16 +349,16 @@ pub enum LqrError {
 /// Solves the discrete algebraic Riccati equation
 /// `P = A'PA - A'PB (R + B'PB)^-1 B'PA + Q` by the structure-preserving doubling algorithm
 /// (quadratic convergence, so slow cart modes at 1 kHz cost no more than fast ones).
-pub fn solve_dare(
-    a: &Matrix6<f64>,
-    b: &Vector6<f64>,
-    q: &Matrix6<f64>,
+pub fn solve_dare<const N: usize>(
+    a: &SMatrix<f64, N, N>,
+    b: &SVector<f64, N>,
+    q: &SMatrix<f64, N, N>,
     r: f64,
-) -> Result<Matrix6<f64>, LqrError> {
+) -> Result<SMatrix<f64, N, N>, LqrError> {
     let mut ak = *a;
     let mut gk = b * b.transpose() / r;
     let mut hk = *q;
-    let id = Matrix6::identity();
+    let id = SMatrix::<f64, N, N>::identity();
     for _ in 0..100 {
         let w = (id + gk * hk).try_inverse().ok_or(LqrError::Singular)?;
         let a_next = ak * w * ak;
@@ -383,10 +397,43 @@ pub fn lqr_gain_and_cost(
     Ok(([k[0], k[1], k[2], k[3], k[4], k[5]], p))
 }
 
-/// Stage 3: hold both rods upright.
+/// [`lqr_gain_and_cost`] on the upright linearisation with the drive's lag as a seventh state
+/// (`u_d' = (k u - u_d) / tau`, the model's `actuator_tau`, `actuator_gain`), weighted by
+/// `q_delivered`: the gain `K` (`u = -K [s, u_d]`) plans through the lag instead of assuming the
+/// command is delivered at once. `P` is the cost to go's block of the six rod and cart states.
+pub fn lqr_gain_lagged(
+    model: &Model,
+    dt: f64,
+    q: &[f64; 6],
+    q_delivered: f64,
+    r: f64,
+) -> Result<([f64; 7], Matrix6<f64>), LqrError> {
+    let params = model.params();
+    let (a6, b6) = model.upright_linearisation();
+    let mut a = SMatrix::<f64, 7, 7>::zeros();
+    a.fixed_view_mut::<6, 6>(0, 0).copy_from(&a6);
+    a.fixed_view_mut::<6, 1>(0, 6).copy_from(&b6);
+    a[(6, 6)] = -1.0 / params.actuator_tau;
+    let mut b = SVector::<f64, 7>::zeros();
+    b[6] = params.actuator_gain / params.actuator_tau;
+    let (ad, bd) = zoh(&a, &b, dt);
+    let mut qd = [0.0; 7];
+    qd[..6].copy_from_slice(q);
+    qd[6] = q_delivered;
+    let qm = SMatrix::<f64, 7, 7>::from_diagonal(&SVector::from_column_slice(&qd));
+    let p = solve_dare(&ad, &bd, &qm, r)?;
+    let k = (bd.transpose() * p * ad) / (r + (bd.transpose() * p * bd)[0]);
+    Ok((
+        std::array::from_fn(|i| k[i]),
+        p.fixed_view::<6, 6>(0, 0).into_owned(),
+    ))
+}
+
+/// Stage 3: hold both rods upright. `k[6]` weighs the delivered acceleration `delivered` (0
+/// unless the gain was designed through the drive's lag).
 #[inline]
-pub fn stage3(cfg: &Stage3Config, k: &[f64; 6], s: &Vector6<f64>) -> f64 {
-    let ks: f64 = (0..6).map(|i| k[i] * s[i]).sum();
+pub fn stage3(cfg: &Stage3Config, k: &[f64; 7], s: &Vector6<f64>, delivered: f64) -> f64 {
+    let ks: f64 = (0..6).map(|i| k[i] * s[i]).sum::<f64>() + k[6] * delivered;
     match cfg.mode {
         Stage3Mode::Lqr => -ks,
         Stage3Mode::Sliding => -cfg.sliding_gain * soft_sign(ks, cfg.sliding_band),
@@ -408,6 +455,23 @@ mod tests {
         let model = Model::default();
         for (i, v) in [-50.0, 0.0, 3.0, 120.0].into_iter().enumerate() {
             let s = Vector6::new(0.1, -0.3, 0.1 * i as f64 - 0.15, 1.2, 2.0 - i as f64, -3.0);
+            let u = pfl_input(&model, &s, v).unwrap();
+            let (acc1, _) = model.angular_accelerations(&s, u);
+            assert!((acc1 - v).abs() < 1e-9, "v {v}: got {acc1}");
+        }
+    }
+
+    #[test]
+    fn pfl_gives_the_requested_rod1_acceleration_with_joint_friction() {
+        let model = Model::new(Params {
+            joint1_viscous: 1e-3,
+            joint2_viscous: 8e-4,
+            joint1_coulomb: 1.5e-3,
+            joint2_coulomb: 1e-3,
+            ..Params::TABLE_1
+        });
+        for v in [-40.0, 0.0, 25.0] {
+            let s = Vector6::new(0.0, 0.3, 0.12, -2.0, 1.1, 4.0);
             let u = pfl_input(&model, &s, v).unwrap();
             let (acc1, _) = model.angular_accelerations(&s, u);
             assert!((acc1 - v).abs() < 1e-9, "v {v}: got {acc1}");

@@ -33,7 +33,7 @@ pub struct ControlOutput {
 pub struct Controller {
     config: Config,
     model: Model,
-    lqr: [f64; 6],
+    lqr: [f64; 7],
     supervisor: Supervisor,
     stage1: Stage1State,
     stage2: Stage2State,
@@ -53,8 +53,13 @@ impl Controller {
     /// A controller for `config` (the LQR gains are computed here, once).
     pub fn new(config: Config) -> Result<Self, LqrError> {
         let model = Model::new(config.model);
-        let (lqr, cost) =
-            laws::lqr_gain_and_cost(&model, config.period_s, &config.stage3.q, config.stage3.r)?;
+        let s3 = &config.stage3;
+        let (lqr, cost) = if s3.lag_aware && config.model.actuator_tau > 0.0 {
+            laws::lqr_gain_lagged(&model, config.period_s, &s3.q, s3.q_delivered, s3.r)?
+        } else {
+            let (k, p) = laws::lqr_gain_and_cost(&model, config.period_s, &s3.q, s3.r)?;
+            ([k[0], k[1], k[2], k[3], k[4], k[5], 0.0], p)
+        };
         let mut supervisor = Supervisor::new(config.supervisor);
         supervisor.set_basin(&cost);
         Ok(Self {
@@ -92,8 +97,9 @@ impl Controller {
         &self.config
     }
 
-    /// The stage-3 LQR gain `K` (`u = -K s`).
-    pub fn lqr_gain(&self) -> &[f64; 6] {
+    /// The stage-3 LQR gain `K` (`u = -K [s, u_d]`, `u_d` the delivered acceleration; its
+    /// gain is 0 unless stage 3 was designed through the drive's lag).
+    pub fn lqr_gain(&self) -> &[f64; 7] {
         &self.lqr
     }
 
@@ -156,12 +162,36 @@ impl Controller {
                 )
                 .u
             }
-            Stage::Balance => laws::stage3(&cfg.stage3, &self.lqr, &s),
+            Stage::Balance => {
+                let u = laws::stage3(&cfg.stage3, &self.lqr, &s, self.actuator.delivered());
+                if self.lqr[6] != 0.0 {
+                    // Designed through the lag already: no lead on top.
+                    return self.finish(u, stage, s, estimated, false);
+                }
+                u
+            }
             Stage::RailGuard => self.supervisor.guard_command(s[0], s[1]),
         };
-        let u = self.actuator.command_for(u);
+        self.finish(u, stage, s, estimated, true)
+    }
+
+    /// Sends the laws' `u` through the drive's compensation (`lead`), clamps it and records it.
+    #[inline]
+    fn finish(
+        &mut self,
+        u: f64,
+        stage: Stage,
+        s: StateVector,
+        estimated: bool,
+        lead: bool,
+    ) -> ControlOutput {
+        let u = if lead {
+            self.actuator.command_for(u)
+        } else {
+            u
+        };
         let u = if u.is_finite() {
-            u.clamp(-cfg.u_max, cfg.u_max)
+            u.clamp(-self.config.u_max, self.config.u_max)
         } else {
             0.0
         };

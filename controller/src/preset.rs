@@ -186,6 +186,11 @@ pub struct Stage3Config {
     pub sliding_band: f64,
     /// The paper's beta31, beta32, m/s^2.
     pub beta3: [f64; 2],
+    /// When the model has a drive lag, design the LQR through it (the delivered acceleration as
+    /// a seventh state) instead of leading the command.
+    pub lag_aware: bool,
+    /// LQR weight of the delivered acceleration when `lag_aware`.
+    pub q_delivered: f64,
 }
 
 /// The switching law (27) and what it needs to work.
@@ -331,6 +336,8 @@ impl Default for Stage3Config {
             sliding_gain: 15.0,
             sliding_band: 15.0,
             beta3: [1.0 / 6.0, 1.0 / 6.0],
+            lag_aware: false,
+            q_delivered: 0.0,
         }
     }
 }
@@ -395,6 +402,17 @@ impl Config {
             source,
         })?;
         Self::from_toml_str(&text, &path.display().to_string())
+    }
+
+    /// A shipped preset or preset file (as [`Config::load`]) whose model is replaced by the
+    /// parameter file `model` when one is given: the rig as the controller believes it (masses,
+    /// lengths, joint friction, the drive's lag and gain; keys of the plant's parameter file).
+    pub fn load_with_model(name_or_path: &str, model: Option<&Path>) -> anyhow::Result<Self> {
+        let mut config = Self::load(name_or_path)?;
+        if let Some(path) = model {
+            config.model = Params::from_file(path)?;
+        }
+        Ok(config)
     }
 
     /// Parses and validates a preset; `origin` names it in errors.

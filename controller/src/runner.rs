@@ -27,7 +27,7 @@ use plant::timing::{
 };
 
 use crate::state_check::{Refusal, StateCheckConfig};
-use crate::{Controller, Measurement};
+use crate::{Config, Controller, Measurement};
 
 /// Arguments of `controller run`.
 #[derive(Debug, Clone, clap::Args)]
@@ -38,6 +38,10 @@ pub struct RunArgs {
     /// Controller preset (`default`, `paper`) or a preset file.
     #[arg(long, default_value = "default")]
     pub preset: String,
+    /// The rig as the controller believes it: a parameter file (the plant's keys, friction and
+    /// drive included) that replaces the preset's model.
+    #[arg(long, value_name = "FILE")]
+    pub model: Option<PathBuf>,
     /// How to wait for states: busy-poll, or block on the plant's event.
     #[arg(long, value_enum, default_value_t = WaitMode::Spin)]
     pub wait: WaitMode,
@@ -416,8 +420,9 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
             bail!("{flag} {value}: must be positive");
         }
     }
-    let controller = Controller::from_preset(&args.preset)
+    let config = Config::load_with_model(&args.preset, args.model.as_deref())
         .with_context(|| format!("--preset {:?}", args.preset))?;
+    let controller = Controller::new(config)?;
     shutdown::install();
     let (rt_granted, mlock_granted) = setup_process(args.cpu, args.rt_priority, args.mlock)?;
     let bus = ControllerEndpoint::controller(&loop_name, &args.bus, args.wait)?;
