@@ -203,6 +203,8 @@ pub struct Outcome {
     pub rail_touched: bool,
     pub transitions_total: usize,
     pub final_state: [f64; 6],
+    /// Time spent balancing (stage 3), s.
+    pub balance_s: f64,
 }
 
 /// Runs all cases (in parallel over the available cores), in order.
@@ -224,6 +226,7 @@ pub fn run_cases(config: &Config, cases: &[Case]) -> anyhow::Result<Vec<Outcome>
                                 rail_touched: s.rail_touched,
                                 transitions_total: s.transitions_total,
                                 final_state: s.final_state,
+                                balance_s: s.stage_times_s.get("balance").copied().unwrap_or(0.0),
                             })
                         })
                         .collect::<anyhow::Result<Vec<_>>>()

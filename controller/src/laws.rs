@@ -151,6 +151,8 @@ pub struct Stage2State {
     pub gain: f64,
     /// Whether the previous step was near the top.
     pub was_near_top: bool,
+    /// The last turning point was inside the top region, short of the target.
+    pub top_apex: bool,
     /// Time since the last turning point of rod 2, s (noise makes spurious ones).
     pub since_apex: f64,
 }
@@ -201,7 +203,13 @@ pub fn stage2(
         st.apex_energy = Some(e);
         let genuine = st.since_apex > 0.2;
         st.since_apex = 0.0;
-        if !near_top && genuine {
+        // A turning point inside the top region well short of the target is a rod that did not
+        // make it over: its energy is as model-free as any apex, so it sets the next half swing.
+        let short_of_top = near_top
+            && cfg.top_apex_margin > 0.0
+            && e < cfg.energy_target - cfg.top_apex_margin;
+        if (!near_top || short_of_top) && genuine {
+            st.top_apex = short_of_top;
             st.calm_apexes = st.calm_apexes.saturating_sub(1);
             if cfg.apex_deadbeat {
                 let target = if st.calm_apexes > 0 {
@@ -229,7 +237,13 @@ pub fn stage2(
         }
     }
     st.last_rate_sign = rate_sign;
-    if cfg.apex_deadbeat && st.was_near_top && !near_top {
+    if !st.was_near_top && near_top {
+        st.top_apex = false;
+    }
+    if cfg.apex_deadbeat && st.was_near_top && !near_top && st.top_apex {
+        // Falling back from a turning point short of the top: its amplitude stands.
+        st.top_apex = false;
+    } else if cfg.apex_deadbeat && st.was_near_top && !near_top {
         // Leaving the top: the instantaneous estimate is still good here (little kinetic
         // energy); it sets this half swing's amplitude, but a partial swing teaches no gain.
         if st.gain <= 0.0 {

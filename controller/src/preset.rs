@@ -157,6 +157,10 @@ pub struct Stage2Config {
     pub apex_gain0: f64,
     /// Weight of a new measurement of `G` in its running estimate (0..1).
     pub apex_gain_smoothing: f64,
+    /// A turning point of rod 2 inside the top region more than this below `energy_target`
+    /// (a rod that fell back short of the top) sets the next half swing's amplitude like an
+    /// apex outside it, `(cos th2 - 1)` units (0 = off: inside the region only the relay acts).
+    pub top_apex_margin: f64,
 }
 
 /// How stage 3 balances.
@@ -323,6 +327,7 @@ impl Default for Stage2Config {
             apex_deadbeat: true,
             apex_gain0: 0.5,
             apex_gain_smoothing: 0.8,
+            top_apex_margin: 0.0,
         }
     }
 }
