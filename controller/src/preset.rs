@@ -270,7 +270,10 @@ impl Default for Config {
             description: "built-in defaults".into(),
             period_s: 0.001,
             u_max: 15.0,
-            model: Params::TABLE_1,
+            model: Params {
+                actuator_tau: 0.0175,
+                ..Params::TABLE_1
+            },
             stage1: Stage1Config::default(),
             stage2: Stage2Config::default(),
             stage3: Stage3Config::default(),
@@ -327,7 +330,7 @@ impl Default for Stage2Config {
             apex_deadbeat: true,
             apex_gain0: 0.5,
             apex_gain_smoothing: 0.8,
-            top_apex_margin: 0.0,
+            top_apex_margin: 0.05,
         }
     }
 }
