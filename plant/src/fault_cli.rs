@@ -48,6 +48,14 @@ pub struct FaultArgs {
     /// A sensor channel frozen at its value: "CHANNEL,FROM_S[,UNTIL_S]".
     #[arg(long, value_name = "CH,FROM[,UNTIL]")]
     pub stuck: Option<String>,
+    /// Encoder counts: "ANGLE_RAD,CART_M", one count of the angle encoders and of the cart
+    /// encoder (either 0 = exact); positions are read to the nearest count.
+    #[arg(long, value_name = "ANGLE_RAD,CART_M", allow_hyphen_values = true)]
+    pub quantize: Option<String>,
+    /// Only positions are measured: the velocities on the bus are zero and VELOCITIES_VALID is
+    /// off, so the controller estimates them.
+    #[arg(long)]
+    pub positions_only: bool,
 }
 
 fn numbers<const N: usize>(flag: &str, text: &str, shape: &str) -> anyhow::Result<[f64; N]> {
@@ -139,6 +147,14 @@ impl FaultArgs {
                 until_s,
             });
         }
+        if let Some(text) = &self.quantize {
+            let [angle, cart] = numbers::<2>("quantize", text, "\"ANGLE_RAD,CART_M\"")?;
+            spec.encoders.angle_step_rad = angle;
+            spec.encoders.cart_step_m = cart;
+        }
+        if self.positions_only {
+            spec.encoders.positions_only = true;
+        }
         spec.validate()?;
         if spec.kill.is_some() {
             bail!(
@@ -186,6 +202,49 @@ mod tests {
     }
 
     #[test]
+    fn encoder_flags_override_the_file() {
+        let dir = std::env::temp_dir().join(format!("fault-cli-enc-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("f.toml");
+        std::fs::write(
+            &file,
+            "[encoders]\nangle_step_rad = 0.01\ncart_step_m = 0.001\n",
+        )
+        .unwrap();
+        let from_file = args(|a| a.file = Some(file.clone()))
+            .resolve()
+            .unwrap()
+            .unwrap();
+        assert_eq!(
+            (
+                from_file.encoders.angle_step_rad,
+                from_file.encoders.cart_step_m
+            ),
+            (0.01, 0.001)
+        );
+        assert!(!from_file.encoders.positions_only);
+        let spec = args(|a| {
+            a.file = Some(file.clone());
+            a.quantize = Some("0.0015, 0".into());
+            a.positions_only = true;
+        })
+        .resolve()
+        .unwrap()
+        .unwrap();
+        assert_eq!(spec.encoders.angle_step_rad, 0.0015);
+        assert_eq!(spec.encoders.cart_step_m, 0.0, "0 reads the cart exactly");
+        assert!(spec.encoders.positions_only);
+        // Positions only, exact counts: still a fault spec (the bus loses the velocities).
+        assert!(
+            args(|a| a.positions_only = true)
+                .resolve()
+                .unwrap()
+                .is_some()
+        );
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
     fn bad_flags_are_refused_in_one_line() {
         let error = |f: fn(&mut FaultArgs)| {
             let e = format!("{:#}", args(f).resolve().unwrap_err());
@@ -199,5 +258,12 @@ mod tests {
         assert!(error(|a| a.state_drop_burst = Some("1,0".into())).contains("PERIODS"));
         assert!(error(|a| a.stuck = Some("phi,1".into())).contains("stuck.channel"));
         assert!(error(|a| a.state_delay = Some(100_000)).contains("state_delay_periods"));
+        assert!(error(|a| a.quantize = Some("0.001".into())).contains("--quantize"));
+        assert!(error(|a| a.quantize = Some("x,0".into())).contains("--quantize"));
+        assert!(
+            error(|a| a.quantize = Some("-0.001,0".into())).contains("encoders.angle_step_rad")
+        );
+        assert!(error(|a| a.quantize = Some("0,nan".into())).contains("encoders.cart_step_m"));
+        assert!(error(|a| a.quantize = Some("0,1".into())).contains("encoders.cart_step_m"));
     }
 }

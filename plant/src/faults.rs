@@ -108,6 +108,23 @@ impl Encoders {
         }
     }
 
+    /// Refuses a count that is negative, not finite, or coarser than any rig's (half a radian,
+    /// 10 cm), naming the field.
+    pub fn validate(&self) -> Result<(), FaultSpecError> {
+        for (name, step, upper) in [
+            ("encoders.angle_step_rad", self.angle_step_rad, 0.5),
+            ("encoders.cart_step_m", self.cart_step_m, 0.1),
+        ] {
+            if !(step.is_finite() && (0.0..=upper).contains(&step)) {
+                return Err(FaultSpecError::Invalid {
+                    field: name.to_owned(),
+                    why: format!("{step} must be a number in [0, {upper}] (0 = exact)"),
+                });
+            }
+        }
+        Ok(())
+    }
+
     /// The encoders change nothing.
     pub fn is_ideal(&self) -> bool {
         *self == Self::default()
@@ -279,17 +296,7 @@ impl FaultSpec {
                 ));
             }
         }
-        for (name, step, upper) in [
-            ("encoders.angle_step_rad", self.encoders.angle_step_rad, 0.5),
-            ("encoders.cart_step_m", self.encoders.cart_step_m, 0.1),
-        ] {
-            if !(step.is_finite() && (0.0..=upper).contains(&step)) {
-                return Err(invalid(
-                    name,
-                    format!("{step} must be a number in [0, {upper}] (0 = exact)"),
-                ));
-            }
-        }
+        self.encoders.validate()?;
         if let Some(kill) = &self.kill
             && !(kill.at_s.is_finite()
                 && kill.at_s >= 0.0

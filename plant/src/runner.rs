@@ -572,8 +572,18 @@ impl<B: Backend> PlantLoop<B> {
         self.t0_ns + k * self.period_ns
     }
 
+    /// The flags of a published state: the backend's, then the loop's. Every state goes out
+    /// through here, so this is the one place the sensor path's encoders clear
+    /// VELOCITIES_VALID when they measure positions only.
     fn state_flags(&self, reading: &Reading, missed: bool) -> u32 {
         let mut flags = reading.flags;
+        if self
+            .faults
+            .as_ref()
+            .is_some_and(|f| f.encoders().positions_only)
+        {
+            flags &= !StateFlags::VELOCITIES_VALID;
+        }
         if self.cfg.clock == ClockMode::Lockstep {
             flags |= StateFlags::LOCKSTEP;
         }
@@ -1407,9 +1417,24 @@ pub fn execute<B: Backend>(
             e.seq, e.t_s, e.kind
         );
     }
-    if faults.is_some() {
+    if let Some(spec) = &faults {
+        let e = &spec.encoders;
+        let encoders = if e.is_ideal() {
+            String::new()
+        } else {
+            format!(
+                ", encoders {} rad and {} m per count{}",
+                e.angle_step_rad,
+                e.cart_step_m,
+                if e.positions_only {
+                    ", positions only (VELOCITIES_VALID off)"
+                } else {
+                    ""
+                }
+            )
+        };
         eprintln!(
-            "plant: faults: states withheld {} (misses {}), states altered {}, commands dropped {}, ticks on a delayed command {}, kicks {}",
+            "plant: faults: states withheld {} (misses {}), states altered {}, commands dropped {}, ticks on a delayed command {}, kicks {}{encoders}",
             c.fault_states_dropped,
             c.missed_state_dropped,
             c.fault_states_altered,

@@ -245,6 +245,82 @@ fn a_stuck_sensor_freezes_one_channel() {
 }
 
 #[test]
+fn positions_only_encoders_publish_counts_without_velocities() {
+    use plant::faults::{Encoders, quantize};
+    use plant::recording::Recording;
+    let encoders = Encoders {
+        angle_step_rad: std::f64::consts::TAU / 4096.0,
+        cart_step_m: 1e-4,
+        positions_only: true,
+    };
+    let local = in_process(|c| {
+        c.duration_s = 3.0;
+        c.encoders = encoders;
+    });
+    let fx = Fixture::new("fenc");
+    let rec_path = fx.dir.join("run.diprec");
+    let quantize_flag = format!("{},{}", encoders.angle_step_rad, encoders.cart_step_m);
+    let rows = lockstep(
+        &fx,
+        3.0,
+        &[
+            "--quantize",
+            &quantize_flag,
+            "--positions-only",
+            "--record",
+            rec_path.to_str().unwrap(),
+        ],
+    );
+    // The in-process loop reads the same encoders: the same commands, the same states.
+    assert_states_bit_identical(&rows, &local.trajectory);
+    let rec = Recording::read(&rec_path).expect("recording");
+    let states: Vec<&State> = rec.states().collect();
+    assert_eq!(states.len(), rows.len(), "every state published");
+    let steps = [
+        encoders.cart_step_m,
+        0.0,
+        encoders.angle_step_rad,
+        0.0,
+        encoders.angle_step_rad,
+        0.0,
+    ];
+    for (s, truth) in states.iter().zip(&rows) {
+        let k = s.seq;
+        assert_eq!(s.flags & StateFlags::VELOCITIES_VALID, 0, "state {k}");
+        assert_ne!(
+            s.flags & StateFlags::SIMULATED,
+            0,
+            "state {k}: other flags kept"
+        );
+        for i in [1, 3, 5] {
+            assert_eq!(s.x[i].to_bits(), 0.0f64.to_bits(), "state {k}: rate {i}");
+        }
+        for i in [0, 2, 4] {
+            // A whole count (reading it again changes nothing), the nearest one to the truth.
+            assert_eq!(quantize(s.x[i], steps[i]), s.x[i], "state {k}[{i}]");
+            assert!(
+                (s.x[i] - truth.x[i]).abs() <= 0.5 * steps[i] * (1.0 + 1e-9),
+                "state {k}[{i}]: {} read as {}",
+                truth.x[i],
+                s.x[i]
+            );
+        }
+    }
+    // The controller saw no measured rates and estimated them for every answer.
+    assert!(
+        rec.commands()
+            .all(|c| c.flags & CommandFlags::VELOCITIES_ESTIMATED != 0),
+        "a command without estimated velocities"
+    );
+    let pc = plant_summary(&fx.out_dir("p")).counters;
+    assert_eq!(pc.missed, 0);
+    // All but state 0: hanging at rest is a whole count (pi is 2048 counts of 2 pi / 4096).
+    assert_eq!(pc.fault_states_altered, pc.states_published - 1);
+    // The trajectory keeps the truth: the rods' rates are measured there.
+    assert!(rows.iter().any(|r| r.x[3] != 0.0));
+}
+
+#[test]
 fn a_fault_file_is_read_and_combined_with_the_flags() {
     let fx = Fixture::new("ffile");
     let file = fx.dir.join("f.toml");
@@ -292,6 +368,9 @@ fn bad_fault_files_and_flags_are_refused_in_one_line_with_exit_code_2() {
         (vec!["--state-delay", "5000"], "state_delay_periods"),
         (vec!["--state-drop-burst", "1,0"], "PERIODS"),
         (vec!["--stuck", "phi,1"], "stuck.channel"),
+        (vec!["--quantize", "0.001"], "--quantize"),
+        (vec!["--quantize=-0.001,0"], "encoders.angle_step_rad"),
+        (vec!["--quantize", "0,inf"], "encoders.cart_step_m"),
     ];
     let name = fx.loop_name("a");
     for (flags, needle) in cases {
