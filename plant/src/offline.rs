@@ -1,8 +1,11 @@
 //! `plant simulate`: offline open-loop integration of an input file.
 //!
 //! `u.csv` has the header `t,u`; `u` is held from each `t` to the next (zero-order hold).
-//! `traj.csv` gets one row per input time holding the state at that time, then a last row at
-//! the end of the last step (the last input's `t` plus one `--dt`).
+//! `traj.csv` (header `t,x,x_dot,theta1,theta1_dot,theta2,theta2_dot,u_delivered`) gets one row
+//! per input time holding the state at that time, then a last row at the end of the last step
+//! (the last input's `t` plus one `--dt`). `u_delivered` is the cart acceleration the actuator
+//! delivers at `t`, m/s^2: its lag state behind `actuator_tau` and `actuator_gain`, and for an
+//! ideal actuator the input held up to `t` (0 in the first row).
 //! `--backend rapier` integrates the same input on the rapier multibody instead of our
 //! equations, for comparing the two engines (neither has a rail or an actuator limit here).
 
@@ -12,10 +15,9 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use crate::backend::BackendKind;
-use crate::integrator::integrate;
 use crate::model::{Model, Params, StateVector};
 use crate::rapier_plant::{DEFAULT_ENGINE_SUBSTEPS, RapierPlant};
-use crate::simulator::{DEFAULT_DT, DEFAULT_SUBSTEPS, Limits};
+use crate::simulator::{DEFAULT_DT, DEFAULT_SUBSTEPS, Limits, Simulator};
 
 /// Arguments of `plant simulate`.
 #[derive(Debug, clap::Args)]
@@ -29,7 +31,9 @@ pub struct SimulateArgs {
     /// Output trajectory CSV.
     #[arg(long)]
     pub out: PathBuf,
-    /// Plant parameters (TOML with any of m0, m1, l1, m2, l2, m3, g; Table 1 otherwise).
+    /// Plant parameters (TOML with any of m0, m1, l1, m2, l2, m3, g, joint1_viscous,
+    /// joint2_viscous, joint1_coulomb, joint2_coulomb, actuator_tau, actuator_gain; Table 1,
+    /// no friction and an ideal actuator otherwise).
     #[arg(long)]
     pub params: Option<PathBuf>,
     /// Integration period, s: the step between the time grid's points inside each input interval.
@@ -192,51 +196,75 @@ pub fn parse_input(text: &str, path: &Path) -> Result<Vec<InputSample>, InputErr
     Ok(samples)
 }
 
-/// Integrates `input` from `init` at the first input time. Returns `(t, state)` at every input
-/// time and at the end of the last step. Each interval `[t_i, t_i+1)` is crossed in steps of at
-/// most `dt`; the last input is held for one `dt`.
+/// One row of the trajectory.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Row {
+    pub t: f64,
+    pub x: StateVector,
+    /// The delivered cart acceleration at `t`, m/s^2 (the actuator's lag state; for an ideal
+    /// actuator the input held up to `t`, 0 at the start).
+    pub u_delivered: f64,
+}
+
+/// No rail and no actuator limit: the input is integrated as it is.
+const UNLIMITED: Limits = Limits {
+    rail_half_length: f64::INFINITY,
+    u_max: f64::INFINITY,
+};
+
+/// Integrates `input` from `init` at the first input time, through the actuator's lag and gain
+/// when the model's parameters have them. Returns a row at every input time and at the end of
+/// the last step. Each interval `[t_i, t_i+1)` is crossed in steps of at most `dt`; the last
+/// input is held for one `dt`.
 pub fn simulate(
     model: &Model,
     init: StateVector,
     input: &[InputSample],
     dt: f64,
     substeps: u32,
-) -> Vec<(f64, StateVector)> {
+) -> Vec<Row> {
+    // The simulator without limits: an ideal actuator is then the plain RK4 step, bit for bit.
+    let mut sim = Simulator::new(*model, UNLIMITED, substeps, init);
     let mut rows = Vec::with_capacity(input.len() + 1);
-    let mut state = init;
+    let row = |t: f64, sim: &Simulator| Row {
+        t,
+        x: *sim.state(),
+        u_delivered: sim.delivered(),
+    };
     for (i, sample) in input.iter().enumerate() {
-        rows.push((sample.t, state));
+        rows.push(row(sample.t, &sim));
         let span = input.get(i + 1).map_or(dt, |next| next.t - sample.t);
         // Whole steps of dt where they fit, one shorter step for the remainder.
         let steps = (span / dt - 1e-9).ceil().max(1.0) as u64;
         let h = span / steps as f64;
         for _ in 0..steps {
-            state = integrate(model, &state, sample.u, h, substeps);
+            sim.step(sample.u, h);
         }
     }
     let last = input.last().expect("input is not empty");
-    let span_last = dt;
-    rows.push((last.t + span_last, state));
+    rows.push(row(last.t + dt, &sim));
     rows
 }
 
 /// [`simulate`] on the rapier multibody, `substeps` engine steps per step, with no rail and no
-/// actuator limit (as the RK4 path).
+/// actuator limit (as the RK4 path). Rapier has no actuator lag: `u_delivered` is the input
+/// held up to each row.
 pub fn simulate_rapier(
     params: Params,
     init: StateVector,
     input: &[InputSample],
     dt: f64,
     substeps: u32,
-) -> Vec<(f64, StateVector)> {
-    let unlimited = Limits {
-        rail_half_length: f64::INFINITY,
-        u_max: f64::INFINITY,
-    };
-    let mut plant = RapierPlant::with_substeps(params, unlimited, substeps, init);
+) -> Vec<Row> {
+    let mut plant = RapierPlant::with_substeps(params, UNLIMITED, substeps, init);
     let mut rows = Vec::with_capacity(input.len() + 1);
+    let mut delivered = 0.0;
     for (i, sample) in input.iter().enumerate() {
-        rows.push((sample.t, *plant.state()));
+        rows.push(Row {
+            t: sample.t,
+            x: *plant.state(),
+            u_delivered: delivered,
+        });
         let span = input.get(i + 1).map_or(dt, |next| next.t - sample.t);
         // The same time grid as `simulate`.
         let steps = (span / dt - 1e-9).ceil().max(1.0) as u64;
@@ -244,20 +272,29 @@ pub fn simulate_rapier(
         for _ in 0..steps {
             plant.step(sample.u, h);
         }
+        delivered = sample.u;
     }
     let last = input.last().expect("input is not empty");
-    rows.push((last.t + dt, *plant.state()));
+    rows.push(Row {
+        t: last.t + dt,
+        x: *plant.state(),
+        u_delivered: delivered,
+    });
     rows
 }
 
-fn write_trajectory(path: &Path, rows: &[(f64, StateVector)]) -> std::io::Result<()> {
-    let mut text = String::from("t,x,x_dot,theta1,theta1_dot,theta2,theta2_dot\n");
-    for (t, s) in rows {
-        let _ = write!(text, "{t}");
-        for v in s.iter() {
+/// The header of the trajectory CSV.
+pub const TRAJECTORY_HEADER: &str = "t,x,x_dot,theta1,theta1_dot,theta2,theta2_dot,u_delivered";
+
+fn write_trajectory(path: &Path, rows: &[Row]) -> std::io::Result<()> {
+    let mut text = String::from(TRAJECTORY_HEADER);
+    text.push('\n');
+    for r in rows {
+        let _ = write!(text, "{}", r.t);
+        for v in r.x.iter() {
             let _ = write!(text, ",{v}");
         }
-        text.push('\n');
+        let _ = writeln!(text, ",{}", r.u_delivered);
     }
     let mut file = std::fs::File::create(path)?;
     file.write_all(text.as_bytes())
@@ -295,10 +332,73 @@ mod tests {
     fn rows_are_at_input_times_plus_one_final_step() {
         let input = parse("t,u\n0,1\n0.0105,0\n0.02,-1\n").unwrap();
         let rows = simulate(&Model::default(), StateVector::zeros(), &input, 0.001, 1);
-        let times: Vec<f64> = rows.iter().map(|r| r.0).collect();
+        let times: Vec<f64> = rows.iter().map(|r| r.t).collect();
         assert_eq!(times, vec![0.0, 0.0105, 0.02, 0.021]);
         // u = 1 for 10.5 ms from rest: x = t^2 / 2 exactly (the cart is a double integrator).
-        assert!((rows[1].1[0] - 0.5 * 0.0105f64.powi(2)).abs() < 1e-15);
+        assert!((rows[1].x[0] - 0.5 * 0.0105f64.powi(2)).abs() < 1e-15);
+        // An ideal actuator delivers the input held up to each row.
+        let delivered: Vec<f64> = rows.iter().map(|r| r.u_delivered).collect();
+        assert_eq!(delivered, vec![0.0, 1.0, 0.0, -1.0]);
+    }
+
+    #[test]
+    fn an_ideal_actuator_integrates_exactly_as_the_plain_rk4_step() {
+        use crate::integrator::integrate;
+        let input = parse("t,u\n0,2\n0.3,-2\n0.7,0\n").unwrap();
+        let model = Model::default();
+        let start = StateVector::new(0.0, 0.0, 3.0, 0.0, 3.1, 0.0);
+        let rows = simulate(&model, start, &input, 0.001, 4);
+        let mut s = start;
+        for (i, sample) in input.iter().enumerate() {
+            assert_eq!(rows[i].x, s, "row {i}");
+            let span = input.get(i + 1).map_or(0.001, |n| n.t - sample.t);
+            let steps = (span / 0.001 - 1e-9).ceil().max(1.0) as u64;
+            for _ in 0..steps {
+                s = integrate(&model, &s, sample.u, span / steps as f64, 4);
+            }
+        }
+        assert_eq!(rows[input.len()].x, s);
+    }
+
+    #[test]
+    fn a_lagging_actuator_delivers_the_first_order_step_response() {
+        let params = Params {
+            actuator_tau: 0.02,
+            actuator_gain: 0.8,
+            ..Params::TABLE_1
+        };
+        let input = parse("t,u\n0,2\n0.05,2\n0.1,0\n").unwrap();
+        let rows = simulate(&Model::new(params), StateVector::zeros(), &input, 0.001, 4);
+        let step = |t: f64| 0.8 * 2.0 * (1.0 - (-t / 0.02f64).exp());
+        assert_eq!(rows[0].u_delivered, 0.0);
+        assert!((rows[1].u_delivered - step(0.05)).abs() < 1e-12);
+        assert!((rows[2].u_delivered - step(0.1)).abs() < 1e-12);
+        // Then u = 0 for one step: the lag decays from where it was.
+        let decayed = step(0.1) * (-0.001 / 0.02f64).exp();
+        assert!((rows[3].u_delivered - decayed).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_csv_has_the_delivered_acceleration_last() {
+        let dir = std::env::temp_dir().join(format!("offline-csv-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("traj.csv");
+        let input = parse("t,u\n0,1.5\n").unwrap();
+        write_trajectory(
+            &path,
+            &simulate(&Model::default(), StateVector::zeros(), &input, 0.001, 1),
+        )
+        .unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines[0], TRAJECTORY_HEADER);
+        assert_eq!(lines.len(), 3);
+        assert!(
+            lines[1].ends_with(",0") && lines[2].ends_with(",1.5"),
+            "{text}"
+        );
+        assert!(lines.iter().all(|l| l.split(',').count() == 8));
+        std::fs::remove_dir_all(&dir).ok();
     }
 
     #[test]

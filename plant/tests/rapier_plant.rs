@@ -382,9 +382,11 @@ fn plant_simulate_agrees_with_its_rapier_backend() {
     let rapier = simulate_rapier(params, start, &input, DEFAULT_DT, DEFAULT_ENGINE_SUBSTEPS);
     assert_eq!(rk4.len(), rapier.len());
     let mut worst = [0.0f64; 6];
-    for ((t, a), (t2, b)) in rk4.iter().zip(&rapier) {
-        assert_eq!(t, t2);
-        for (w, d) in worst.iter_mut().zip((a - b).iter()) {
+    for (a, b) in rk4.iter().zip(&rapier) {
+        assert_eq!(a.t, b.t);
+        // Neither actuator lags: both deliver the input held up to the row.
+        assert_eq!(a.u_delivered, b.u_delivered);
+        for (w, d) in worst.iter_mut().zip((a.x - b.x).iter()) {
             *w = w.max(d.abs());
         }
     }
