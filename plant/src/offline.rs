@@ -7,7 +7,9 @@
 //! delivers at `t`, m/s^2: its lag state behind `actuator_tau` and `actuator_gain`, and for an
 //! ideal actuator the input held up to `t` (0 in the first row).
 //! `--backend rapier` integrates the same input on the rapier multibody instead of our
-//! equations, for comparing the two engines (neither has a rail or an actuator limit here).
+//! equations, for comparing the two engines (neither has a rail or an actuator limit here);
+//! rapier models neither joint friction nor the actuator's lag and gain, so parameters with
+//! them are refused up front.
 
 use std::fmt::Write as _;
 use std::io::Write as _;
@@ -16,7 +18,7 @@ use std::process::ExitCode;
 
 use crate::backend::BackendKind;
 use crate::model::{Model, Params, StateVector};
-use crate::rapier_plant::{DEFAULT_ENGINE_SUBSTEPS, RapierPlant};
+use crate::rapier_plant::{self, DEFAULT_ENGINE_SUBSTEPS, RapierPlant};
 use crate::simulator::{DEFAULT_DT, DEFAULT_SUBSTEPS, Limits, Simulator};
 
 /// Arguments of `plant simulate`.
@@ -94,6 +96,9 @@ fn simulate_files(args: &SimulateArgs) -> Result<(), String> {
         Some(path) => Params::from_file(path).map_err(|e| e.to_string())?,
         None => Params::TABLE_1,
     };
+    if args.backend == BackendKind::Rapier {
+        rapier_plant::check_params(&params)?;
+    }
     let text = std::fs::read_to_string(&args.input)
         .map_err(|e| format!("{}: cannot read: {e}", args.input.display()))?;
     let input = parse_input(&text, &args.input).map_err(|e| e.to_string())?;

@@ -96,6 +96,45 @@ use crate::simulator::{Limits, StepReport};
 /// for about 46 us of CPU per period; the tests' tolerances assume it.
 pub const DEFAULT_ENGINE_SUBSTEPS: u32 = 8;
 
+/// Refuses parameters the multibody does not model: joint friction (its revolute joints are
+/// frictionless) and the actuator's lag and gain (the cart follows the command itself). The
+/// error is one line naming the first such key and its value. Every entry point that builds a
+/// rapier plant from user parameters calls this first.
+pub fn check_params(params: &Params) -> Result<(), String> {
+    let ideal = Params::TABLE_1;
+    for (name, value, ideal) in [
+        (
+            "joint1_viscous",
+            params.joint1_viscous,
+            ideal.joint1_viscous,
+        ),
+        (
+            "joint2_viscous",
+            params.joint2_viscous,
+            ideal.joint2_viscous,
+        ),
+        (
+            "joint1_coulomb",
+            params.joint1_coulomb,
+            ideal.joint1_coulomb,
+        ),
+        (
+            "joint2_coulomb",
+            params.joint2_coulomb,
+            ideal.joint2_coulomb,
+        ),
+        ("actuator_tau", params.actuator_tau, ideal.actuator_tau),
+        ("actuator_gain", params.actuator_gain, ideal.actuator_gain),
+    ] {
+        if value != ideal {
+            return Err(format!(
+                "the rapier backend does not model {name} (= {value}); use --backend sim"
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// Rotational inertia given to the cart body, kg m^2. The prismatic joint locks its rotation, so
 /// it never enters the dynamics; rapier only needs a finite value.
 const CART_INERTIA: f64 = 1e-2;
@@ -164,6 +203,9 @@ impl RapierPlant {
     }
 
     /// As [`RapierPlant::new`] with `substeps` engine steps per [`RapierPlant::step`].
+    ///
+    /// Only masses, lengths and `g` are used; friction and the actuator's lag and gain are not
+    /// modelled (see [`check_params`]).
     pub fn with_substeps(
         params: Params,
         limits: Limits,

@@ -40,7 +40,7 @@ use crate::bus::{BusArgs, PlantEndpoint, WaitMode, shutdown};
 use crate::fault_cli::FaultArgs;
 use crate::faults::{FaultInjector, FaultSpec, Sensed};
 use crate::model::{Model, Params, StateVector};
-use crate::rapier_plant::{DEFAULT_ENGINE_SUBSTEPS, RapierBackend, RapierPlant};
+use crate::rapier_plant::{self, DEFAULT_ENGINE_SUBSTEPS, RapierBackend, RapierPlant};
 use crate::recording::{Entry, Recording, RecordingHeader};
 use crate::rt;
 use crate::simulator::{DEFAULT_SUBSTEPS, Limits, Simulator};
@@ -1296,6 +1296,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
             run_with_backend(&args, cfg, backend)
         }
         BackendKind::Rapier => {
+            rapier_plant::check_params(&cfg.params).map_err(anyhow::Error::msg)?;
             if args.engine_substeps == 0 {
                 bail!("--engine-substeps must be at least 1");
             }

@@ -394,3 +394,71 @@ fn plant_simulate_agrees_with_its_rapier_backend() {
     // Measured (at the input times): x 3.8e-5 m, angles 5.4e-4 rad, rates 1.3e-3 rad/s.
     assert_within("plant simulate, 3 s", worst, 1e-4, 2e-3, 5e-3);
 }
+
+#[test]
+fn parameters_rapier_does_not_model_are_refused_in_one_line_naming_the_key() {
+    use plant::rapier_plant::check_params;
+    assert_eq!(check_params(&Params::TABLE_1), Ok(()));
+    // The masses and lengths are the engine's own: any of them is fine.
+    assert_eq!(
+        check_params(&Params {
+            m2: 0.2,
+            l1: 0.1,
+            ..Params::TABLE_1
+        }),
+        Ok(())
+    );
+    let refused = |p: Params| check_params(&p).unwrap_err();
+    let t = Params::TABLE_1;
+    let cases = [
+        (
+            Params {
+                joint1_viscous: 0.001,
+                ..t
+            },
+            "joint1_viscous (= 0.001)",
+        ),
+        (
+            Params {
+                joint2_viscous: 0.002,
+                ..t
+            },
+            "joint2_viscous (= 0.002)",
+        ),
+        (
+            Params {
+                joint1_coulomb: 0.0015,
+                ..t
+            },
+            "joint1_coulomb (= 0.0015)",
+        ),
+        (
+            Params {
+                joint2_coulomb: 0.003,
+                ..t
+            },
+            "joint2_coulomb (= 0.003)",
+        ),
+        (
+            Params {
+                actuator_tau: 0.02,
+                ..t
+            },
+            "actuator_tau (= 0.02)",
+        ),
+        (
+            Params {
+                actuator_gain: 0.8,
+                ..t
+            },
+            "actuator_gain (= 0.8)",
+        ),
+    ];
+    for (params, named) in cases {
+        let e = refused(params);
+        assert_eq!(
+            e,
+            format!("the rapier backend does not model {named}; use --backend sim")
+        );
+    }
+}

@@ -101,3 +101,56 @@ fn lockstep_swing_up_of_the_rapier_plant_over_the_bus_matches_the_in_process_loo
     assert!(upright_at_end, "rods not upright over the last 2 s");
     assert_eq!(p.counters.end_stop_hits, 0);
 }
+
+#[test]
+fn rig_parameters_are_refused_by_the_rapier_backend_before_any_work() {
+    let fx = Fixture::new("rapierrig");
+    let name = fx.loop_name("a");
+    let params = fx.dir.join("rig.toml");
+    std::fs::write(&params, "m2 = 0.15\njoint1_viscous = 0.001\n").unwrap();
+    let params = params.to_str().unwrap();
+    let input = fx.dir.join("u.csv");
+    std::fs::write(&input, "t,u\n0,1\n").unwrap();
+    let expected = "the rapier backend does not model joint1_viscous (= 0.001); use --backend sim";
+    let run = fx
+        .plant(&name, "p", &["--backend", "rapier", "--params", params])
+        .output()
+        .expect("plant run");
+    let simulate = std::process::Command::new(tests::bin("plant"))
+        .args(["simulate", "--backend", "rapier", "--init", "0,0,3,0,3,0"])
+        .arg("--input")
+        .arg(&input)
+        .arg("--out")
+        .arg(fx.dir.join("traj.csv"))
+        .args(["--params", params])
+        .output()
+        .expect("plant simulate");
+    for (what, out) in [("plant run", &run), ("plant simulate", &simulate)] {
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{what}: {err}");
+        assert_eq!(err.lines().count(), 1, "{what}: {err}");
+        assert!(err.contains(expected), "{what}: {err}");
+    }
+    // Refused before any work: the plant opened nothing on its bus.
+    assert!(fx.shm_files().is_empty(), "{:?}", fx.shm_files());
+    assert_eq!(std::fs::read_dir(&fx.iox_root).unwrap().count(), 0);
+    assert!(
+        !fx.dir.join("traj.csv").exists(),
+        "simulate wrote a trajectory"
+    );
+    // The same file on the simulator is fine.
+    let out = std::process::Command::new(tests::bin("plant"))
+        .args(["simulate", "--init", "0,0,3,0,3,0"])
+        .arg("--input")
+        .arg(&input)
+        .arg("--out")
+        .arg(fx.dir.join("traj.csv"))
+        .args(["--params", params])
+        .output()
+        .expect("plant simulate");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
