@@ -1,12 +1,16 @@
 //! Tests that fail if the physics were wrong: conservation, equilibria, linearisation,
-//! frequencies, symmetry, integrator order and accuracy, end stops, parameter files.
+//! frequencies, symmetry, integrator order and accuracy, end stops, parameter files, and the
+//! rig's non-idealities (friction's energy balance, the actuator's lag, encoder counts).
 
 use std::f64::consts::PI;
 
 use nalgebra::Matrix6;
+use plant::faults::{Encoders, quantize};
 use plant::integrator::integrate;
 use plant::model::{Model, Params, StateVector};
 use plant::simulator::{DEFAULT_DT, DEFAULT_SUBSTEPS, Limits, Simulator};
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
 
 fn run(
     model: &Model,
@@ -296,4 +300,318 @@ fn parameter_file_errors_name_the_problem() {
     let missing = Params::from_file(std::path::Path::new("/nonexistent/p.toml")).unwrap_err();
     assert!(missing.to_string().contains("/nonexistent/p.toml"));
     assert_eq!(Params::from_toml_str("", "empty").unwrap(), Params::TABLE_1);
+}
+
+/// A rig with friction in both joints: viscous and Coulomb, at twice the rig ranges the
+/// controller's campaign draws from.
+fn rig_with_friction() -> Params {
+    Params {
+        joint1_viscous: 2e-3,
+        joint2_viscous: 2e-3,
+        joint1_coulomb: 3e-3,
+        joint2_coulomb: 3e-3,
+        ..Params::TABLE_1
+    }
+}
+
+/// Large swings with the cart at rest (u = 0 keeps it there).
+fn swinging_starts() -> [StateVector; 3] {
+    large_angle_starts().map(|mut s| {
+        s[1] = 0.0;
+        s
+    })
+}
+
+/// RK4 on the state augmented with the work friction has done, `W' = friction_power`: the
+/// energy balance `E(0) - E(t) = W(t)` then holds to the integrator's error, not to a
+/// quadrature's. Returns the state and `W` after each step.
+fn run_with_friction_work(
+    model: &Model,
+    s0: StateVector,
+    seconds: f64,
+    h: f64,
+) -> Vec<(StateVector, f64)> {
+    let f = |s: &StateVector| (model.derivative(s, 0.0), model.friction_power(s));
+    let steps = (seconds / h).round() as usize;
+    let mut out = Vec::with_capacity(steps);
+    let (mut s, mut w) = (s0, 0.0);
+    for _ in 0..steps {
+        let (k1, p1) = f(&s);
+        let (k2, p2) = f(&(s + k1 * (0.5 * h)));
+        let (k3, p3) = f(&(s + k2 * (0.5 * h)));
+        let (k4, p4) = f(&(s + k3 * h));
+        s += (k1 + (k2 + k3) * 2.0 + k4) * (h / 6.0);
+        w += (p1 + 2.0 * (p2 + p3) + p4) * (h / 6.0);
+        out.push((s, w));
+    }
+    out
+}
+
+#[test]
+fn friction_takes_out_exactly_the_work_of_its_power() {
+    let model = Model::new(rig_with_friction());
+    let h = 1e-4;
+    for s0 in swinging_starts() {
+        let e0 = model.energy(&s0);
+        let run = run_with_friction_work(&model, s0, 4.0, h);
+        let (s_end, w_end) = run[run.len() - 1];
+        let lost = e0 - model.energy(&s_end);
+        let mut worst: f64 = 0.0;
+        for (s, w) in &run {
+            worst = worst.max((e0 - model.energy(s) - w).abs());
+        }
+        let relative = worst / w_end;
+        println!("from {s0:?}: lost {lost:.6} J, worst balance error {worst:e} J ({relative:e})");
+        // Measured: 2.6e-13 .. 4.6e-13 of the work at h = 1e-4 (rounding, over 40000 steps).
+        assert!(relative < 2e-12, "balance off by {relative:e} of the work");
+        // A real loss, a good part of the swing's energy.
+        assert!(lost > 0.05, "only {lost} J lost");
+    }
+}
+
+#[test]
+fn friction_dissipates_all_the_time() {
+    let model = Model::new(rig_with_friction());
+    for s0 in swinging_starts() {
+        let mut sim = Simulator::new(model, Limits::default(), DEFAULT_SUBSTEPS, s0);
+        let mut energies = vec![model.energy(&s0)];
+        let mut worst_rise: f64 = 0.0;
+        for k in 1..=5_000 {
+            let before = model.energy(sim.state());
+            sim.step(0.0, DEFAULT_DT);
+            let after = model.energy(sim.state());
+            assert!(model.friction_power(sim.state()) >= 0.0);
+            worst_rise = worst_rise.max(after - before);
+            if k % 250 == 0 {
+                energies.push(after);
+            }
+        }
+        println!("from {s0:?}: largest rise in one step {worst_rise:e} J");
+        // Each step loses energy (measured: not one rose), up to rounding; every quarter second
+        // loses a visible amount.
+        assert!(
+            worst_rise < 1e-14,
+            "energy rose by {worst_rise:e} J in a step"
+        );
+        for (i, pair) in energies.windows(2).enumerate() {
+            assert!(
+                pair[1] < pair[0] - 1e-6,
+                "no loss over quarter second {i}: {} -> {} J",
+                pair[0],
+                pair[1]
+            );
+        }
+        // The cart never moved: the loss is the joints'.
+        assert_eq!(sim.state()[1], 0.0);
+    }
+}
+
+#[test]
+fn the_actuator_lag_has_the_first_order_step_response() {
+    let (tau, u) = (0.02, 2.0);
+    for gain in [0.8, 1.0, 1.2] {
+        let params = Params {
+            actuator_tau: tau,
+            actuator_gain: gain,
+            ..Params::TABLE_1
+        };
+        let hanging = StateVector::new(0.0, 0.0, PI, 0.0, PI, 0.0);
+        let mut sim = Simulator::new(
+            Model::new(params),
+            Limits::default(),
+            DEFAULT_SUBSTEPS,
+            hanging,
+        );
+        let (mut worst_u, mut worst_v): (f64, f64) = (0.0, 0.0);
+        for n in 1..=200 {
+            sim.step(u, DEFAULT_DT);
+            let t = n as f64 * DEFAULT_DT;
+            let delivered = gain * u * (1.0 - (-t / tau).exp());
+            let velocity = gain * u * (t - tau * (1.0 - (-t / tau).exp()));
+            worst_u = worst_u.max((sim.delivered() - delivered).abs());
+            worst_v = worst_v.max((sim.state()[1] - velocity).abs());
+        }
+        println!("gain {gain}: delivered off by {worst_u:e}, cart velocity off by {worst_v:e}");
+        // Measured: 2.4e-15 m/s^2 and 3.9e-16 m/s at most (the lag is solved exactly per
+        // sub-step, and the sub-step is driven by its exact mean).
+        assert!(worst_u < 1e-12, "delivered off by {worst_u:e}");
+        assert!(worst_v < 1e-13, "cart velocity off by {worst_v:e}");
+    }
+}
+
+#[test]
+fn quantize_reads_the_nearest_whole_count() {
+    let mut rng = StdRng::seed_from_u64(17);
+    for _ in 0..100_000 {
+        let value = rng.random_range(-20.0..20.0);
+        let step = 10f64.powf(rng.random_range(-6.0..-0.5));
+        let q = quantize(value, step);
+        let counts = q / step;
+        assert!(
+            (counts - counts.round()).abs() <= 1e-9 * counts.abs().max(1.0),
+            "{value} with step {step} read as {q}: {counts} counts"
+        );
+        // Reading a count again changes nothing.
+        assert_eq!(quantize(q, step), q);
+        assert!(
+            (q - value).abs() <= 0.5 * step * (1.0 + 1e-9),
+            "{value} with step {step} read as {q}"
+        );
+        assert_eq!(quantize(value, 0.0), value, "step 0 reads exactly");
+    }
+}
+
+#[test]
+fn encoders_quantize_the_positions_and_drop_the_rates_only_when_positions_only() {
+    let truth = StateVector::new(0.123_456, -0.7, 3.0, 4.5, -1.234_5, -6.0);
+    let counts = Encoders {
+        angle_step_rad: std::f64::consts::TAU / 4096.0,
+        cart_step_m: 1e-4,
+        positions_only: false,
+    };
+    let mut read = truth;
+    counts.read(&mut read);
+    let expected_positions = [
+        quantize(truth[0], 1e-4),
+        quantize(truth[2], counts.angle_step_rad),
+        quantize(truth[4], counts.angle_step_rad),
+    ];
+    assert_eq!([read[0], read[2], read[4]], expected_positions);
+    assert_ne!(read[2], truth[2], "an angle off the count grid moved");
+    assert_eq!([read[1], read[3], read[5]], [truth[1], truth[3], truth[5]]);
+
+    let mut positions = truth;
+    Encoders {
+        positions_only: true,
+        ..counts
+    }
+    .read(&mut positions);
+    assert_eq!(
+        [positions[0], positions[2], positions[4]],
+        expected_positions
+    );
+    assert_eq!([positions[1], positions[3], positions[5]], [0.0; 3]);
+
+    let mut exact = truth;
+    Encoders::default().read(&mut exact);
+    assert_eq!(exact, truth, "ideal encoders change nothing");
+}
+
+#[test]
+fn every_rig_key_at_its_default_is_bit_for_bit_table_1() {
+    let explicit = Params::from_toml_str(
+        "joint1_viscous = 0.0\njoint2_viscous = 0.0\njoint1_coulomb = 0.0\njoint2_coulomb = 0.0\nactuator_tau = 0.0\nactuator_gain = 1.0\n",
+        "defaults.toml",
+    )
+    .unwrap();
+    assert!(!explicit.has_friction() && !explicit.has_actuator_dynamics());
+    let s0 = StateVector::new(0.0, 0.0, 2.0, 1.0, -1.0, -3.0);
+    let mut table = Simulator::new(
+        Model::new(Params::TABLE_1),
+        Limits::default(),
+        DEFAULT_SUBSTEPS,
+        s0,
+    );
+    let mut keys = Simulator::new(
+        Model::new(explicit),
+        Limits::default(),
+        DEFAULT_SUBSTEPS,
+        s0,
+    );
+    // And both are the plain RK4 step, with no actuator in between.
+    let mut plain = s0;
+    for k in 0..3_000 {
+        let u = 2.0 * (4.0 * k as f64 * DEFAULT_DT).cos();
+        table.step(u, DEFAULT_DT);
+        keys.step(u, DEFAULT_DT);
+        plain = integrate(
+            &Model::new(Params::TABLE_1),
+            &plain,
+            u,
+            DEFAULT_DT,
+            DEFAULT_SUBSTEPS,
+        );
+        let bits = |s: &StateVector| s.map(f64::to_bits);
+        assert_eq!(bits(table.state()), bits(keys.state()), "step {k}");
+        assert_eq!(bits(table.state()), bits(&plain), "step {k}");
+        assert_eq!(table.delivered().to_bits(), u.to_bits());
+        assert_eq!(keys.delivered().to_bits(), u.to_bits());
+    }
+}
+
+#[test]
+fn rig_keys_parse_and_out_of_range_values_are_refused_naming_the_key() {
+    let p = Params::from_toml_str(
+        "joint1_viscous = 0.001\njoint2_viscous = 0.002\njoint1_coulomb = 0.0015\njoint2_coulomb = 0.0025\nactuator_tau = 0.02\nactuator_gain = 0.8\n",
+        "rig.toml",
+    )
+    .unwrap();
+    assert_eq!(
+        [
+            p.joint1_viscous,
+            p.joint2_viscous,
+            p.joint1_coulomb,
+            p.joint2_coulomb,
+            p.actuator_tau,
+            p.actuator_gain
+        ],
+        [0.001, 0.002, 0.0015, 0.0025, 0.02, 0.8]
+    );
+    assert_eq!((p.m2, p.l1), (Params::TABLE_1.m2, Params::TABLE_1.l1));
+    assert!(p.has_friction() && p.has_actuator_dynamics());
+    assert_eq!(
+        Params::KEYS[7..],
+        [
+            "joint1_viscous",
+            "joint2_viscous",
+            "joint1_coulomb",
+            "joint2_coulomb",
+            "actuator_tau",
+            "actuator_gain"
+        ]
+    );
+    let err = |text: &str| {
+        Params::from_toml_str(text, "rig.toml")
+            .unwrap_err()
+            .to_string()
+    };
+    let mut refused = vec![
+        ("actuator_tau = 1.5", "actuator_tau = 1.5 is not physical"),
+        (
+            "actuator_tau = -0.01",
+            "actuator_tau = -0.01 is not physical",
+        ),
+        ("actuator_gain = 0", "actuator_gain = 0 is not physical"),
+        ("actuator_gain = 50", "actuator_gain = 50 is not physical"),
+    ];
+    let friction_keys = [
+        "joint1_viscous",
+        "joint2_viscous",
+        "joint1_coulomb",
+        "joint2_coulomb",
+    ];
+    let negative: Vec<(String, String)> = friction_keys
+        .iter()
+        .map(|k| {
+            (
+                format!("{k} = -0.001"),
+                format!("{k} = -0.001 is not physical"),
+            )
+        })
+        .collect();
+    let nan: Vec<(String, String)> = Params::KEYS[7..]
+        .iter()
+        .map(|k| (format!("{k} = nan"), format!("{k} = NaN is not physical")))
+        .collect();
+    refused.extend(
+        negative
+            .iter()
+            .chain(&nan)
+            .map(|(a, b)| (a.as_str(), b.as_str())),
+    );
+    for (text, needle) in refused {
+        let e = err(text);
+        assert!(e.contains(needle), "{text}: {e}");
+        assert!(!e.contains('\n'), "{text}: {e}");
+    }
 }
