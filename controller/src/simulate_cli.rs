@@ -9,6 +9,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, bail};
 use plant::Params;
+use plant::faults::Encoders;
 
 use crate::Config;
 use crate::closed_loop::{self, Kick, RunConfig, RunResult};
@@ -19,7 +20,9 @@ pub struct Args {
     /// Controller preset: `default`, `paper`, or a preset file ending in `.toml`.
     #[arg(long, default_value = "default")]
     pub preset: String,
-    /// The plant's true parameters (TOML with keys m0, m1, l1, m2, l2, m3, g); default Table 1.
+    /// The plant's true parameters: TOML with any of m0, m1, l1, m2, l2, m3, g (kg, m, m/s^2),
+    /// joint1_viscous, joint2_viscous (N m s/rad), joint1_coulomb, joint2_coulomb (N m),
+    /// actuator_tau (s), actuator_gain; default Table 1, no friction, an ideal actuator.
     #[arg(long, value_name = "FILE")]
     pub plant_params: Option<PathBuf>,
     /// Pure command delay, ms (rounded to whole control periods).
@@ -31,6 +34,13 @@ pub struct Args {
     /// Measure positions only; the controller estimates the velocities.
     #[arg(long)]
     pub estimate_velocities: bool,
+    /// Encoder counts: one count of the angle encoders, rad, and of the cart encoder, m (either
+    /// 0 = exact); positions are read to the nearest count.
+    #[arg(long, value_name = "ANGLE_RAD,CART_M", allow_hyphen_values = true)]
+    pub quantize: Option<String>,
+    /// The encoders measure positions only (implies --estimate-velocities).
+    #[arg(long)]
+    pub positions_only: bool,
     /// An impulse on a rod's rate: time s, rod (1 or 2), added rate rad/s.
     #[arg(long, value_name = "T,ROD,RATE")]
     pub kick: Option<String>,
@@ -79,6 +89,28 @@ pub fn parse_kick(text: &str) -> anyhow::Result<Kick> {
     })
 }
 
+/// Parses `ANGLE_RAD,CART_M` into the encoders' counts, refusing what `plant run --quantize`
+/// refuses.
+pub fn parse_quantize(text: &str, positions_only: bool) -> anyhow::Result<Encoders> {
+    let parts: Vec<&str> = text.split(',').map(str::trim).collect();
+    let [angle, cart] = parts[..] else {
+        bail!("--quantize {text:?}: expected ANGLE_RAD,CART_M (e.g. 0.0015,0.0001)");
+    };
+    let num = |s: &str| -> anyhow::Result<f64> {
+        s.parse()
+            .map_err(|_| anyhow::anyhow!("--quantize {text:?}: {s:?} is not a number"))
+    };
+    let encoders = Encoders {
+        angle_step_rad: num(angle)?,
+        cart_step_m: num(cart)?,
+        positions_only,
+    };
+    encoders
+        .validate()
+        .map_err(|e| anyhow::anyhow!("--quantize {text:?}: {e}"))?;
+    Ok(encoders)
+}
+
 /// Builds the run from the arguments, refusing bad input.
 pub fn run_config(args: &Args) -> anyhow::Result<RunConfig> {
     let controller = Config::load(&args.preset)?;
@@ -101,10 +133,18 @@ pub fn run_config(args: &Args) -> anyhow::Result<RunConfig> {
             args.duration
         );
     }
+    let encoders = match &args.quantize {
+        Some(text) => parse_quantize(text, args.positions_only)?,
+        None => Encoders {
+            positions_only: args.positions_only,
+            ..Encoders::default()
+        },
+    };
     let mut cfg = RunConfig::new(controller).with_delay_ms(args.delay_ms);
     cfg.plant = plant;
     cfg.noise_rad = args.noise_rad;
-    cfg.estimate_velocities = args.estimate_velocities;
+    cfg.estimate_velocities = args.estimate_velocities || args.positions_only;
+    cfg.encoders = encoders;
     cfg.kick = args.kick.as_deref().map(parse_kick).transpose()?;
     cfg.seed = args.seed;
     cfg.duration_s = args.duration;
@@ -172,5 +212,58 @@ mod tests {
             let e = parse_kick(bad).unwrap_err().to_string();
             assert!(e.starts_with("--kick") && !e.contains('\n'), "{e}");
         }
+    }
+
+    #[test]
+    fn quantize_parsing() {
+        assert_eq!(
+            parse_quantize("0.0015, 0", true).unwrap(),
+            Encoders {
+                angle_step_rad: 0.0015,
+                cart_step_m: 0.0,
+                positions_only: true
+            }
+        );
+        for (bad, field) in [
+            ("0.001", "expected"),
+            ("x,0", "not a number"),
+            ("-0.001,0", "encoders.angle_step_rad"),
+            ("0.9,0", "encoders.angle_step_rad"),
+            ("0,nan", "encoders.cart_step_m"),
+        ] {
+            let e = parse_quantize(bad, false).unwrap_err().to_string();
+            assert!(
+                e.starts_with("--quantize") && e.contains(field) && !e.contains('\n'),
+                "{e}"
+            );
+        }
+    }
+
+    #[test]
+    fn positions_only_makes_the_controller_estimate() {
+        use clap::Parser;
+        #[derive(Parser)]
+        struct Cli {
+            #[command(flatten)]
+            args: Args,
+        }
+        let cfg = run_config(
+            &Cli::parse_from([
+                "simulate",
+                "--positions-only",
+                "--quantize",
+                "0.0015,0.0001",
+            ])
+            .args,
+        )
+        .unwrap();
+        assert!(cfg.estimate_velocities && cfg.encoders.positions_only);
+        assert_eq!(
+            (cfg.encoders.angle_step_rad, cfg.encoders.cart_step_m),
+            (0.0015, 0.0001)
+        );
+        let cfg = run_config(&Cli::parse_from(["simulate", "--positions-only"]).args).unwrap();
+        assert!(cfg.estimate_velocities && cfg.encoders.positions_only);
+        assert_eq!(cfg.encoders.angle_step_rad, 0.0);
     }
 }

@@ -50,6 +50,8 @@ fn bad_input_gets_a_one_line_error_and_exit_code_2() {
     std::fs::create_dir_all(&dir).unwrap();
     let bad_params = dir.join("p.toml");
     std::fs::write(&bad_params, "m2 = 0.1\nmass = 3\n").unwrap();
+    let bad_rig = dir.join("rig.toml");
+    std::fs::write(&bad_rig, "actuator_tau = 2\n").unwrap();
     let cases: Vec<Vec<String>> = vec![
         vec!["--preset".into(), "nope".into()],
         vec!["--kick".into(), "1,3,2".into()],
@@ -57,6 +59,10 @@ fn bad_input_gets_a_one_line_error_and_exit_code_2() {
         vec!["--duration".into(), "NaN".into()],
         vec!["--plant-params".into(), "/nonexistent/p.toml".into()],
         vec!["--plant-params".into(), bad_params.display().to_string()],
+        vec!["--plant-params".into(), bad_rig.display().to_string()],
+        vec!["--quantize".into(), "0.001".into()],
+        vec!["--quantize=-0.001,0".into()],
+        vec!["--quantize".into(), "0,inf".into()],
     ];
     for args in cases {
         let out = controller().arg("simulate").args(&args).output().unwrap();
@@ -65,5 +71,50 @@ fn bad_input_gets_a_one_line_error_and_exit_code_2() {
         assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: {err}");
         assert!(!err.contains("panicked"), "{args:?}: {err}");
     }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn a_rig_with_friction_a_lag_and_positions_only_encoders_runs() {
+    let dir = std::env::temp_dir().join(format!("ctrl-rig-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let rig = dir.join("rig.toml");
+    std::fs::write(
+        &rig,
+        "joint1_viscous = 0.001\njoint2_coulomb = 0.0015\nactuator_tau = 0.01\nactuator_gain = 0.9\n",
+    )
+    .unwrap();
+    let final_state = |extra: &[&str], name: &str| {
+        let json = dir.join(name);
+        let out = controller()
+            .args(["simulate", "--duration", "2", "--plant-params"])
+            .arg(&rig)
+            .args(extra)
+            .arg("--json")
+            .arg(&json)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{extra:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        v["final_state"].clone()
+    };
+    let measured = final_state(&[], "measured.json");
+    let encoders = final_state(
+        &[
+            "--quantize",
+            "0.0015339807878856412,0.0001",
+            "--positions-only",
+        ],
+        "encoders.json",
+    );
+    let estimated = final_state(&["--estimate-velocities"], "estimated.json");
+    // The counts and the observer change the run; positions only is more than estimating.
+    assert_ne!(measured, encoders);
+    assert_ne!(estimated, encoders);
     std::fs::remove_dir_all(&dir).ok();
 }
