@@ -2,7 +2,8 @@
 //! plant and controller as processes (issue 6, item 5).
 //!
 //! Lockstep by default, so a case is fast and its outcome reproducible. The classes of the
-//! controller's robustness campaign (`mismatch`, `delay`, `noise`, `kick`; see
+//! controller's robustness campaign (`mismatch`, `delay`, `noise`, `kick`, `combined`, and
+//! `rig`: a random rig with friction, an actuator lag and gain and the rig's encoders; see
 //! [`controller::campaign`]) are also run in-process with the same case and seed, and the
 //! outcome of both is reported side by side (in lockstep they must agree). The other classes
 //! exist only on the bus (dropped and delayed samples, a command outage past the watchdog) or
@@ -20,7 +21,7 @@ use std::process::{Command as Process, ExitCode};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
-use controller::campaign::{self, Case, KICK_T};
+use controller::campaign::{self, Case, KICK_T, RigRanges};
 use controller::closed_loop::{self, Kick};
 use plant::timing::{self, PlantSummary, Role};
 use plant::{Limits, Params};
@@ -32,13 +33,14 @@ use crate::state_watch::StateWatch;
 use crate::swingup::{judge, read_trajectory};
 
 /// The fault classes, in table order.
-pub const CLASSES: [&str; 14] = [
+pub const CLASSES: [&str; 15] = [
     "nominal",
     "mismatch",
     "delay",
     "noise",
     "kick",
     "combined",
+    "rig",
     "state-drops",
     "command-drops",
     "state-delay",
@@ -133,6 +135,10 @@ pub struct FaultCase {
     /// The same case for the in-process closed loop, for the classes it supports.
     #[serde(skip)]
     pub reference: Option<Case>,
+    /// Both runs are judged by the reference case's own deadline and hold ([`Case::judge`])
+    /// instead of by the swing-up's success alone.
+    #[serde(skip)]
+    pub judged_by_case: bool,
 }
 
 /// splitmix64: a few reproducible draws per case without another dependency.
@@ -167,6 +173,7 @@ pub fn make_case(class: &str, seed: u64) -> anyhow::Result<FaultCase> {
         kill: None,
         duration_s: DURATION_S,
         reference: None,
+        judged_by_case: false,
     };
     let mut reference = campaign::named_cases()
         .into_iter()
@@ -253,6 +260,28 @@ pub fn make_case(class: &str, seed: u64) -> anyhow::Result<FaultCase> {
                     .extend(flags(&["--kick", &format!("{},{},{}", k.t, k.rod, k.rate)]));
                 case.fault_at_s = Some(k.t);
             }
+            case.reference = Some(reference);
+        }
+        "rig" => {
+            // The controller campaign's random rig (parameters, joint friction, actuator lag
+            // and gain) read through the rig's encoders, one per seed, judged as the campaign
+            // judges a rig: upright early enough and held to the end of a shorter run.
+            let reference = campaign::rig_random_cases(1, seed, &RigRanges::RIG, false)
+                .pop()
+                .context("the campaign made no rig case")?;
+            case.fault = reference.name.trim_start_matches("rig #0 ").to_owned();
+            case.plant_params = Some(reference.plant());
+            let e = reference.encoders;
+            case.plant_flags = flags(&[
+                "--quantize",
+                &format!("{},{}", e.angle_step_rad, e.cart_step_m),
+            ]);
+            if e.positions_only {
+                case.plant_flags.push("--positions-only".into());
+            }
+            case.estimate_velocities = reference.estimate_velocities;
+            case.duration_s = campaign::RIG_DURATION_S;
+            case.judged_by_case = true;
             case.reference = Some(reference);
         }
         "state-drops" => {
@@ -539,6 +568,12 @@ fn run_case(
         Limits::default().rail_half_length,
         summary.counters.end_stop_hits,
     );
+    let process_success = match &case.reference {
+        Some(reference) if case.judged_by_case => {
+            reference.judge(&as_closed_loop_summary(&judged, &rows))
+        }
+        _ => judged.success,
+    };
     let c = summary.counters;
     let (in_process_success, in_process_identical) = match (&case.reference, args.no_reference) {
         (Some(reference), false) => {
@@ -546,8 +581,13 @@ fn run_case(
             let mut rc = reference.run_config(&config);
             rc.duration_s = case.duration_s;
             let local = closed_loop::run(&rc)?;
+            let success = if case.judged_by_case {
+                reference.judge(&local.summary)
+            } else {
+                local.summary.success
+            };
             (
-                Some(local.summary.success),
+                Some(success),
                 // From the CSV, not the JSON summary: its floats parse back exactly.
                 Some(
                     rows.last()
@@ -570,7 +610,7 @@ fn run_case(
         class: case.class.clone(),
         seed: case.seed,
         fault: case.fault.clone(),
-        success: judged.success && kill.passed,
+        success: process_success && kill.passed,
         upright_time_s: judged.upright_time_s,
         max_abs_x_m: judged.max_abs_x_m,
         rail_touched: judged.rail_touched,
@@ -592,6 +632,40 @@ fn run_case(
         in_process_identical,
         wall_s: started.elapsed().as_secs_f64(),
     })
+}
+
+/// The bus run in the in-process loop's terms, for [`Case::judge`]: the verdicts from
+/// [`judge`], and whether the rods stayed in the upright band from the upright time to the
+/// last state. What only the in-process loop records (stage times, chattering, transitions)
+/// is left empty; the judge does not read it.
+fn as_closed_loop_summary(
+    judged: &crate::swingup::SwingupSummary,
+    rows: &[crate::swingup::TrajRow],
+) -> closed_loop::Summary {
+    use plant::model::wrap_angle;
+    let up = |r: &crate::swingup::TrajRow| {
+        wrap_angle(r.x[2]).abs() <= closed_loop::UPRIGHT_BAND
+            && wrap_angle(r.x[4]).abs() <= closed_loop::UPRIGHT_BAND
+    };
+    let held_from_upright = judged
+        .upright_time_s
+        .is_some_and(|t| rows.iter().filter(|r| r.t >= t).all(up));
+    closed_loop::Summary {
+        success: judged.success,
+        upright_time_s: judged.upright_time_s,
+        held_from_upright,
+        max_abs_x_m: judged.max_abs_x_m,
+        max_abs_u: judged.max_abs_u,
+        stage_times_s: BTreeMap::new(),
+        rail_touched: judged.rail_touched,
+        end_stop_hits: judged.end_stop_hits,
+        held_at_end: judged.held_at_end,
+        duration_s: judged.duration_s,
+        final_state: judged.final_state,
+        chattering: BTreeMap::new(),
+        transitions: Vec::new(),
+        transitions_total: 0,
+    }
 }
 
 /// What a kill case showed, beyond the swing-up's own verdict.
@@ -799,11 +873,12 @@ pub fn run(args: FaultsArgs) -> anyhow::Result<ExitCode> {
     let bins = Binaries { plant, controller };
     if !args.quiet {
         eprintln!(
-            "bench faults: {} cases ({} classes x {} seeds), {} clock, {DURATION_S} s each (kill cases longer), outputs in {}",
+            "bench faults: {} cases ({} classes x {} seeds), {} clock, {DURATION_S} s each (kill cases longer, rig cases {} s), outputs in {}",
             cases.len(),
             classes.len(),
             args.cases,
             args.clock,
+            campaign::RIG_DURATION_S,
             out_root.display()
         );
     }
@@ -886,6 +961,81 @@ mod tests {
             make_case("kick", 1).unwrap().fault,
             make_case("kick", 2).unwrap().fault
         );
+    }
+
+    #[test]
+    fn a_rig_case_is_the_campaigns_random_rig_with_its_encoders_on_the_plant_flags() {
+        let case = make_case("rig", 7).unwrap();
+        let reference = campaign::rig_random_cases(1, 7, &RigRanges::RIG, false)
+            .pop()
+            .unwrap();
+        assert_eq!(case.plant_params, Some(reference.plant()));
+        let e = campaign::RIG_ENCODERS;
+        assert_eq!(
+            case.plant_flags,
+            flags(&[
+                "--quantize",
+                &format!("{},{}", e.angle_step_rad, e.cart_step_m),
+                "--positions-only"
+            ])
+        );
+        // The flag reads back the campaign's count exactly.
+        let angle: f64 = case.plant_flags[1]
+            .split(',')
+            .next()
+            .unwrap()
+            .parse()
+            .unwrap();
+        assert_eq!(angle.to_bits(), e.angle_step_rad.to_bits());
+        assert!(case.estimate_velocities && case.judged_by_case);
+        assert_eq!(case.duration_s, campaign::RIG_DURATION_S);
+        let r = case.reference.as_ref().unwrap();
+        assert_eq!(
+            (r.deadline_s, r.hold_to_end),
+            (campaign::RIG_DEADLINE_S, true)
+        );
+        assert_ne!(make_case("rig", 8).unwrap().fault, case.fault);
+    }
+
+    #[test]
+    fn the_bus_side_of_a_rig_case_is_judged_by_its_deadline_and_hold() {
+        use crate::swingup::TrajRow;
+        let dt = 0.01;
+        let row = |k: usize, th: f64| TrajRow {
+            t: k as f64 * dt,
+            x: [0.0, 0.0, th, 0.0, th, 0.0],
+            u: 0.0,
+            stage: 0,
+        };
+        let reference = make_case("rig", 1).unwrap().reference.unwrap();
+        let verdict = |rows: &[TrajRow]| {
+            let judged = judge(rows, dt, 0.5, 0);
+            reference.judge(&as_closed_loop_summary(&judged, rows))
+        };
+        // Upright from 2 s to the end of 20 s: passes.
+        let early: Vec<TrajRow> = (0..=2000)
+            .map(|k| row(k, if k < 200 { 3.0 } else { 0.0 }))
+            .collect();
+        assert!(verdict(&early));
+        // Upright only from 13 s: a swing-up, but past the rig's 12 s deadline.
+        let late: Vec<TrajRow> = (0..=2000)
+            .map(|k| row(k, if k < 1300 { 3.0 } else { 0.0 }))
+            .collect();
+        assert!(judge(&late, dt, 0.5, 0).success && !verdict(&late));
+        // Upright from 2 s, out of the band for 0.1 s at 10 s, back to the end: not held.
+        let dropped: Vec<TrajRow> = (0..=2000)
+            .map(|k| {
+                row(
+                    k,
+                    if k < 200 || (1000..1010).contains(&k) {
+                        3.0
+                    } else {
+                        0.0
+                    },
+                )
+            })
+            .collect();
+        assert!(judge(&dropped, dt, 0.5, 0).success && !verdict(&dropped));
     }
 
     #[test]
