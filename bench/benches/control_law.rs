@@ -73,7 +73,12 @@ fn benches(c: &mut Criterion) {
     group.bench_function("stage3_lqr", |b| {
         b.iter(|| {
             i = (i + 1) % n;
-            black_box(laws::stage3(&config.stage3, &lqr, black_box(&states[i]), 0.0))
+            black_box(laws::stage3(
+                &config.stage3,
+                &lqr,
+                black_box(&states[i]),
+                0.0,
+            ))
         })
     });
     group.bench_function("supervisor_decide", |b| {

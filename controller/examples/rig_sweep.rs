@@ -24,13 +24,15 @@ fn report(label: &str, cases: &[Case], out: &[Outcome], verbose: bool) {
     for (case, r) in cases.iter().zip(out) {
         if verbose || !r.success {
             println!(
-                "  {:<5} {} upright {:>6} max|x| {:.3} rail {} balance {:.1} s transitions {}",
+                "  {:<5} {} upright {:>6} max|x| {:.3} rail {} balance {:.1} s guards {} lost {} transitions {}",
                 r.success,
                 case.name,
                 r.upright_time_s.map_or("-".into(), |t| format!("{t:.2}")),
                 r.max_abs_x_m,
                 r.rail_touched,
                 r.balance_s,
+                r.rail_guards,
+                r.lost_catches,
                 r.transitions_total
             );
         }

@@ -34,7 +34,7 @@ fn main() -> anyhow::Result<()> {
         &campaign::RigRanges::RIG,
         false,
     ));
-    let choices = if rigs > 0 { 28 } else { 26 };
+    let choices = if rigs > 0 { 31 } else { 26 };
     let mut best_score = score(&best, &cases);
     println!("start score {best_score:.3} of {}", cases.len());
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed ^ 0x5eed);
@@ -85,6 +85,18 @@ fn main() -> anyhow::Result<()> {
                 }
                 26 => c.model.actuator_tau = (c.model.actuator_tau * f).clamp(0.002, 0.04),
                 27 => c.actuator.lead_tau = (c.actuator.lead_tau * f).clamp(0.001, 0.02),
+                28 => {
+                    c.stage2.top_apex_margin =
+                        (c.stage2.top_apex_margin + rng.random_range(-0.03..0.03)).clamp(0.0, 0.3)
+                }
+                29 => {
+                    c.supervisor.catch1_stop = if c.supervisor.catch1_stop > 0.0 {
+                        (c.supervisor.catch1_stop * f).min(0.48)
+                    } else {
+                        0.45
+                    }
+                }
+                30 => c.stage3.r *= f,
                 _ => c.supervisor.lost2 = (c.supervisor.lost2 * f).clamp(0.15, 1.0),
             }
         }

@@ -205,6 +205,9 @@ pub struct Outcome {
     pub final_state: [f64; 6],
     /// Time spent balancing (stage 3), s.
     pub balance_s: f64,
+    /// How often the rail guard took over, and how often a caught rod 2 was lost.
+    pub rail_guards: usize,
+    pub lost_catches: usize,
 }
 
 /// Runs all cases (in parallel over the available cores), in order.
@@ -227,6 +230,16 @@ pub fn run_cases(config: &Config, cases: &[Case]) -> anyhow::Result<Vec<Outcome>
                                 transitions_total: s.transitions_total,
                                 final_state: s.final_state,
                                 balance_s: s.stage_times_s.get("balance").copied().unwrap_or(0.0),
+                                rail_guards: s
+                                    .transitions
+                                    .iter()
+                                    .filter(|t| t.to == "rail_guard")
+                                    .count(),
+                                lost_catches: s
+                                    .transitions
+                                    .iter()
+                                    .filter(|t| t.from == "balance")
+                                    .count(),
                             })
                         })
                         .collect::<anyhow::Result<Vec<_>>>()

@@ -205,9 +205,8 @@ pub fn stage2(
         st.since_apex = 0.0;
         // A turning point inside the top region well short of the target is a rod that did not
         // make it over: its energy is as model-free as any apex, so it sets the next half swing.
-        let short_of_top = near_top
-            && cfg.top_apex_margin > 0.0
-            && e < cfg.energy_target - cfg.top_apex_margin;
+        let short_of_top =
+            near_top && cfg.top_apex_margin > 0.0 && e < cfg.energy_target - cfg.top_apex_margin;
         if (!near_top || short_of_top) && genuine {
             st.top_apex = short_of_top;
             st.calm_apexes = st.calm_apexes.saturating_sub(1);

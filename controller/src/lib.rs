@@ -62,6 +62,7 @@ impl Controller {
         };
         let mut supervisor = Supervisor::new(config.supervisor);
         supervisor.set_basin(&cost);
+        supervisor.set_rod1_gain(model.upright_h_g().1[0]);
         Ok(Self {
             supervisor,
             estimator: Estimator::new(model, config.period_s, &config.estimator),

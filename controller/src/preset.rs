@@ -211,6 +211,10 @@ pub struct SupervisorConfig {
     pub catch1_rate: f64,
     /// Stage 1 -> 2 only with |x| below this, m.
     pub catch1_x: f64,
+    /// Stage 1 -> 2 only when the cart, given the velocity that stopping rod 1 will add, would
+    /// stop (at `guard_decel`) within this |x|, m (0 = off): a catch that throws the cart into
+    /// the rail guard costs the whole swing.
+    pub catch1_stop: f64,
     /// Stage 2 -> 3 only with |th2'| below this (the rate gate), rad/s.
     pub catch2_rate: f64,
     /// Stage 2 -> 3 only with |th1'| below this, rad/s.
@@ -358,6 +362,7 @@ impl Default for SupervisorConfig {
             sigma: 1.049,
             catch1_rate: 7.963124571563697,
             catch1_x: 0.35,
+            catch1_stop: 0.0,
             catch2_rate: 2.0,
             catch2_rate1: 3.0,
             catch2_horizon: 0.15,

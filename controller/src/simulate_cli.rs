@@ -20,6 +20,10 @@ pub struct Args {
     /// Controller preset: `default`, `paper`, or a preset file ending in `.toml`.
     #[arg(long, default_value = "default")]
     pub preset: String,
+    /// The rig as the controller believes it: a parameter file (the plant's keys, friction and
+    /// drive included) that replaces the preset's model.
+    #[arg(long, value_name = "FILE")]
+    pub model: Option<PathBuf>,
     /// The plant's true parameters: TOML with any of m0, m1, l1, m2, l2, m3, g (kg, m, m/s^2),
     /// joint1_viscous, joint2_viscous (N m s/rad), joint1_coulomb, joint2_coulomb (N m),
     /// actuator_tau (s), actuator_gain; default Table 1, no friction, an ideal actuator.
@@ -113,7 +117,7 @@ pub fn parse_quantize(text: &str, positions_only: bool) -> anyhow::Result<Encode
 
 /// Builds the run from the arguments, refusing bad input.
 pub fn run_config(args: &Args) -> anyhow::Result<RunConfig> {
-    let controller = Config::load(&args.preset)?;
+    let controller = Config::load_with_model(&args.preset, args.model.as_deref())?;
     let plant = match &args.plant_params {
         Some(path) => Params::from_file(path)?,
         None => Params::TABLE_1,

@@ -117,6 +117,8 @@ pub struct Supervisor {
     log: TransitionLog,
     /// The stage-3 Riccati solution normalised by its th2' diagonal (zero until set).
     basin: Matrix6<f64>,
+    /// Rod 1's upright input gain `th1'' / u`, 1/m (zero until set).
+    rod1_gain: f64,
 }
 
 impl Supervisor {
@@ -126,6 +128,7 @@ impl Supervisor {
             stage: Stage::Idle,
             log: TransitionLog::default(),
             basin: Matrix6::zeros(),
+            rod1_gain: 0.0,
         }
     }
 
@@ -185,8 +188,29 @@ impl Supervisor {
         }
     }
 
+    /// Sets rod 1's upright input gain `th1'' / u` (the model's linearisation), which the
+    /// catch of rod 1 uses to predict the cart's velocity once rod 1 is stopped.
+    pub fn set_rod1_gain(&mut self, gain: f64) {
+        self.rod1_gain = gain;
+    }
+
+    /// Where the cart would stop (braking at the guard's deceleration) if rod 1 were caught
+    /// now: stopping its rate `th1'` takes a cart velocity change of `-th1' / (th1''/u)`.
+    fn stop_after_catch1(&self, s: &Vector6<f64>) -> f64 {
+        let v = if self.rod1_gain > 0.0 {
+            s[1] - s[3] / self.rod1_gain
+        } else {
+            s[1]
+        };
+        self.stop_point(s[0], v)
+    }
+
     fn rod1_up(&self, s: &Vector6<f64>) -> bool {
-        s[2].abs() <= self.cfg.eps1 && s[3].abs() <= self.cfg.catch1_rate
+        s[2].abs() <= self.cfg.eps1
+            && s[3].abs() <= self.cfg.catch1_rate
+            && s[0].abs() <= self.cfg.catch1_x
+            && (self.cfg.catch1_stop <= 0.0
+                || self.stop_after_catch1(s).abs() <= self.cfg.catch1_stop)
     }
 
     fn both_up(&self, s: &Vector6<f64>) -> bool {
@@ -206,7 +230,7 @@ impl Supervisor {
     fn entry(&self, s: &Vector6<f64>) -> (Stage, Why) {
         if self.both_up(s) {
             (Stage::Balance, Why::Rod2Caught)
-        } else if self.rod1_up(s) && s[0].abs() <= self.cfg.catch1_x {
+        } else if self.rod1_up(s) {
             (Stage::SwingRod2, Why::Rod1Up)
         } else {
             (Stage::SwingRod1, Why::Start)
@@ -232,8 +256,7 @@ impl Supervisor {
                 }
             }
             _ if self.guard_needed(x, v) => Some((Stage::RailGuard, Why::RailGuard)),
-            Stage::SwingRod1 => (self.rod1_up(s) && x.abs() <= c.catch1_x)
-                .then_some((Stage::SwingRod2, Why::Rod1Up)),
+            Stage::SwingRod1 => self.rod1_up(s).then_some((Stage::SwingRod2, Why::Rod1Up)),
             Stage::SwingRod2 => {
                 if s[2].abs() > c.lost1 {
                     Some((Stage::SwingRod1, Why::Rod1Lost))

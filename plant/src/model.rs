@@ -85,11 +85,9 @@ impl Default for Params {
 /// Why a parameter set was refused.
 #[derive(Debug, thiserror::Error)]
 pub enum ParamsError {
-    #[error("cannot read parameter file {path}: {source}")]
-    Io {
-        path: String,
-        source: std::io::Error,
-    },
+    // The io error is in the message, not a `source`: a chain printer would say it twice.
+    #[error("cannot read parameter file {path}: {error}")]
+    Io { path: String, error: std::io::Error },
     #[error("parameter file {path}: {message}")]
     Parse { path: String, message: String },
     #[error("parameter {name} = {value} is not physical: {why}")]
@@ -165,9 +163,9 @@ impl Params {
 
     /// Reads and validates a parameter file (see [`Params::from_toml_str`]).
     pub fn from_file(path: &Path) -> Result<Self, ParamsError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ParamsError::Io {
+        let text = std::fs::read_to_string(path).map_err(|error| ParamsError::Io {
             path: path.display().to_string(),
-            source,
+            error,
         })?;
         Self::from_toml_str(&text, &path.display().to_string())
     }
