@@ -24,7 +24,7 @@ fn report(label: &str, cases: &[Case], out: &[Outcome], verbose: bool) {
     for (case, r) in cases.iter().zip(out) {
         if verbose || !r.success {
             println!(
-                "  {:<5} {} upright {:>6} max|x| {:.3} rail {} balance {:.1} s guards {} lost {} transitions {}",
+                "  {:<5} {} upright {:>6} max|x| {:.3} rail {} balance {:.1} s guards {} lost {} transitions {} first guard {}",
                 r.success,
                 case.name,
                 r.upright_time_s.map_or("-".into(), |t| format!("{t:.2}")),
@@ -33,7 +33,9 @@ fn report(label: &str, cases: &[Case], out: &[Outcome], verbose: bool) {
                 r.balance_s,
                 r.rail_guards,
                 r.lost_catches,
-                r.transitions_total
+                r.transitions_total,
+                r.first_guard
+                    .map_or("-".into(), |(t, from)| format!("{t:.2} s into {from}"))
             );
         }
     }

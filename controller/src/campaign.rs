@@ -208,6 +208,8 @@ pub struct Outcome {
     /// How often the rail guard took over, and how often a caught rod 2 was lost.
     pub rail_guards: usize,
     pub lost_catches: usize,
+    /// The first rail guard: how long after entering the stage it interrupted, s, and which.
+    pub first_guard: Option<(f64, &'static str)>,
 }
 
 /// Runs all cases (in parallel over the available cores), in order.
@@ -240,6 +242,11 @@ pub fn run_cases(config: &Config, cases: &[Case]) -> anyhow::Result<Vec<Outcome>
                                     .iter()
                                     .filter(|t| t.from == "balance")
                                     .count(),
+                                first_guard: s
+                                    .transitions
+                                    .windows(2)
+                                    .find(|w| w[1].to == "rail_guard")
+                                    .map(|w| (w[1].t - w[0].t, w[1].from)),
                             })
                         })
                         .collect::<anyhow::Result<Vec<_>>>()

@@ -212,9 +212,11 @@ pub struct SupervisorConfig {
     /// Stage 1 -> 2 only with |x| below this, m.
     pub catch1_x: f64,
     /// Stage 1 -> 2 only when the cart, given the velocity that stopping rod 1 will add, would
-    /// stop (at `guard_decel`) within this |x|, m (0 = off): a catch that throws the cart into
+    /// stop (at `catch1_decel`) within this |x|, m (0 = off): a catch that throws the cart into
     /// the rail guard costs the whole swing.
     pub catch1_stop: f64,
+    /// How hard stage 2 can brake the cart (through rod 1's tilt: about `g tan tilt_max`), m/s^2.
+    pub catch1_decel: f64,
     /// Stage 2 -> 3 only with |th2'| below this (the rate gate), rad/s.
     pub catch2_rate: f64,
     /// Stage 2 -> 3 only with |th1'| below this, rad/s.
@@ -231,6 +233,9 @@ pub struct SupervisorConfig {
     pub guard_x: f64,
     /// Braking deceleration of the rail guard, m/s^2.
     pub guard_decel: f64,
+    /// Brake with the deceleration that still stops the cart at `guard_x` when that is more
+    /// than `guard_decel` (a drive weaker or slower than believed), instead of `guard_decel`.
+    pub guard_feedback: bool,
     /// The rail guard hands back only once the cart is inside this |x|, m.
     pub guard_release: f64,
     /// Catch inside the LQR's own basin: stage 2 -> 3 also needs `s' P s / P[th2', th2'] <=
@@ -275,7 +280,7 @@ impl Default for Config {
             period_s: 0.001,
             u_max: 15.0,
             model: Params {
-                actuator_tau: 0.0175,
+                actuator_tau: 0.017,
                 ..Params::TABLE_1
             },
             stage1: Stage1Config::default(),
@@ -324,7 +329,7 @@ impl Default for Stage2Config {
             near_top: 0.65,
             kxi: 0.6016224404179976,
             kxi_dot: 1.5,
-            tilt_max: 0.17,
+            tilt_max: 0.32,
             tilt_tau: 0.02,
             stop_decel: 1.0,
             fade_start: 0.1,
@@ -363,6 +368,7 @@ impl Default for SupervisorConfig {
             catch1_rate: 7.963124571563697,
             catch1_x: 0.35,
             catch1_stop: 0.0,
+            catch1_decel: 1.5,
             catch2_rate: 2.0,
             catch2_rate1: 3.0,
             catch2_horizon: 0.15,
@@ -371,6 +377,7 @@ impl Default for SupervisorConfig {
             lost2: 0.3,
             guard_x: 0.48,
             guard_decel: 12.0,
+            guard_feedback: true,
             guard_release: 0.38,
             catch2_basin: 0.0,
             catch2_basin_only: false,
@@ -460,6 +467,7 @@ impl Config {
             ("stage2.tilt_max", self.stage2.tilt_max),
             ("stage2.stop_decel", self.stage2.stop_decel),
             ("supervisor.guard_decel", self.supervisor.guard_decel),
+            ("supervisor.catch1_decel", self.supervisor.catch1_decel),
             ("stage3.sliding_band", self.stage3.sliding_band),
         ];
         let positive = positive.into_iter().chain(self.state_check.named());

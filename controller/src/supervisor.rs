@@ -181,7 +181,16 @@ impl Supervisor {
     /// inside `guard_release` gently (a PD towards it, so it does not fly to the other end).
     pub fn guard_command(&self, x: f64, v: f64) -> f64 {
         if x * v > 0.0 {
-            -self.cfg.guard_decel * v.signum()
+            let planned = self.cfg.guard_decel;
+            // Fed back: the deceleration that still stops the cart at `guard_x` from here, so
+            // a drive weaker or slower than believed is made up for on the next periods.
+            let decel = if self.cfg.guard_feedback {
+                let room = (self.cfg.guard_x - x.abs()).max(1e-3);
+                planned.max(v * v / (2.0 * room))
+            } else {
+                planned
+            };
+            -decel * v.signum()
         } else {
             let target = (self.cfg.guard_release - 0.05).max(0.0).copysign(x);
             (-20.0 * (x - target) - 8.0 * v).clamp(-self.cfg.guard_decel, self.cfg.guard_decel)
@@ -194,15 +203,16 @@ impl Supervisor {
         self.rod1_gain = gain;
     }
 
-    /// Where the cart would stop (braking at the guard's deceleration) if rod 1 were caught
-    /// now: stopping its rate `th1'` takes a cart velocity change of `-th1' / (th1''/u)`.
+    /// Where the cart would stop if rod 1 were caught now: stopping its rate `th1'` takes a
+    /// cart velocity change of `-th1' / (th1''/u)`, and stage 2 can then brake the cart only
+    /// through rod 1's tilt, at about `catch1_decel`.
     fn stop_after_catch1(&self, s: &Vector6<f64>) -> f64 {
         let v = if self.rod1_gain > 0.0 {
             s[1] - s[3] / self.rod1_gain
         } else {
             s[1]
         };
-        self.stop_point(s[0], v)
+        s[0] + v * v.abs() / (2.0 * self.cfg.catch1_decel)
     }
 
     fn rod1_up(&self, s: &Vector6<f64>) -> bool {
