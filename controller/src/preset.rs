@@ -624,6 +624,27 @@ mod tests {
     }
 
     #[test]
+    fn a_model_file_replaces_the_presets_model_only() {
+        let dir = std::env::temp_dir().join(format!("preset-model-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("rig.toml");
+        std::fs::write(&path, "m2 = 0.15\nactuator_tau = 0.012\n").unwrap();
+        let told = Config::load_with_model("default", Some(&path)).unwrap();
+        let preset = Config::preset("default").unwrap();
+        assert_eq!(told.model.m2, 0.15);
+        assert_eq!(told.model.actuator_tau, 0.012);
+        // Keys the file leaves out are Table 1's, not the preset's beliefs.
+        assert_eq!(told.model.l1, Params::TABLE_1.l1);
+        assert_eq!(told.model.actuator_gain, 1.0);
+        assert_eq!(told.stage2, preset.stage2);
+        assert_eq!(Config::load_with_model("default", None).unwrap(), preset);
+        std::fs::write(&path, "actuator_gain = 0\n").unwrap();
+        let err = Config::load_with_model("default", Some(&path)).unwrap_err();
+        assert!(err.to_string().contains("actuator_gain"), "{err}");
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
     fn unknown_keys_are_refused_with_their_name() {
         let err = Config::from_toml_str("[stage2]\nbeta = 1.0\n", "t").unwrap_err();
         let msg = err.to_string();

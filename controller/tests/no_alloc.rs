@@ -1,6 +1,7 @@
 //! `Controller::step` allocates nothing, in every stage and with the observer on.
 
 use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use bus_types::Stage;
@@ -11,10 +12,22 @@ struct Counting;
 
 static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
 
+thread_local! {
+    // Only this thread's allocations while `step` runs count: the test harness's own threads
+    // may allocate at any time.
+    static ARMED: Cell<bool> = const { Cell::new(false) };
+}
+
+fn count() {
+    if ARMED.with(Cell::get) {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
 // SAFETY: forwards to the system allocator, only counting.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count();
         // SAFETY: same contract as ours.
         unsafe { System.alloc(layout) }
     }
@@ -23,7 +36,7 @@ unsafe impl GlobalAlloc for Counting {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count();
         // SAFETY: same contract as ours.
         unsafe { System.realloc(ptr, layout, new_size) }
     }
@@ -59,7 +72,9 @@ fn step_never_allocates() {
                 velocities_valid: !estimate,
             };
             let before = ALLOCATIONS.load(Ordering::Relaxed);
+            ARMED.with(|a| a.set(true));
             let out = controller.step(&m);
+            ARMED.with(|a| a.set(false));
             during_step += ALLOCATIONS.load(Ordering::Relaxed) - before;
             seen[out.stage as usize] = true;
             sim.step(out.u, 0.001);

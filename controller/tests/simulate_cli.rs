@@ -63,6 +63,8 @@ fn bad_input_gets_a_one_line_error_and_exit_code_2() {
         vec!["--quantize".into(), "0.001".into()],
         vec!["--quantize=-0.001,0".into()],
         vec!["--quantize".into(), "0,inf".into()],
+        vec!["--model".into(), "/nonexistent/m.toml".into()],
+        vec!["--model".into(), bad_rig.display().to_string()],
     ];
     for args in cases {
         let out = controller().arg("simulate").args(&args).output().unwrap();
@@ -116,5 +118,41 @@ fn a_rig_with_friction_a_lag_and_positions_only_encoders_runs() {
     // The counts and the observer change the run; positions only is more than estimating.
     assert_ne!(measured, encoders);
     assert_ne!(estimated, encoders);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn the_model_file_replaces_what_the_controller_believes() {
+    let dir = std::env::temp_dir().join(format!("ctrl-model-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let rig = dir.join("rig.toml");
+    std::fs::write(
+        &rig,
+        "l2 = 0.2\nactuator_tau = 0.005\njoint1_viscous = 0.001\n",
+    )
+    .unwrap();
+    let final_state = |model: bool, name: &str| {
+        let json = dir.join(name);
+        let mut cmd = controller();
+        cmd.args(["simulate", "--duration", "3", "--plant-params"])
+            .arg(&rig);
+        if model {
+            cmd.arg("--model").arg(&rig);
+        }
+        let out = cmd.arg("--json").arg(&json).output().unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        v["final_state"].clone()
+    };
+    // Told the rig's values, the controller computes other commands from the same start.
+    assert_ne!(
+        final_state(false, "untold.json"),
+        final_state(true, "told.json")
+    );
     std::fs::remove_dir_all(&dir).ok();
 }

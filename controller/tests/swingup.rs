@@ -146,3 +146,30 @@ fn paper_stage_3_relay_cannot_balance_even_from_near_upright() {
         s.transitions
     );
 }
+
+#[test]
+fn rig_corners_each_alone_swing_up_with_positions_only_encoders() {
+    // Each non-ideality alone at its range end, read through 4096-count encoders, positions
+    // only, the controller told nothing: upright before 12 s and held to the end of 20 s.
+    let config = Config::preset("default").unwrap();
+    let wanted = [
+        "rig sensing",
+        "lag 20 ms",
+        "gain 0.8",
+        "gain 1.2",
+        "friction max",
+    ];
+    let cases: Vec<_> = campaign::rig_named_cases()
+        .into_iter()
+        .filter(|c| wanted.contains(&c.name.as_str()))
+        .collect();
+    assert_eq!(cases.len(), wanted.len());
+    let out = campaign::run_cases(&config, &cases).unwrap();
+    for (case, o) in cases.iter().zip(&out) {
+        assert!(
+            o.success,
+            "{}: upright {:?}, max |x| {:.3}, transitions {}",
+            case.name, o.upright_time_s, o.max_abs_x_m, o.transitions_total
+        );
+    }
+}
