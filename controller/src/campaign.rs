@@ -455,32 +455,17 @@ pub enum Nonideality {
 pub fn rig_single_cases(which: Nonideality, factor: f64, n: usize, seed: u64) -> Vec<Case> {
     let r = RigRanges::RIG;
     let (g_lo, g_hi) = r.actuator_gain;
+    // The widened range of the chosen non-ideality; none of the others.
+    let scaled = |of: Nonideality, range: f64| if which == of { factor * range } else { 0.0 };
     let ranges = RigRanges {
-        params: if which == Nonideality::Params {
-            factor * r.params
-        } else {
-            0.0
-        },
-        actuator_tau: if which == Nonideality::Lag {
-            factor * r.actuator_tau
-        } else {
-            0.0
-        },
-        actuator_gain: if which == Nonideality::Gain {
-            (1.0 - factor * (1.0 - g_lo), 1.0 + factor * (g_hi - 1.0))
-        } else {
-            (1.0, 1.0)
-        },
-        viscous: if which == Nonideality::Friction {
-            factor * r.viscous
-        } else {
-            0.0
-        },
-        coulomb: if which == Nonideality::Friction {
-            factor * r.coulomb
-        } else {
-            0.0
-        },
+        params: scaled(Nonideality::Params, r.params),
+        actuator_tau: scaled(Nonideality::Lag, r.actuator_tau),
+        actuator_gain: (
+            1.0 - scaled(Nonideality::Gain, 1.0 - g_lo),
+            1.0 + scaled(Nonideality::Gain, g_hi - 1.0),
+        ),
+        viscous: scaled(Nonideality::Friction, r.viscous),
+        coulomb: scaled(Nonideality::Friction, r.coulomb),
     };
     rig_random_cases(n, seed, &ranges, false)
 }

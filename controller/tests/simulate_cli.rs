@@ -86,27 +86,14 @@ fn a_rig_with_friction_a_lag_and_positions_only_encoders_runs() {
         "joint1_viscous = 0.001\njoint2_coulomb = 0.0015\nactuator_tau = 0.01\nactuator_gain = 0.9\n",
     )
     .unwrap();
-    let final_state = |extra: &[&str], name: &str| {
-        let json = dir.join(name);
-        let out = controller()
-            .args(["simulate", "--duration", "2", "--plant-params"])
-            .arg(&rig)
-            .args(extra)
-            .arg("--json")
-            .arg(&json)
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "{extra:?}: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        let v: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
-        v["final_state"].clone()
+    let rig_arg = rig.display().to_string();
+    let run = |extra: &[&str], name: &str| {
+        let mut args = vec!["--duration", "2", "--plant-params", &rig_arg];
+        args.extend_from_slice(extra);
+        final_state(&dir, &args, name)
     };
-    let measured = final_state(&[], "measured.json");
-    let encoders = final_state(
+    let measured = run(&[], "measured.json");
+    let encoders = run(
         &[
             "--quantize",
             "0.0015339807878856412,0.0001",
@@ -114,7 +101,7 @@ fn a_rig_with_friction_a_lag_and_positions_only_encoders_runs() {
         ],
         "encoders.json",
     );
-    let estimated = final_state(&["--estimate-velocities"], "estimated.json");
+    let estimated = run(&["--estimate-velocities"], "estimated.json");
     // The counts and the observer change the run; positions only is more than estimating.
     assert_ne!(measured, encoders);
     assert_ne!(estimated, encoders);
@@ -131,28 +118,40 @@ fn the_model_file_replaces_what_the_controller_believes() {
         "l2 = 0.2\nactuator_tau = 0.005\njoint1_viscous = 0.001\n",
     )
     .unwrap();
-    let final_state = |model: bool, name: &str| {
-        let json = dir.join(name);
-        let mut cmd = controller();
-        cmd.args(["simulate", "--duration", "3", "--plant-params"])
-            .arg(&rig);
-        if model {
-            cmd.arg("--model").arg(&rig);
-        }
-        let out = cmd.arg("--json").arg(&json).output().unwrap();
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        let v: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
-        v["final_state"].clone()
-    };
+    let rig_arg = rig.display().to_string();
+    let untold = ["--duration", "3", "--plant-params", &rig_arg];
+    let told = [
+        "--duration",
+        "3",
+        "--plant-params",
+        &rig_arg,
+        "--model",
+        &rig_arg,
+    ];
     // Told the rig's values, the controller computes other commands from the same start.
     assert_ne!(
-        final_state(false, "untold.json"),
-        final_state(true, "told.json")
+        final_state(&dir, &untold, "untold.json"),
+        final_state(&dir, &told, "told.json")
     );
     std::fs::remove_dir_all(&dir).ok();
+}
+
+/// The final state of `controller simulate ARGS`, from its JSON summary written into `dir`.
+fn final_state(dir: &std::path::Path, args: &[&str], name: &str) -> serde_json::Value {
+    let json = dir.join(name);
+    let out = controller()
+        .arg("simulate")
+        .args(args)
+        .arg("--json")
+        .arg(&json)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    v["final_state"].clone()
 }
