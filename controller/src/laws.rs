@@ -541,6 +541,36 @@ mod tests {
     }
 
     #[test]
+    fn lqr_through_the_drive_lag_stabilises_the_lagged_plant() {
+        let model = Model::new(Params {
+            actuator_tau: 0.02,
+            actuator_gain: 0.9,
+            ..Params::TABLE_1
+        });
+        let q = [20.0, 5.0, 100.0, 1.0, 200.0, 1.0];
+        let (k, _) = lqr_gain_lagged(&model, 0.001, &q, 0.0, 0.1).unwrap();
+        // The same augmented plant the gain was designed on, closed with u = -K [s, u_d].
+        let (a6, b6) = model.upright_linearisation();
+        let mut a = SMatrix::<f64, 7, 7>::zeros();
+        a.fixed_view_mut::<6, 6>(0, 0).copy_from(&a6);
+        a.fixed_view_mut::<6, 1>(0, 6).copy_from(&b6);
+        a[(6, 6)] = -1.0 / 0.02;
+        let mut b = SVector::<f64, 7>::zeros();
+        b[6] = 0.9 / 0.02;
+        let (ad, bd) = zoh(&a, &b, 0.001);
+        let kv = nalgebra::RowSVector::<f64, 7>::from_row_slice(&k);
+        let radius = (ad - bd * kv)
+            .complex_eigenvalues()
+            .iter()
+            .map(|z| z.norm())
+            .fold(0.0, f64::max);
+        assert!(radius < 1.0, "spectral radius {radius}");
+        // zoh agrees with the six-state discretisation where they overlap.
+        let (d6, _) = discretise(&a6, &b6, 0.001);
+        assert!((ad.fixed_view::<6, 6>(0, 0) - d6).abs().max() < 1e-12);
+    }
+
+    #[test]
     fn stage1_drains_rods_that_have_far_too_much_energy() {
         let model = Model::default();
         let cfg = Stage1Config {

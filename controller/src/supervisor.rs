@@ -321,6 +321,44 @@ mod tests {
     }
 
     #[test]
+    fn rod_1_is_not_caught_while_the_catch_would_throw_the_cart_into_the_rail() {
+        let mut s = Supervisor::new(SupervisorConfig {
+            catch1_stop: 0.4,
+            catch1_decel: 1.5,
+            ..SupervisorConfig::default()
+        });
+        s.set_rod1_gain(6.62);
+        let hanging = Vector6::new(0.0, 0.0, std::f64::consts::PI, 0.0, 3.1, 0.0);
+        assert_eq!(s.decide(0.0, &hanging).0, Stage::SwingRod1);
+        // Rod 1 up, falling back at -4 rad/s: stopping it adds 4 / 6.62 m/s outwards to a cart
+        // already at 0.2 m and 0.6 m/s, which stage 2 cannot stop before 0.4 m.
+        let racing = Vector6::new(0.2, 0.6, 0.1, -4.0, 2.0, 0.0);
+        assert_eq!(s.decide(1.0, &racing).0, Stage::SwingRod1);
+        // The same rod with the cart at rest is caught.
+        let still = Vector6::new(0.2, 0.0, 0.1, -1.0, 2.0, 0.0);
+        assert_eq!(s.decide(2.0, &still), (Stage::SwingRod2, true));
+    }
+
+    #[test]
+    fn the_rail_guard_brakes_harder_when_the_planned_deceleration_no_longer_stops_the_cart() {
+        let cfg = SupervisorConfig {
+            guard_feedback: true,
+            ..SupervisorConfig::default()
+        };
+        let s = Supervisor::new(cfg);
+        // Plenty of room: the planned deceleration.
+        assert_eq!(s.guard_command(0.1, 1.0), -cfg.guard_decel);
+        // 2 m/s with 0.08 m left to guard_x needs 25 m/s^2.
+        let u = s.guard_command(0.4, 2.0);
+        assert!((u + 4.0 / (2.0 * (cfg.guard_x - 0.4))).abs() < 1e-12, "{u}");
+        let fixed = Supervisor::new(SupervisorConfig {
+            guard_feedback: false,
+            ..cfg
+        });
+        assert_eq!(fixed.guard_command(0.4, 2.0), -cfg.guard_decel);
+    }
+
+    #[test]
     fn follows_the_switching_law_with_hysteresis_and_rate_gates() {
         let mut s = sup();
         let hanging = Vector6::new(0.0, 0.0, std::f64::consts::PI, 0.0, 3.1, 0.0);
