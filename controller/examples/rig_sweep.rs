@@ -34,8 +34,9 @@ fn report(label: &str, cases: &[Case], out: &[Outcome], verbose: bool) {
                 r.rail_guards,
                 r.lost_catches,
                 r.transitions_total,
-                r.first_guard
-                    .map_or("-".into(), |(t, from)| format!("{t:.2} s into {from}"))
+                r.first_guard.map_or("-".into(), |(t, stage, before)| {
+                    format!("{t:.2} s into {stage} (after {before})")
+                })
             );
         }
     }

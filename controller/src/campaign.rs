@@ -208,8 +208,9 @@ pub struct Outcome {
     /// How often the rail guard took over, and how often a caught rod 2 was lost.
     pub rail_guards: usize,
     pub lost_catches: usize,
-    /// The first rail guard: how long after entering the stage it interrupted, s, and which.
-    pub first_guard: Option<(f64, &'static str)>,
+    /// The first rail guard: how long after entering the stage it interrupted, s, that stage,
+    /// and the stage before it.
+    pub first_guard: Option<(f64, &'static str, &'static str)>,
 }
 
 /// Runs all cases (in parallel over the available cores), in order.
@@ -246,7 +247,7 @@ pub fn run_cases(config: &Config, cases: &[Case]) -> anyhow::Result<Vec<Outcome>
                                     .transitions
                                     .windows(2)
                                     .find(|w| w[1].to == "rail_guard")
-                                    .map(|w| (w[1].t - w[0].t, w[1].from)),
+                                    .map(|w| (w[1].t - w[0].t, w[1].from, w[0].from)),
                             })
                         })
                         .collect::<anyhow::Result<Vec<_>>>()
