@@ -48,7 +48,10 @@ pub struct Config {
     pub period_s: f64,
     /// Actuator limit the controller respects, m/s^2.
     pub u_max: f64,
-    /// The controller's model of the plant (keys of the plant parameter file).
+    /// The controller's model of the plant (keys of the plant parameter file). A preset file's
+    /// `[model]` names only what differs: the keys it leaves out keep the default preset's
+    /// beliefs (its drive lag included), not the plant's Table 1 defaults.
+    #[serde(deserialize_with = "model_over_the_default")]
     pub model: Params,
     pub stage1: Stage1Config,
     pub stage2: Stage2Config,
@@ -59,6 +62,15 @@ pub struct Config {
     pub actuator: ActuatorConfig,
     /// Which bus states the process loop acts on.
     pub state_check: StateCheckConfig,
+}
+
+/// Reads a `[model]` table over the default preset's model (unknown keys still refused).
+fn model_over_the_default<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Params, D::Error> {
+    use serde::de::Error;
+    let given = toml::Table::deserialize(d)?;
+    let mut model = toml::Table::try_from(Config::default().model).map_err(D::Error::custom)?;
+    model.extend(given);
+    model.try_into().map_err(D::Error::custom)
 }
 
 /// Stage 1: energy relay on rod 1 (eq 14 with the pumping sign) and weak cart centring.
@@ -280,6 +292,10 @@ impl Default for Config {
             period_s: 0.001,
             u_max: 15.0,
             model: Params {
+                joint1_viscous: 5e-4,
+                joint2_viscous: 5e-4,
+                joint1_coulomb: 7.5e-4,
+                joint2_coulomb: 7.5e-4,
                 actuator_tau: 0.017,
                 ..Params::TABLE_1
             },
@@ -642,6 +658,22 @@ mod tests {
         let err = Config::load_with_model("default", Some(&path)).unwrap_err();
         assert!(err.to_string().contains("actuator_gain"), "{err}");
         std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn a_partial_model_section_keeps_the_default_presets_beliefs() {
+        let c = Config::from_toml_str("[model]\nm2 = 0.15\n", "t").unwrap();
+        let default = Config::preset("default").unwrap();
+        assert_eq!(c.model.m2, 0.15);
+        assert_eq!(c.model.actuator_tau, default.model.actuator_tau);
+        assert!(default.model.actuator_tau > 0.0);
+        assert_eq!(
+            Params {
+                m2: default.model.m2,
+                ..c.model
+            },
+            default.model
+        );
     }
 
     #[test]
