@@ -163,17 +163,12 @@ impl Controller {
                 )
                 .u
             }
-            Stage::Balance => {
-                let u = laws::stage3(&cfg.stage3, &self.lqr, &s, self.actuator.delivered());
-                if self.lqr[6] != 0.0 {
-                    // Designed through the lag already: no lead on top.
-                    return self.finish(u, stage, s, estimated, false);
-                }
-                u
-            }
+            Stage::Balance => laws::stage3(&cfg.stage3, &self.lqr, &s, self.actuator.delivered()),
             Stage::RailGuard => self.supervisor.guard_command(s[0], s[1]),
         };
-        self.finish(u, stage, s, estimated, true)
+        // A stage-3 gain designed through the drive's lag needs no lead on top.
+        let lead = !(stage == Stage::Balance && self.lqr[6] != 0.0);
+        self.finish(u, stage, s, estimated, lead)
     }
 
     /// Sends the laws' `u` through the drive's compensation (`lead`), clamps it and records it.

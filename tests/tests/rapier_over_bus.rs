@@ -116,15 +116,18 @@ fn rig_parameters_are_refused_by_the_rapier_backend_before_any_work() {
         .plant(&name, "p", &["--backend", "rapier", "--params", params])
         .output()
         .expect("plant run");
-    let simulate = std::process::Command::new(tests::bin("plant"))
-        .args(["simulate", "--backend", "rapier", "--init", "0,0,3,0,3,0"])
-        .arg("--input")
-        .arg(&input)
-        .arg("--out")
-        .arg(fx.dir.join("traj.csv"))
-        .args(["--params", params])
-        .output()
-        .expect("plant simulate");
+    let simulate_on = |backend: &str| {
+        std::process::Command::new(tests::bin("plant"))
+            .args(["simulate", "--backend", backend, "--init", "0,0,3,0,3,0"])
+            .arg("--input")
+            .arg(&input)
+            .arg("--out")
+            .arg(fx.dir.join("traj.csv"))
+            .args(["--params", params])
+            .output()
+            .expect("plant simulate")
+    };
+    let simulate = simulate_on("rapier");
     for (what, out) in [("plant run", &run), ("plant simulate", &simulate)] {
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{what}: {err}");
@@ -139,15 +142,7 @@ fn rig_parameters_are_refused_by_the_rapier_backend_before_any_work() {
         "simulate wrote a trajectory"
     );
     // The same file on the simulator is fine.
-    let out = std::process::Command::new(tests::bin("plant"))
-        .args(["simulate", "--init", "0,0,3,0,3,0"])
-        .arg("--input")
-        .arg(&input)
-        .arg("--out")
-        .arg(fx.dir.join("traj.csv"))
-        .args(["--params", params])
-        .output()
-        .expect("plant simulate");
+    let out = simulate_on("sim");
     assert!(
         out.status.success(),
         "{}",
