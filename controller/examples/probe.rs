@@ -1,6 +1,7 @@
 //! Probe one run from a chosen initial state: `probe PRESET x,xd,th1,w1,th2,w2 [duration] [csv]`.
 //! `PROBE_PLANT=FILE` gives the plant's parameters; `PROBE_RIG=1` reads it through the rig's
-//! encoders (4096 counts, 0.1 mm, positions only).
+//! encoders (4096 counts, 0.1 mm, positions only). `PROBE_CASE=SEED:INDEX[:told]` runs random rig
+//! INDEX of the rig Monte Carlo with SEED instead (the initial state argument is then ignored).
 use controller::Config;
 use controller::closed_loop::{RunConfig, run};
 
@@ -18,6 +19,19 @@ fn main() -> anyhow::Result<()> {
     }
     if std::env::var("PROBE_RIG").is_ok() {
         rc.encoders = controller::campaign::RIG_ENCODERS;
+    }
+    if let Ok(spec) = std::env::var("PROBE_CASE") {
+        let f: Vec<&str> = spec.split(':').collect();
+        let (seed, index): (u64, usize) = (f[0].parse()?, f[1].parse()?);
+        let told = f.get(2) == Some(&"told");
+        let cases = controller::campaign::rig_random_cases(
+            index + 1,
+            seed,
+            &controller::campaign::RigRanges::RIG,
+            told,
+        );
+        rc = cases[index].run_config(&rc.controller);
+        println!("{}", cases[index].name);
     }
     rc.duration_s = args.get(3).map_or(Ok(10.0), |s| s.parse())?;
     rc.record = args.len() > 4;

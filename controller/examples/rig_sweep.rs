@@ -4,8 +4,8 @@
 //! gain 0.8-1.2, joint friction, 4096-count encoders, positions only) with the controller told
 //! nothing, the same N rigs with the controller told their true values, and N rigs per
 //! non-ideality alone at twice its range (`RIG_SWEEP_FACTOR` changes the factor). A rig succeeds when it is upright before 12 s and stays
-//! upright to the end of its 20 s run, the rail never touched. `RIG_SWEEP_ONLY=random` runs only
-//! the untold random rigs; `SWEEP_VERBOSE=1` prints every case; `RIG_SWEEP_VELOCITIES=1` gives the controller
+//! upright to the end of its 20 s run, the rail never touched. `RIG_SWEEP_ONLY=random` (`told`) runs only
+//! the untold (told) random rigs; `SWEEP_VERBOSE=1` prints every case; `RIG_SWEEP_VELOCITIES=1` gives the controller
 //! measured velocities (a diagnosis of the observer's share).
 
 use controller::Config;
@@ -54,7 +54,8 @@ fn main() -> anyhow::Result<()> {
     let preset = args.get(3).map_or("default", String::as_str);
     let config = Config::load(preset)?;
     let verbose = std::env::var("SWEEP_VERBOSE").is_ok();
-    let only_random = std::env::var("RIG_SWEEP_ONLY").is_ok_and(|v| v == "random");
+    let only = std::env::var("RIG_SWEEP_ONLY").unwrap_or_default();
+    let only_random = only == "random" || only == "told";
     let measured = std::env::var("RIG_SWEEP_VELOCITIES").is_ok();
     let run = |label: &str, mut cases: Vec<Case>| -> anyhow::Result<()> {
         if measured {
@@ -71,17 +72,22 @@ fn main() -> anyhow::Result<()> {
     if !only_random {
         run("named rigs", campaign::rig_named_cases())?;
     }
-    run(
-        &format!("random rigs, told nothing (seed {seed})"),
-        campaign::rig_random_cases(n, seed, &RigRanges::RIG, false),
-    )?;
-    if only_random {
+    if only != "told" {
+        run(
+            &format!("random rigs, told nothing (seed {seed})"),
+            campaign::rig_random_cases(n, seed, &RigRanges::RIG, false),
+        )?;
+    }
+    if only == "random" {
         return Ok(());
     }
     run(
         &format!("random rigs, told their values (seed {seed})"),
         campaign::rig_random_cases(n, seed, &RigRanges::RIG, true),
     )?;
+    if only == "told" {
+        return Ok(());
+    }
     let factor: f64 = std::env::var("RIG_SWEEP_FACTOR").map_or(Ok(2.0), |s| s.parse())?;
     for (name, which) in [
         ("lag", Nonideality::Lag),
