@@ -15,6 +15,7 @@
 //! bench faults --cases 20 --classes noise,kick --json out/faults.json
 //! ```
 
+use plant::flags::within;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command as Process, ExitCode};
@@ -84,8 +85,8 @@ pub const DURATION_S: f64 = KICK_T + 10.0;
 /// Arguments of `bench faults`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct FaultsArgs {
-    /// Seeds per fault class (the Monte Carlo size).
-    #[arg(long, default_value_t = 4)]
+    /// Seeds per fault class (the Monte Carlo size) [1, 100000].
+    #[arg(long, default_value_t = 4, value_parser = within(1u64, 100_000))]
     pub cases: u64,
     /// Comma-separated classes to run (default: all of them).
     #[arg(long, value_delimiter = ',')]
@@ -867,8 +868,7 @@ pub fn run(args: FaultsArgs) -> anyhow::Result<ExitCode> {
         .out_dir
         .clone()
         .unwrap_or_else(|| crate::loop_cmd::default_out_dir("faults"));
-    std::fs::create_dir_all(&out_root)
-        .with_context(|| format!("cannot create {}", out_root.display()))?;
+    crate::loop_cmd::prepare_outputs(&out_root, args.json.as_deref())?;
     let (plant, controller) = procs::locate_binaries()?;
     let bins = Binaries { plant, controller };
     if !args.quiet {
@@ -935,11 +935,7 @@ pub fn run(args: FaultsArgs) -> anyhow::Result<ExitCode> {
         classes: rates,
     };
     if let Some(path) = &args.json {
-        if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
-            std::fs::create_dir_all(parent)?;
-        }
-        std::fs::write(path, serde_json::to_string_pretty(&report)?)
-            .with_context(|| format!("cannot write --json {}", path.display()))?;
+        plant::timing::write_json(path, &report).context("--json")?;
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -40,6 +40,7 @@ fn bus_args(scope: &IoxScope) -> BusArgs {
     BusArgs {
         iox_prefix: Some(scope.prefix.clone()),
         iox_root: Some(scope.root.clone()),
+        ..Default::default()
     }
 }
 

@@ -1,5 +1,6 @@
 //! `bench floors`: the floors alone.
 
+use plant::flags::within;
 use std::process::ExitCode;
 
 use crate::WaitMode;
@@ -10,17 +11,19 @@ use crate::stats::{Stats, fmt_us};
 /// Arguments of `bench floors`.
 #[derive(Debug, clap::Args)]
 pub struct FloorsArgs {
-    /// Seconds of each floor (after the warm-up).
-    #[arg(long, default_value_t = 3.0)]
+    /// Seconds of each floor (after the warm-up) [0.01, 86400] s.
+    #[arg(long, default_value_t = 3.0, value_parser = within(0.01, 86_400.0))]
     pub seconds: f64,
-    /// Tick rate, Hz.
-    #[arg(long, default_value_t = 1000.0)]
+    /// Tick rate [1, 100000] Hz.
+    #[arg(long, default_value_t = 1000.0, value_parser = within(1.0, 100_000.0))]
     pub rate: f64,
     #[arg(long, value_enum, default_value_t = WaitMode::Spin)]
     pub wait: WaitMode,
-    #[arg(long, default_value_t = 0)]
+    /// CPU of the plant [0, 1023].
+    #[arg(long, default_value_t = 0, value_parser = within(0usize, 1023))]
     pub plant_cpu: usize,
-    #[arg(long, default_value_t = 1)]
+    /// CPU of the controller [0, 1023].
+    #[arg(long, default_value_t = 1, value_parser = within(0usize, 1023))]
     pub controller_cpu: usize,
 }
 
@@ -41,7 +44,7 @@ fn line(name: &str, s: &Stats) {
 /// Runs `bench floors`.
 pub fn run(args: FloorsArgs) -> anyhow::Result<ExitCode> {
     let period_ns = (1e9 / args.rate).round() as u64;
-    let ticks = (args.seconds * args.rate) as u64;
+    let ticks = plant::runner::ticks_for("--seconds", args.seconds, args.rate)?;
     let warmup = (args.rate * 0.5) as u64;
     let bare = floor_periodic::measure(
         SleepMethod::for_wait(args.wait),

@@ -1,6 +1,7 @@
 //! `bench loop`: the floors, then the real loop (`plant run` + `controller run`, real-time
 //! clock, pinned), and the report of one against the other.
 
+use plant::flags::within;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command as Process, ExitCode};
@@ -24,29 +25,32 @@ use crate::stats;
 /// The options shared by `bench loop` and `bench sweep`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct LoopOptions {
-    /// Seconds measured (after the warm-up), for the loop and for each floor.
-    #[arg(long, default_value_t = 5.0)]
+    /// Seconds measured (after the warm-up), for the loop and for each floor [0.01, 86400] s.
+    #[arg(long, default_value_t = 5.0, value_parser = within(0.01, 86_400.0))]
     pub seconds: f64,
-    /// Warm-up seconds before measuring (excluded from the per-tick figures).
-    #[arg(long, default_value_t = 1.0)]
+    /// Warm-up seconds before measuring (excluded from the per-tick figures) [0, 3600] s.
+    #[arg(long, default_value_t = 1.0, value_parser = within(0.0, 3600.0))]
     pub warmup: f64,
-    /// CPU of the plant (and of the periodic floor and the ping side).
-    #[arg(long, default_value_t = 0)]
+    /// CPU of the plant (and of the periodic floor and the ping side) [0, 1023].
+    #[arg(long, default_value_t = 0, value_parser = within(0usize, 1023))]
     pub plant_cpu: usize,
-    /// CPU of the controller (and of the pong side).
-    #[arg(long, default_value_t = 1)]
+    /// CPU of the controller (and of the pong side) [0, 1023].
+    #[arg(long, default_value_t = 1, value_parser = within(0usize, 1023))]
     pub controller_cpu: usize,
-    /// Ask for SCHED_FIFO at this priority for every process (carries on when not granted).
-    #[arg(long)]
+    /// Ask for SCHED_FIFO at this priority for every process [1, 99] (carries on when not
+    /// granted).
+    #[arg(long, value_parser = within(1, 99))]
     pub rt_priority: Option<i32>,
     /// Lock memory with mlockall in every process (carries on when not granted).
     #[arg(long)]
     pub mlock: bool,
-    /// Hold /dev/cpu_dma_latency at this many us during the run (0: no deep idle states).
-    #[arg(long, value_name = "US")]
+    /// Hold /dev/cpu_dma_latency at this many us during the run [0, 1000000] us (0: no deep
+    /// idle states).
+    #[arg(long, value_name = "US", value_parser = within(0, 1_000_000))]
     pub cpu_dma_latency: Option<i32>,
-    /// Deadline of an answer after its tick's deadline, us (default: one period).
-    #[arg(long, value_name = "US")]
+    /// Deadline of an answer after its tick's deadline [0.1, 1000000] us (default: one
+    /// period).
+    #[arg(long, value_name = "US", value_parser = within(0.1, 1_000_000.0))]
     pub deadline_us: Option<f64>,
     /// Controller preset (`controller run --preset`).
     #[arg(long, default_value = "default")]
@@ -58,8 +62,8 @@ pub struct LoopOptions {
 pub struct LoopArgs {
     #[command(flatten)]
     pub opts: LoopOptions,
-    /// Tick rate, Hz.
-    #[arg(long, default_value_t = 1000.0)]
+    /// Tick rate [1, 100000] Hz.
+    #[arg(long, default_value_t = 1000.0, value_parser = within(1.0, 100_000.0))]
     pub rate: f64,
     /// Wake-up mode of both processes (and of the floors).
     #[arg(long, value_enum, default_value_t = WaitMode::Spin)]
@@ -105,7 +109,7 @@ pub fn run_once(
     let deadline_ns = opts
         .deadline_us
         .map_or(period_ns, |us| (us * 1000.0).round() as u64);
-    let ticks = (opts.seconds * rate).round() as u64;
+    let ticks = plant::runner::ticks_for("--seconds", opts.seconds, rate)?;
     let warmup_ticks = (opts.warmup * rate).round() as u64;
     let started_utc = report::utc_now();
 
@@ -545,6 +549,17 @@ pub fn default_out_dir(command: &str) -> PathBuf {
     PathBuf::from("out").join(format!("{command}-{}", report::stamp()))
 }
 
+/// Creates the output directory and proves it and `--json` writable, before any work: a bad
+/// path is refused in one line now, not after the floors and the run.
+pub fn prepare_outputs(out_dir: &Path, json: Option<&Path>) -> anyhow::Result<()> {
+    plant::output::probe_dir(out_dir)
+        .with_context(|| format!("--out-dir {}", out_dir.display()))?;
+    if let Some(json) = json {
+        plant::output::probe_file(json).with_context(|| format!("--json {}", json.display()))?;
+    }
+    Ok(())
+}
+
 /// Writes the report, the harness's histograms and (unless `no_plots`) the plots.
 pub fn write_outputs(run: &mut LoopRun, out_dir: &Path, no_plots: bool) -> anyhow::Result<()> {
     let hlog = out_dir.join("bench-histograms.hlog");
@@ -589,7 +604,8 @@ pub fn write_outputs(run: &mut LoopRun, out_dir: &Path, no_plots: bool) -> anyho
             &percentiles,
             "Latency by percentile: loop vs floors",
             &curves,
-        )?;
+        )
+        .with_context(|| format!("cannot write {}", percentiles.display()))?;
         files.insert("plot_percentiles".into(), "latency-percentiles.png".into());
         let lateness = out_dir.join("lateness-over-time.png");
         crate::plot::lateness_over_time(
@@ -599,7 +615,8 @@ pub fn write_outputs(run: &mut LoopRun, out_dir: &Path, no_plots: bool) -> anyho
                 ("loop tick lateness", &run.lateness_series),
                 ("periodic floor lateness", &run.floor_lateness_series),
             ],
-        )?;
+        )
+        .with_context(|| format!("cannot write {}", lateness.display()))?;
         files.insert("plot_lateness".into(), "lateness-over-time.png".into());
     }
     timing::write_json(&out_dir.join("report.json"), &run.report)?;
@@ -608,10 +625,12 @@ pub fn write_outputs(run: &mut LoopRun, out_dir: &Path, no_plots: bool) -> anyho
 
 /// Runs `bench loop`.
 pub fn run(args: LoopArgs) -> anyhow::Result<ExitCode> {
+    plant::runner::ticks_for("--seconds", args.opts.seconds + args.opts.warmup, args.rate)?;
     let out_dir = args
         .out_dir
         .clone()
         .unwrap_or_else(|| default_out_dir("loop"));
+    prepare_outputs(&out_dir, args.json.as_deref())?;
     let mut run = run_once(&args.opts, args.rate, args.wait, &out_dir, true)?;
     write_outputs(&mut run, &out_dir, args.no_plots)?;
     if let Some(json) = &args.json {

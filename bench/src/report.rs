@@ -2,7 +2,7 @@
 //! and the HdrHistogram interval log of the harness's own figures.
 
 use std::collections::BTreeMap;
-use std::io::{self, BufWriter, Write};
+use std::io::{self, Write};
 use std::path::Path;
 use std::time::Duration;
 
@@ -406,14 +406,25 @@ pub fn table(r: &LoopReport) -> String {
     out
 }
 
-/// Writes tagged histograms as one interval each (values in ns) in the HdrHistogram log format.
+/// Writes tagged histograms as one interval each (values in ns) in the HdrHistogram log format,
+/// whole or not at all (see `plant::output`).
 pub fn write_interval_log(
     path: &Path,
     comment: &str,
     run: Duration,
     histograms: &[(&str, &Histogram<u64>)],
+) -> Result<(), plant::output::OutputError> {
+    plant::output::write_file(path, |out| {
+        write_interval_log_to(out, comment, run, histograms)
+    })
+}
+
+fn write_interval_log_to(
+    mut out: impl Write,
+    comment: &str,
+    run: Duration,
+    histograms: &[(&str, &Histogram<u64>)],
 ) -> io::Result<()> {
-    let mut out = BufWriter::new(std::fs::File::create(path)?);
     let mut serializer = V2Serializer::new();
     {
         let mut writer = IntervalLogWriterBuilder::new()

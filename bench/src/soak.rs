@@ -22,9 +22,10 @@
 //! and the END_OF_RUN state, from `plant-summary.json`): start-up, peer discovery and writing
 //! the output files are not part of the soak.
 
+use plant::flags::within;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
-use std::io::{BufRead, BufReader, Write as _};
+use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Command as Process, ExitCode, ExitStatus};
 use std::time::{Duration, Instant};
@@ -60,26 +61,26 @@ pub const PROGRESS_EVERY_S: f64 = 10.0;
 /// Arguments of `bench soak`.
 #[derive(Debug, clap::Args)]
 pub struct SoakArgs {
-    /// Length of the soak, minutes of real time.
-    #[arg(long, default_value_t = 10.0)]
+    /// Length of the soak, minutes of real time [0.001, 1440] min.
+    #[arg(long, default_value_t = 10.0, value_parser = within(0.001, 1440.0))]
     pub minutes: f64,
-    /// Length of the soak in seconds instead of minutes (for short runs).
-    #[arg(long, conflicts_with = "minutes")]
+    /// Length of the soak in seconds instead of minutes (for short runs) [0.01, 86400] s.
+    #[arg(long, conflicts_with = "minutes", value_parser = within(0.01, 86_400.0))]
     pub duration_s: Option<f64>,
-    /// Tick rate, Hz.
-    #[arg(long, default_value_t = 1000.0)]
+    /// Tick rate [1, 100000] Hz.
+    #[arg(long, default_value_t = 1000.0, value_parser = within(1.0, 100_000.0))]
     pub rate: f64,
     /// Wake-up mode of both processes (event: at most one core spins on a 2-core machine).
     #[arg(long, value_enum, default_value_t = WaitMode::Event)]
     pub wait: WaitMode,
-    /// CPU of the plant (default 0 when there are 2 or more CPUs, else unpinned).
-    #[arg(long)]
+    /// CPU of the plant (default 0 when there are 2 or more CPUs, else unpinned) [0, 1023].
+    #[arg(long, value_parser = within(0usize, 1023))]
     pub plant_cpu: Option<usize>,
-    /// CPU of the controller (default 1 when there are 2 or more CPUs, else unpinned).
-    #[arg(long)]
+    /// CPU of the controller (default 1 when there are 2 or more CPUs, else unpinned) [0, 1023].
+    #[arg(long, value_parser = within(0usize, 1023))]
     pub controller_cpu: Option<usize>,
-    /// Ask for SCHED_FIFO at this priority (carries on when not granted).
-    #[arg(long)]
+    /// Ask for SCHED_FIFO at this priority (carries on when not granted) [1, 99].
+    #[arg(long, value_parser = within(1, 99))]
     pub rt_priority: Option<i32>,
     /// Lock memory with mlockall (carries on when not granted; RSS is then flat by design).
     #[arg(long)]
@@ -97,8 +98,8 @@ pub struct SoakArgs {
     #[arg(long)]
     pub quiet: bool,
     /// Seconds of each floor (bare periodic loop, raw iceoryx2 ping-pong) measured before the
-    /// soak on the same cores, rate, wake-up and priority (0 = none).
-    #[arg(long, default_value_t = 30.0)]
+    /// soak on the same cores, rate, wake-up and priority (0 = none) [0, 3600] s.
+    #[arg(long, default_value_t = 30.0, value_parser = within(0.0, 3600.0))]
     pub floor_s: f64,
 }
 
@@ -575,8 +576,7 @@ pub fn run(args: SoakArgs) -> anyhow::Result<ExitCode> {
         .out_dir
         .clone()
         .unwrap_or_else(|| crate::loop_cmd::default_out_dir("soak"));
-    std::fs::create_dir_all(&out_dir)
-        .with_context(|| format!("cannot create {}", out_dir.display()))?;
+    crate::loop_cmd::prepare_outputs(&out_dir, args.json.as_deref())?;
     let (plant_bin, controller_bin) = procs::locate_binaries()?;
     let started_utc = report::utc_now();
     let scope = IoxScope::new("sk");
@@ -896,14 +896,31 @@ pub fn run(args: SoakArgs) -> anyhow::Result<ExitCode> {
         invariants: checks,
         files,
     };
-    write_samples(&out_dir.join("soak-memory.csv"), &samples, loop_start_ns)?;
-    timing::write_json(&out_dir.join("soak-summary.json"), &report)?;
-    if let Some(json) = &args.json {
-        timing::write_json(json, &report)?;
-    }
+    // Every file is tried whatever happened to the others; each failure is reported.
+    let failures: Vec<_> = [
+        Some(write_samples(
+            &out_dir.join("soak-memory.csv"),
+            &samples,
+            loop_start_ns,
+        )),
+        Some(timing::write_json(
+            &out_dir.join("soak-summary.json"),
+            &report,
+        )),
+        args.json
+            .as_ref()
+            .map(|json| timing::write_json(json, &report)),
+    ]
+    .into_iter()
+    .flatten()
+    .filter_map(Result::err)
+    .collect();
     print!("{}", table(&report));
     println!("wrote {}", out_dir.display());
-    Ok(if report.ok {
+    for e in &failures {
+        eprintln!("bench soak: error: {e}");
+    }
+    Ok(if report.ok && failures.is_empty() {
         ExitCode::SUCCESS
     } else {
         ExitCode::from(1)
@@ -911,10 +928,19 @@ pub fn run(args: SoakArgs) -> anyhow::Result<ExitCode> {
 }
 
 /// Writes every memory sample (empty fields where a process was not running).
-fn write_samples(path: &Path, samples: &[MemSample], loop_start_ns: u64) -> anyhow::Result<()> {
-    let mut out = std::io::BufWriter::new(
-        std::fs::File::create(path).with_context(|| format!("cannot write {}", path.display()))?,
-    );
+fn write_samples(
+    path: &Path,
+    samples: &[MemSample],
+    loop_start_ns: u64,
+) -> Result<(), plant::output::OutputError> {
+    plant::output::write_file(path, |out| write_samples_to(out, samples, loop_start_ns))
+}
+
+fn write_samples_to(
+    out: &mut impl std::io::Write,
+    samples: &[MemSample],
+    loop_start_ns: u64,
+) -> std::io::Result<()> {
     let cols = [
         "rss_kib",
         "hwm_kib",
@@ -956,7 +982,6 @@ fn write_samples(path: &Path, samples: &[MemSample], loop_start_ns: u64) -> anyh
         }
         writeln!(out, "{row}")?;
     }
-    out.flush()?;
     Ok(())
 }
 

@@ -1,6 +1,7 @@
 //! `bench sweep`: the loop at rising rates in both wake-up modes, each point with its floors
 //! measured right before it, the misses beyond the floor's, and the highest clean rate.
 
+use plant::flags::within;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -18,11 +19,12 @@ pub const MAX_FLOOR_MISS_SHARE: f64 = 0.10;
 pub struct SweepArgs {
     #[command(flatten)]
     pub opts: LoopOptions,
-    /// Rates, Hz.
+    /// Rates [1, 100000] Hz.
     #[arg(
         long,
         value_delimiter = ',',
-        default_value = "1000,2000,5000,10000,20000"
+        default_value = "1000,2000,5000,10000,20000",
+        value_parser = within(1.0, 100_000.0)
     )]
     pub rates: Vec<f64>,
     /// Wake-up modes.
@@ -77,11 +79,14 @@ pub struct SweepReport {
 
 /// Runs `bench sweep`.
 pub fn run(args: SweepArgs) -> anyhow::Result<ExitCode> {
+    for &rate in &args.rates {
+        plant::runner::ticks_for("--seconds", args.opts.seconds + args.opts.warmup, rate)?;
+    }
     let out_dir = args
         .out_dir
         .clone()
         .unwrap_or_else(|| loop_cmd::default_out_dir("sweep"));
-    std::fs::create_dir_all(&out_dir)?;
+    loop_cmd::prepare_outputs(&out_dir, args.json.as_deref())?;
     let started_utc = crate::report::utc_now();
     let mut points = Vec::new();
     let total = args.rates.len() * args.waits.len();

@@ -6,6 +6,7 @@
 //! polled 10 times a second from this (unpinned, mostly sleeping) process: the publishers
 //! deliver one more copy per sample, nothing waits for it. `--quiet` leaves it out.
 
+use plant::flags::within;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command as Process, ExitCode};
@@ -39,11 +40,11 @@ pub enum Clock {
 pub struct SwingupArgs {
     #[arg(long, value_enum, default_value_t = Clock::Realtime)]
     pub clock: Clock,
-    /// Control rate, Hz.
-    #[arg(long, default_value_t = 1000.0)]
+    /// Control rate [1, 100000] Hz.
+    #[arg(long, default_value_t = 1000.0, value_parser = within(1.0, 100_000.0))]
     pub rate: f64,
-    /// Plant time, s.
-    #[arg(long, default_value_t = 20.0)]
+    /// Plant time [0.01, 3600] s.
+    #[arg(long, default_value_t = 20.0, value_parser = within(0.01, 3600.0))]
     pub duration: f64,
     /// Wake-up mode of both processes (default: event in real time, so at most one core
     /// spins on a 2-core machine; spin in lockstep, for throughput).
@@ -61,12 +62,14 @@ pub struct SwingupArgs {
     /// The plant behind the bus: our RK4 simulator, or the independent rapier multibody.
     #[arg(long, value_enum, default_value_t = plant::backend::BackendKind::Sim)]
     pub backend: plant::backend::BackendKind,
-    #[arg(long, default_value_t = 0)]
+    /// CPU of the plant [0, 1023].
+    #[arg(long, default_value_t = 0, value_parser = within(0usize, 1023))]
     pub plant_cpu: usize,
-    #[arg(long, default_value_t = 1)]
+    /// CPU of the controller [0, 1023].
+    #[arg(long, default_value_t = 1, value_parser = within(0usize, 1023))]
     pub controller_cpu: usize,
-    /// Ask for SCHED_FIFO at this priority (carries on when not granted).
-    #[arg(long)]
+    /// Ask for SCHED_FIFO at this priority (carries on when not granted) [1, 99].
+    #[arg(long, value_parser = within(1, 99))]
     pub rt_priority: Option<i32>,
     /// Lock memory with mlockall (carries on when not granted).
     #[arg(long)]
@@ -85,8 +88,8 @@ pub struct SwingupArgs {
     pub no_plots: bool,
     /// Real time: seconds of each floor (bare periodic loop, raw iceoryx2 ping-pong) measured
     /// first with the same cores, rate, wake-up and priority, to read the loop's figures
-    /// against (0 = none).
-    #[arg(long, default_value_t = 5.0)]
+    /// against (0 = none) [0, 600] s.
+    #[arg(long, default_value_t = 5.0, value_parser = within(0.0, 600.0))]
     pub floor_s: f64,
 }
 
@@ -135,8 +138,8 @@ pub struct TrajRow {
 
 /// Reads `plant-trajectory.csv` ([`timing::TRAJECTORY_HEADER`]).
 pub fn read_trajectory(path: &Path) -> anyhow::Result<Vec<TrajRow>> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let text = plant::input_file::read_to_string(path, plant::input_file::DATA_LIMIT)
+        .with_context(|| format!("cannot read {}", path.display()))?;
     let mut rows = Vec::new();
     for (i, line) in text.lines().enumerate().skip(1) {
         if line.trim().is_empty() {
@@ -284,6 +287,7 @@ impl Monitor {
 
 /// Runs `bench swingup`.
 pub fn run(args: SwingupArgs) -> anyhow::Result<ExitCode> {
+    plant::runner::ticks_for("--duration", args.duration, args.rate)?;
     // The controller would refuse a bad model file too, but only after the floors ran.
     controller::Config::load_with_model(&args.preset, args.model.as_deref())
         .with_context(|| format!("--preset {:?}", args.preset))?;
@@ -295,8 +299,7 @@ pub fn run(args: SwingupArgs) -> anyhow::Result<ExitCode> {
         .out_dir
         .clone()
         .unwrap_or_else(|| crate::loop_cmd::default_out_dir("swingup"));
-    std::fs::create_dir_all(&out_dir)
-        .with_context(|| format!("cannot create {}", out_dir.display()))?;
+    crate::loop_cmd::prepare_outputs(&out_dir, args.json.as_deref())?;
     let (plant_bin, controller_bin) = procs::locate_binaries()?;
     let scope = IoxScope::new("su");
     let loop_name = LoopName::new(&format!("swingup-{}", std::process::id()))?;
@@ -529,7 +532,8 @@ pub fn run(args: SwingupArgs) -> anyhow::Result<ExitCode> {
                     values: col(&|r| r.stage as f64),
                 },
             ],
-        )?;
+        )
+        .with_context(|| format!("cannot write {}", out_dir.join("swingup.png").display()))?;
         files.insert("plot_trajectory".into(), "swingup.png".into());
         let curves: Vec<(&str, &hdrhistogram::Histogram<u64>)> = [
             ("round trip", plant_h.get(Metric::RoundTrip.name())),
@@ -551,7 +555,8 @@ pub fn run(args: SwingupArgs) -> anyhow::Result<ExitCode> {
             &out_dir.join("latency.png"),
             "Swing-up loop: latency distribution",
             &curves,
-        )?;
+        )
+        .with_context(|| format!("cannot write {}", out_dir.join("latency.png").display()))?;
         files.insert("plot_latency".into(), "latency.png".into());
     }
     timing::write_json(&out_dir.join("swingup-summary.json"), &summary)?;

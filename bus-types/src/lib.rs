@@ -26,12 +26,13 @@ mod names;
 mod samples;
 
 pub use names::{LoopName, LoopNameError, ServiceNames};
-pub use samples::{Command, CommandFlags, Stage, State, StateFlags, StateIndex};
+pub use samples::{Command, CommandFlags, HoldReason, Stage, State, StateFlags, StateIndex};
 
 /// Version of this contract. Both sides refuse samples carrying another version.
 ///
-/// Bump it on any change to the layout or meaning of [`State`] or [`Command`].
-pub const CONTRACT_VERSION: u32 = 1;
+/// Bump it on any change to the layout or meaning of [`State`] or [`Command`]. Version 2: the
+/// command's reserved word became [`Command::hold_reason`].
+pub const CONTRACT_VERSION: u32 = 2;
 
 /// Number of entries in the state vector.
 pub const STATE_DIM: usize = 6;

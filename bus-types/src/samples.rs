@@ -57,11 +57,44 @@ pub struct CommandFlags;
 impl CommandFlags {
     /// The controller computed this command from estimated velocities.
     pub const VELOCITIES_ESTIMATED: u32 = 1 << 0;
-    /// The controller refuses to drive (bad or stale state): `u` is 0 and the plant should
-    /// treat this like a missing command for its watchdog.
+    /// The controller refuses to drive (bad or stale state, see [`Command::hold_reason`]): `u`
+    /// is 0 and the plant treats this like a missing command for its watchdog.
     pub const HOLD: u32 = 1 << 1;
     /// The controller asks the plant to end the run (lockstep and benchmark runs).
     pub const SHUTDOWN: u32 = 1 << 2;
+}
+
+/// Why a command carries [`CommandFlags::HOLD`] ([`Command::hold_reason`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[repr(u32)]
+pub enum HoldReason {
+    /// Not a HOLD.
+    None = 0,
+    /// The state carried another contract version (its flags were not acted on either).
+    ContractVersion = 1,
+    /// A NaN or an infinity in a value the controller reads.
+    NonFinite = 2,
+    /// A finite value beyond the controller's bounds of a believable state.
+    OutOfRange = 3,
+    /// Real time: the state was sampled too long before it arrived.
+    Stale = 4,
+    /// The controller's own law produced no usable command.
+    ControllerFault = 5,
+}
+
+impl HoldReason {
+    /// The reason for a wire value, or `None` for a value this contract does not define.
+    pub const fn from_wire(value: u32) -> Option<Self> {
+        match value {
+            0 => Some(Self::None),
+            1 => Some(Self::ContractVersion),
+            2 => Some(Self::NonFinite),
+            3 => Some(Self::OutOfRange),
+            4 => Some(Self::Stale),
+            5 => Some(Self::ControllerFault),
+            _ => None,
+        }
+    }
 }
 
 /// Which stage of the swing-up produced a command.
@@ -139,8 +172,8 @@ pub struct Command {
     pub u: f64,
     /// [`Stage`] as its `u32` wire value.
     pub stage: u32,
-    /// Reserved, zero. Keeps the timestamps 8-byte aligned in every language.
-    pub reserved: u32,
+    /// [`HoldReason`] as its `u32` wire value (0 unless `HOLD` is set).
+    pub hold_reason: u32,
     /// Echo of [`State::t_sampled_ns`] of the answered state.
     pub t_state_sampled_ns: u64,
     /// Echo of [`State::t_published_ns`] of the answered state.
@@ -186,7 +219,7 @@ impl Command {
             seq: 0,
             u: 0.0,
             stage: Stage::Idle as u32,
-            reserved: 0,
+            hold_reason: HoldReason::None as u32,
             t_state_sampled_ns: 0,
             t_state_published_ns: 0,
             t_state_received_ns: 0,
@@ -247,6 +280,21 @@ mod tests {
             assert_eq!(Stage::from_wire(stage as u32), Some(stage));
         }
         assert_eq!(Stage::from_wire(5), None);
+    }
+
+    #[test]
+    fn hold_reason_wire_values_round_trip_and_unknown_is_refused() {
+        for reason in [
+            HoldReason::None,
+            HoldReason::ContractVersion,
+            HoldReason::NonFinite,
+            HoldReason::OutOfRange,
+            HoldReason::Stale,
+            HoldReason::ControllerFault,
+        ] {
+            assert_eq!(HoldReason::from_wire(reason as u32), Some(reason));
+        }
+        assert_eq!(HoldReason::from_wire(6), None);
     }
 
     #[test]

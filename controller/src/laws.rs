@@ -357,6 +357,50 @@ pub enum LqrError {
     Singular,
     #[error("the Riccati doubling iteration did not converge")]
     NoConvergence,
+    #[error(
+        "the stage-3 gain solved from stage3.q and stage3.r does not stabilise the \
+         controller's own model: the closed loop's spectral radius is {radius} (it must be \
+         below {STABLE_RADIUS})"
+    )]
+    Unstable { radius: f64 },
+}
+
+/// The largest spectral radius of a stable closed loop: a mode within rounding of the unit
+/// circle (a cart left unweighted) does not decay.
+pub const STABLE_RADIUS: f64 = 1.0 - 1e-9;
+
+/// The spectral radius of the discrete closed loop `a - b k` (infinite when it is not finite).
+pub fn closed_loop_radius<const N: usize>(
+    a: &SMatrix<f64, N, N>,
+    b: &SVector<f64, N>,
+    k: &[f64; N],
+) -> f64 {
+    let closed = a - b * SMatrix::<f64, 1, N>::from_row_slice(k);
+    // The eigenvalue iteration has no bound on its steps: never give it a NaN.
+    if !closed.iter().all(|v| v.is_finite()) {
+        return f64::INFINITY;
+    }
+    let dynamic = DMatrix::from_column_slice(N, N, closed.as_slice());
+    let norms = dynamic.complex_eigenvalues().map(|z| z.norm());
+    if norms.iter().any(|r| r.is_nan()) {
+        return f64::INFINITY;
+    }
+    norms.max()
+}
+
+/// Refuses a gain `k` under which `s' = a s + b u`, `u = -k s`, does not decay (radius at
+/// least [`STABLE_RADIUS`]).
+pub fn check_stabilises<const N: usize>(
+    a: &SMatrix<f64, N, N>,
+    b: &SVector<f64, N>,
+    k: &[f64; N],
+) -> Result<(), LqrError> {
+    let radius = closed_loop_radius(a, b, k);
+    if radius < STABLE_RADIUS {
+        Ok(())
+    } else {
+        Err(LqrError::Unstable { radius })
+    }
 }
 
 /// Solves the discrete algebraic Riccati equation
@@ -395,7 +439,8 @@ pub fn lqr_gain(model: &Model, dt: f64, q: &[f64; 6], r: f64) -> Result<[f64; 6]
 }
 
 /// [`lqr_gain`] and the Riccati solution `P` (the cost to go `s' P s`, whose level sets are the
-/// basin the catch gates on).
+/// basin the catch gates on). Refuses a gain that does not stabilise the sampled model (weights
+/// that leave a mode unobserved, or a solution lost to rounding).
 pub fn lqr_gain_and_cost(
     model: &Model,
     dt: f64,
@@ -407,13 +452,16 @@ pub fn lqr_gain_and_cost(
     let qm = Matrix6::from_diagonal(&Vector6::from_column_slice(q));
     let p = solve_dare(&ad, &bd, &qm, r)?;
     let k = (bd.transpose() * p * ad) / (r + (bd.transpose() * p * bd)[0]);
-    Ok(([k[0], k[1], k[2], k[3], k[4], k[5]], p))
+    let k = [k[0], k[1], k[2], k[3], k[4], k[5]];
+    check_stabilises(&ad, &bd, &k)?;
+    Ok((k, p))
 }
 
 /// [`lqr_gain_and_cost`] on the upright linearisation with the drive's lag as a seventh state
 /// (`u_d' = (k u - u_d) / tau`, the model's `actuator_tau`, `actuator_gain`), weighted by
 /// `q_delivered`: the gain `K` (`u = -K [s, u_d]`) plans through the lag instead of assuming the
 /// command is delivered at once. `P` is the cost to go's block of the six rod and cart states.
+/// Refuses a gain that does not stabilise the lagged model.
 pub fn lqr_gain_lagged(
     model: &Model,
     dt: f64,
@@ -436,10 +484,9 @@ pub fn lqr_gain_lagged(
     let qm = SMatrix::<f64, 7, 7>::from_diagonal(&SVector::from_column_slice(&qd));
     let p = solve_dare(&ad, &bd, &qm, r)?;
     let k = (bd.transpose() * p * ad) / (r + (bd.transpose() * p * bd)[0]);
-    Ok((
-        std::array::from_fn(|i| k[i]),
-        p.fixed_view::<6, 6>(0, 0).into_owned(),
-    ))
+    let k = std::array::from_fn(|i| k[i]);
+    check_stabilises(&ad, &bd, &k)?;
+    Ok((k, p.fixed_view::<6, 6>(0, 0).into_owned()))
 }
 
 /// Stage 3: hold both rods upright. `k[6]` weighs the delivered acceleration `delivered` (0
@@ -520,6 +567,33 @@ mod tests {
             + q;
         let rel = (rhs - p).abs().max() / p.abs().max();
         assert!(rel < 1e-9, "residual {rel}");
+    }
+
+    #[test]
+    fn a_gain_that_does_not_stabilise_is_refused() {
+        let model = Model::default();
+        let k = lqr_gain(&model, 0.001, &[20.0, 5.0, 100.0, 1.0, 200.0, 1.0], 0.1).unwrap();
+        let (a, b) = model.upright_linearisation();
+        let (ad, bd) = discretise(&a, &b, 0.001);
+        assert_eq!(check_stabilises(&ad, &bd, &k), Ok(()));
+        // Upright without feedback falls; the gain with its sign turned pushes the rods over.
+        for bad in [[0.0; 6], k.map(|g| -g)] {
+            let err = check_stabilises(&ad, &bd, &bad).unwrap_err();
+            let LqrError::Unstable { radius } = err else {
+                panic!("{err}")
+            };
+            assert!(radius > 1.0, "{radius}");
+        }
+        let nan = [f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0];
+        assert_eq!(closed_loop_radius(&ad, &bd, &nan), f64::INFINITY);
+    }
+
+    #[test]
+    fn weights_that_leave_the_cart_unobserved_give_no_gain() {
+        // Without a weight on x and x', the cart's double integrator is left where it is.
+        let q = [0.0, 0.0, 100.0, 1.0, 200.0, 1.0];
+        let err = lqr_gain(&Model::default(), 0.001, &q, 0.1).unwrap_err();
+        assert!(matches!(err, LqrError::Unstable { .. }), "{err}");
     }
 
     #[test]

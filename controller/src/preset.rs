@@ -22,13 +22,26 @@ pub const PRESETS: [(&str, &str); 2] = [
 pub enum PresetError {
     #[error("unknown preset {0:?} (known: default, paper)")]
     Unknown(String),
-    #[error("cannot read preset file {path}: {source}")]
+    // The reason is in the message, not a `source`: a chain printer would say it twice.
+    #[error("cannot read preset file {path}: {error}")]
     Io {
         path: String,
-        source: std::io::Error,
+        error: plant::input_file::InputFileError,
     },
     #[error("preset {origin}: {message}")]
     Parse { origin: String, message: String },
+    #[error(
+        "preset {origin}: {name} = {} is out of range: it must be a finite number in \
+         [{lower}, {upper}]",
+        plant::model::readable(*.value)
+    )]
+    OutOfRange {
+        origin: String,
+        name: &'static str,
+        value: f64,
+        lower: f64,
+        upper: f64,
+    },
     #[error("preset {origin}: {name} = {value} is invalid: {why}")]
     Invalid {
         origin: String,
@@ -411,7 +424,172 @@ impl Default for EstimatorConfig {
     }
 }
 
+/// A numeric key of a preset: its name, its value and its range `[lower, upper]`.
+pub type KeyRange = (&'static str, f64, f64, f64);
+
+/// The upper end of a gate or threshold's range: this large, it never acts ("off", as the
+/// paper preset's gates).
+const OFF: f64 = 1e9;
+
+/// Accelerations a law may ask for, m/s^2 (about 100 g: far beyond any drive).
+const ACCEL: f64 = 1e3;
+
+impl Stage1Config {
+    fn ranges(&self) -> [KeyRange; 12] {
+        [
+            ("stage1.lambda", self.lambda, 0.0, ACCEL),
+            ("stage1.energy_target", self.energy_target, -1.0, 10.0),
+            ("stage1.energy_band", self.energy_band, 0.0, 10.0),
+            ("stage1.rate_band", self.rate_band, 0.0, 100.0),
+            ("stage1.rate_hysteresis", self.rate_hysteresis, 0.0, 100.0),
+            ("stage1.kx", self.kx, 0.0, 1e4),
+            ("stage1.kv", self.kv, 0.0, 1e4),
+            ("stage1.stop_decel", self.stop_decel, 1e-3, ACCEL),
+            ("stage1.fade_start", self.fade_start, 0.0, OFF),
+            ("stage1.fade_end", self.fade_end, 0.0, 2.0 * OFF),
+            ("stage1.settle_energy", self.settle_energy, 0.0, 100.0),
+            ("stage1.settle_gain", self.settle_gain, 0.0, ACCEL),
+        ]
+    }
+}
+
+impl Stage2Config {
+    fn ranges(&self) -> [KeyRange; 21] {
+        [
+            ("stage2.kp", self.kp, 0.0, 1e6),
+            ("stage2.kd", self.kd, 0.0, 1e4),
+            ("stage2.beta1", self.beta1, 0.0, ACCEL),
+            ("stage2.beta2", self.beta2, 0.0, ACCEL),
+            ("stage2.energy_target", self.energy_target, -2.0, 10.0),
+            ("stage2.energy_band", self.energy_band, 0.0, 10.0),
+            ("stage2.rate_band", self.rate_band, 0.0, 100.0),
+            ("stage2.rate_band_top", self.rate_band_top, 0.0, 100.0),
+            ("stage2.near_top", self.near_top, 0.0, std::f64::consts::PI),
+            ("stage2.kxi", self.kxi, 0.0, 1e4),
+            ("stage2.kxi_dot", self.kxi_dot, 0.0, 1e4),
+            // Below a right angle: the tilt is reached through tan.
+            ("stage2.tilt_max", self.tilt_max, 1e-3, 1.5),
+            ("stage2.tilt_tau", self.tilt_tau, 0.0, 10.0),
+            ("stage2.stop_decel", self.stop_decel, 1e-3, ACCEL),
+            ("stage2.fade_start", self.fade_start, 0.0, OFF),
+            ("stage2.fade_end", self.fade_end, 0.0, 2.0 * OFF),
+            (
+                "stage2.retry_swings",
+                f64::from(self.retry_swings),
+                0.0,
+                1e3,
+            ),
+            (
+                "stage2.retry_energy_target",
+                self.retry_energy_target,
+                -2.0,
+                10.0,
+            ),
+            // The bounds the online estimate of the same gain is held to.
+            ("stage2.apex_gain0", self.apex_gain0, 0.02, 2.0),
+            (
+                "stage2.apex_gain_smoothing",
+                self.apex_gain_smoothing,
+                0.0,
+                1.0,
+            ),
+            ("stage2.top_apex_margin", self.top_apex_margin, 0.0, 10.0),
+        ]
+    }
+}
+
+impl Stage3Config {
+    fn ranges(&self) -> [KeyRange; 12] {
+        let q = |i: usize| (Q_NAMES[i], self.q[i], 0.0, 1e9);
+        [
+            q(0),
+            q(1),
+            q(2),
+            q(3),
+            q(4),
+            q(5),
+            ("stage3.r", self.r, 1e-9, 1e9),
+            ("stage3.sliding_gain", self.sliding_gain, 0.0, ACCEL),
+            ("stage3.sliding_band", self.sliding_band, 1e-6, ACCEL),
+            ("stage3.beta3[0]", self.beta3[0], 0.0, ACCEL),
+            ("stage3.beta3[1]", self.beta3[1], 0.0, ACCEL),
+            ("stage3.q_delivered", self.q_delivered, 0.0, 1e9),
+        ]
+    }
+}
+
+const Q_NAMES: [&str; 6] = [
+    "stage3.q[0]",
+    "stage3.q[1]",
+    "stage3.q[2]",
+    "stage3.q[3]",
+    "stage3.q[4]",
+    "stage3.q[5]",
+];
+
+impl SupervisorConfig {
+    fn ranges(&self) -> [KeyRange; 18] {
+        // A gate of 1e-6 still lets something through; 0 would let nothing.
+        let gate = |name, value| (name, value, 1e-6, OFF);
+        [
+            ("supervisor.eps1", self.eps1, 1e-6, std::f64::consts::PI),
+            ("supervisor.eps2", self.eps2, 1e-6, std::f64::consts::PI),
+            ("supervisor.sigma", self.sigma, 1e-6, std::f64::consts::PI),
+            gate("supervisor.catch1_rate", self.catch1_rate),
+            gate("supervisor.catch1_x", self.catch1_x),
+            ("supervisor.catch1_stop", self.catch1_stop, 0.0, OFF),
+            ("supervisor.catch1_decel", self.catch1_decel, 1e-3, ACCEL),
+            gate("supervisor.catch2_rate", self.catch2_rate),
+            gate("supervisor.catch2_rate1", self.catch2_rate1),
+            ("supervisor.catch2_horizon", self.catch2_horizon, 0.0, 10.0),
+            gate("supervisor.catch2_predicted", self.catch2_predicted),
+            gate("supervisor.lost1", self.lost1),
+            gate("supervisor.lost2", self.lost2),
+            gate("supervisor.guard_x", self.guard_x),
+            ("supervisor.guard_decel", self.guard_decel, 1e-3, ACCEL),
+            gate("supervisor.guard_release", self.guard_release),
+            ("supervisor.catch2_basin", self.catch2_basin, 0.0, OFF),
+            ("supervisor.lost2_basin", self.lost2_basin, 0.0, OFF),
+        ]
+    }
+}
+
+impl EstimatorConfig {
+    fn ranges(&self) -> [KeyRange; 6] {
+        let (m, p) = (&self.measurement_sd, &self.process_sd);
+        [
+            ("estimator.measurement_sd[0]", m[0], 1e-12, 1e3),
+            ("estimator.measurement_sd[1]", m[1], 1e-12, 1e3),
+            ("estimator.measurement_sd[2]", m[2], 1e-12, 1e3),
+            ("estimator.process_sd[0]", p[0], 1e-12, 1e6),
+            ("estimator.process_sd[1]", p[1], 1e-12, 1e6),
+            ("estimator.process_sd[2]", p[2], 1e-12, 1e6),
+        ]
+    }
+}
+
 impl Config {
+    /// Every numeric key with its range, the one place they are documented: a value outside
+    /// its range (or not finite) is refused naming the key. The ranges are generous (a law's
+    /// accelerations up to 1000 m/s^2, gains up to 1e4 or 1e6, LQR weights up to 1e9); a
+    /// gate or threshold may be set to 1e9 to mean "off".
+    pub fn ranges(&self) -> Vec<KeyRange> {
+        let top = [
+            ("period_s", self.period_s, 1e-5, 0.05),
+            ("u_max", self.u_max, 1e-2, ACCEL),
+            ("actuator.lead_tau", self.actuator.lead_tau, 0.0, 1.0),
+        ];
+        let checks = self.state_check.named().map(|(n, v)| (n, v, 1e-9, OFF));
+        top.into_iter()
+            .chain(self.stage1.ranges())
+            .chain(self.stage2.ranges())
+            .chain(self.stage3.ranges())
+            .chain(self.supervisor.ranges())
+            .chain(self.estimator.ranges())
+            .chain(checks)
+            .collect()
+    }
+
     /// A shipped preset by name (`default` or `paper`).
     pub fn preset(name: &str) -> Result<Self, PresetError> {
         let text = PRESETS
@@ -431,12 +609,15 @@ impl Config {
         }
     }
 
-    /// Reads a preset file.
+    /// Reads a preset file: a regular file of at most
+    /// [`CONFIG_LIMIT`](plant::input_file::CONFIG_LIMIT) bytes (1 MiB).
     pub fn from_file(path: &Path) -> Result<Self, PresetError> {
-        let text = std::fs::read_to_string(path).map_err(|source| PresetError::Io {
-            path: path.display().to_string(),
-            source,
-        })?;
+        let limit = plant::input_file::CONFIG_LIMIT;
+        let text =
+            plant::input_file::read_to_string(path, limit).map_err(|error| PresetError::Io {
+                path: path.display().to_string(),
+                error,
+            })?;
         Self::from_toml_str(&text, &path.display().to_string())
     }
 
@@ -464,125 +645,44 @@ impl Config {
         Ok(config)
     }
 
-    /// Refuses values the laws cannot work with.
+    /// Refuses values the laws cannot work with: the model's (see [`Params::validate`]), any
+    /// key outside its [`Config::ranges`], and thresholds out of order.
     pub fn validate(&self, origin: &str) -> Result<(), PresetError> {
+        self.model.validate().map_err(|e| PresetError::Parse {
+            origin: origin.to_owned(),
+            message: format!("[model]: {e}"),
+        })?;
+        for (name, value, lower, upper) in self.ranges() {
+            if !(value.is_finite() && (lower..=upper).contains(&value)) {
+                return Err(PresetError::OutOfRange {
+                    origin: origin.to_owned(),
+                    name,
+                    value,
+                    lower,
+                    upper,
+                });
+            }
+        }
+        self.check_order(origin)
+    }
+
+    /// Refuses fades that end before they start and rods lost inside their catch threshold.
+    fn check_order(&self, origin: &str) -> Result<(), PresetError> {
         let invalid = |name, value, why| PresetError::Invalid {
             origin: origin.to_owned(),
             name,
             value,
             why,
         };
-        self.model.validate().map_err(|e| PresetError::Parse {
-            origin: origin.to_owned(),
-            message: format!("[model]: {e}"),
-        })?;
-        let positive = [
-            ("period_s", self.period_s),
-            ("u_max", self.u_max),
-            ("stage3.r", self.stage3.r),
-            ("stage2.tilt_max", self.stage2.tilt_max),
-            ("stage2.stop_decel", self.stage2.stop_decel),
-            ("supervisor.guard_decel", self.supervisor.guard_decel),
-            ("supervisor.catch1_decel", self.supervisor.catch1_decel),
-            ("stage3.sliding_band", self.stage3.sliding_band),
-        ];
-        let positive = positive.into_iter().chain(self.state_check.named());
-        for (name, value) in positive {
-            if !(value.is_finite() && value > 0.0) {
-                return Err(invalid(name, value, "it must be a positive number"));
-            }
+        if self.stage1.fade_end <= self.stage1.fade_start {
+            let why = "it must exceed stage1.fade_start";
+            return Err(invalid("stage1.fade_end", self.stage1.fade_end, why));
         }
-        let non_negative = [
-            ("stage1.lambda", self.stage1.lambda),
-            ("stage1.energy_band", self.stage1.energy_band),
-            ("stage1.rate_band", self.stage1.rate_band),
-            ("stage1.rate_hysteresis", self.stage1.rate_hysteresis),
-            ("supervisor.catch2_horizon", self.supervisor.catch2_horizon),
-            ("stage1.kx", self.stage1.kx),
-            ("stage1.kv", self.stage1.kv),
-            ("stage2.kp", self.stage2.kp),
-            ("stage2.kd", self.stage2.kd),
-            ("stage2.beta1", self.stage2.beta1),
-            ("stage2.beta2", self.stage2.beta2),
-            ("stage2.energy_band", self.stage2.energy_band),
-            ("stage2.rate_band", self.stage2.rate_band),
-            ("stage2.rate_band_top", self.stage2.rate_band_top),
-            ("stage2.kxi", self.stage2.kxi),
-            ("stage2.kxi_dot", self.stage2.kxi_dot),
-            ("stage2.tilt_tau", self.stage2.tilt_tau),
-            ("stage3.sliding_gain", self.stage3.sliding_gain),
-            ("actuator.lead_tau", self.actuator.lead_tau),
-        ];
-        for (name, value) in non_negative {
-            if !(value.is_finite() && value >= 0.0) {
-                return Err(invalid(name, value, "it must be a finite number >= 0"));
-            }
-        }
-        if self.period_s > 0.05 {
-            return Err(invalid(
-                "period_s",
-                self.period_s,
-                "it must be at most 0.05 s",
-            ));
-        }
-        if self.stage1.fade_end.partial_cmp(&self.stage1.fade_start)
-            != Some(std::cmp::Ordering::Greater)
-            || self.stage1.stop_decel.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater)
-        {
-            return Err(invalid(
-                "stage1.fade_end",
-                self.stage1.fade_end,
-                "it must exceed stage1.fade_start (and stop_decel must be positive)",
-            ));
-        }
-        if self.stage2.fade_end.partial_cmp(&self.stage2.fade_start)
-            != Some(std::cmp::Ordering::Greater)
-        {
-            return Err(invalid(
-                "stage2.fade_end",
-                self.stage2.fade_end,
-                "it must exceed stage2.fade_start",
-            ));
-        }
-        for (i, q) in self.stage3.q.iter().enumerate() {
-            if !(q.is_finite() && *q >= 0.0) {
-                let names = ["q[0]", "q[1]", "q[2]", "q[3]", "q[4]", "q[5]"];
-                return Err(invalid(names[i], *q, "LQR weights must be finite and >= 0"));
-            }
-        }
-        for sd in self
-            .estimator
-            .measurement_sd
-            .iter()
-            .chain(&self.estimator.process_sd)
-        {
-            if !(sd.is_finite() && *sd > 0.0) {
-                return Err(invalid(
-                    "estimator",
-                    *sd,
-                    "standard deviations must be positive numbers",
-                ));
-            }
+        if self.stage2.fade_end <= self.stage2.fade_start {
+            let why = "it must exceed stage2.fade_start";
+            return Err(invalid("stage2.fade_end", self.stage2.fade_end, why));
         }
         let s = &self.supervisor;
-        for (name, value) in [
-            ("supervisor.eps1", s.eps1),
-            ("supervisor.eps2", s.eps2),
-            ("supervisor.sigma", s.sigma),
-            ("supervisor.catch1_rate", s.catch1_rate),
-            ("supervisor.catch1_x", s.catch1_x),
-            ("supervisor.catch2_rate", s.catch2_rate),
-            ("supervisor.catch2_rate1", s.catch2_rate1),
-            ("supervisor.catch2_predicted", s.catch2_predicted),
-            ("supervisor.lost1", s.lost1),
-            ("supervisor.lost2", s.lost2),
-            ("supervisor.guard_x", s.guard_x),
-            ("supervisor.guard_release", s.guard_release),
-        ] {
-            if !(value.is_finite() && value > 0.0) {
-                return Err(invalid(name, value, "it must be a positive number"));
-            }
-        }
         if s.lost1 <= s.eps1 || s.lost2 <= s.eps2 {
             return Err(invalid(
                 "supervisor.lost1/lost2",
@@ -697,5 +797,87 @@ mod tests {
             Config::preset("nope"),
             Err(PresetError::Unknown(_))
         ));
+    }
+
+    #[test]
+    fn absurd_numbers_are_refused_naming_the_key_and_its_range() {
+        let err = |text: &str| Config::from_toml_str(text, "t").unwrap_err().to_string();
+        assert_eq!(
+            err("[stage2]\nkp = 1e308\n"),
+            "preset t: stage2.kp = 1e308 is out of range: it must be a finite number in \
+             [0, 1000000]"
+        );
+        for (text, key) in [
+            (
+                "[stage3]\nq = [1e308, 5.0, 100.0, 1.0, 200.0, 1.0]\n",
+                "stage3.q[0]",
+            ),
+            ("[stage3]\nr = 1e-300\n", "stage3.r"),
+            ("[stage1]\nlambda = 1e308\n", "stage1.lambda"),
+            ("[stage2]\napex_gain0 = 0.0\n", "stage2.apex_gain0"),
+            (
+                "[supervisor]\ncatch2_basin = 1e308\n",
+                "supervisor.catch2_basin",
+            ),
+            (
+                "[estimator]\nprocess_sd = [1.0, 1e308, 30.0]\n",
+                "estimator.process_sd[1]",
+            ),
+            ("u_max = 0.0\n", "u_max"),
+            ("u_max = -15.0\n", "u_max"),
+            ("u_max = inf\n", "u_max"),
+            ("u_max = nan\n", "u_max"),
+            ("period_s = 2.0\n", "period_s"),
+        ] {
+            let e = err(text);
+            assert!(e.contains(&format!(" {key} = ")), "{text}: {e}");
+            assert!(
+                e.contains("is out of range") && !e.contains('\n'),
+                "{text}: {e}"
+            );
+        }
+    }
+
+    #[test]
+    fn every_numeric_key_but_the_model_has_a_range_that_holds_the_shipped_presets() {
+        fn numeric(t: &toml::Table, prefix: &str, out: &mut Vec<String>) {
+            for (k, v) in t {
+                match v {
+                    toml::Value::Table(inner) => numeric(inner, &format!("{prefix}{k}."), out),
+                    toml::Value::Array(items) => {
+                        out.extend((0..items.len()).map(|i| format!("{prefix}{k}[{i}]")))
+                    }
+                    toml::Value::Float(_) | toml::Value::Integer(_) => {
+                        out.push(format!("{prefix}{k}"))
+                    }
+                    _ => {}
+                }
+            }
+        }
+        let config = Config::preset("default").unwrap();
+        let full: toml::Table = toml::from_str(&toml::to_string(&config).unwrap()).unwrap();
+        let mut keys = Vec::new();
+        numeric(&full, "", &mut keys);
+        keys.retain(|k| !k.starts_with("model."));
+        keys.sort();
+        let mut ranged: Vec<String> = config.ranges().iter().map(|r| r.0.to_owned()).collect();
+        ranged.sort();
+        assert_eq!(keys, ranged);
+        for (name, _) in PRESETS {
+            let preset = Config::preset(name).unwrap();
+            for (key, value, lower, upper) in preset.ranges() {
+                assert!((lower..=upper).contains(&value), "{name}: {key} = {value}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_preset_whose_stage3_gain_does_not_stabilise_its_model_is_refused() {
+        // Valid numbers, but no weight on the cart: its drift is left undamped.
+        let text = "[stage3]\nq = [0.0, 0.0, 100.0, 1.0, 200.0, 1.0]\n";
+        let config = Config::from_toml_str(text, "t").unwrap();
+        let err = crate::Controller::new(config).unwrap_err().to_string();
+        assert!(err.contains("does not stabilise"), "{err}");
+        assert!(crate::Controller::new(Config::preset("default").unwrap()).is_ok());
     }
 }

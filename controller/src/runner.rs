@@ -18,8 +18,12 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use anyhow::{Context, anyhow, bail};
-use bus_types::{CONTRACT_VERSION, Command, CommandFlags, LoopName, Stage, State, StateFlags};
+use bus_types::{
+    CONTRACT_VERSION, Command, CommandFlags, HoldReason, LoopName, Stage, State, StateFlags,
+};
 use plant::bus::{BusArgs, ControllerEndpoint, WaitMode, shutdown};
+use plant::flags::within;
+use plant::output::{self, OutputError, OutputFile};
 use plant::runner::{LOCKSTEP_YIELD_AFTER_NS, setup_process};
 use plant::timing::{
     self, ControllerCounters, ControllerSummary, Metric, Outcome, Recorder, Role, RunInfo,
@@ -45,16 +49,18 @@ pub struct RunArgs {
     /// How to wait for states: busy-poll, or block on the plant's event.
     #[arg(long, value_enum, default_value_t = WaitMode::Spin)]
     pub wait: WaitMode,
-    /// Pin the process to this CPU.
-    #[arg(long)]
+    /// Pin the process to this CPU [0, 1023].
+    #[arg(long, value_parser = within(0usize, 1023))]
     pub cpu: Option<usize>,
-    /// Seconds to wait for the plant to appear, and for each state once running.
-    #[arg(long, default_value_t = 5.0)]
+    /// Seconds to wait for the plant to appear, and for each state once running
+    /// [0.001, 3600].
+    #[arg(long, default_value_t = 5.0, value_parser = within(0.001, 3600.0))]
     pub peer_timeout: f64,
     /// Seconds without a state before the plant's liveness is checked (and, in real time, a
     /// state outage is counted). Longer than the host stalls of a shared VM (up to ~150 ms
     /// seen): the query allocates inside iceoryx2, so it should not run on every stall.
-    #[arg(long, default_value_t = 0.25)]
+    /// [0.001, 3600]
+    #[arg(long, default_value_t = 0.25, value_parser = within(0.001, 3600.0))]
     pub state_timeout: f64,
     /// Where to write the summary and histograms.
     #[arg(long)]
@@ -62,8 +68,8 @@ pub struct RunArgs {
     /// Ignore measured velocities and estimate them from the positions.
     #[arg(long)]
     pub estimate_velocities: bool,
-    /// Ask for SCHED_FIFO at this priority (carries on when not granted).
-    #[arg(long)]
+    /// Ask for SCHED_FIFO at this priority [1, 99] (carries on when not granted).
+    #[arg(long, value_parser = within(1, 99))]
     pub rt_priority: Option<i32>,
     /// Lock memory with mlockall (carries on when not granted).
     #[arg(long)]
@@ -101,6 +107,9 @@ pub struct ControllerLoop {
     last_time_s: f64,
     last_seq: Option<u64>,
     last_stage: u32,
+    /// The last command sent: its seq, and when its state and it were published (to measure
+    /// command -> plant and the round trip from the plant's report in the next state).
+    last_sent: Option<(u64, u64, u64)>,
     last_state_ns: u64,
     /// The newest state came from a lockstep plant.
     lockstep: bool,
@@ -145,6 +154,7 @@ impl ControllerLoop {
             last_time_s: 0.0,
             last_seq: None,
             last_stage: Stage::Idle as u32,
+            last_sent: None,
             last_state_ns: 0,
             lockstep: false,
             started_ns: 0,
@@ -203,8 +213,15 @@ impl ControllerLoop {
         self.last_time_s = state.plant_time_s;
         self.rec
             .record_span(Metric::StateToController, state.t_published_ns, received_ns);
-        let end_of_run = state.flags & StateFlags::END_OF_RUN != 0;
-        self.lockstep = state.flags & StateFlags::LOCKSTEP != 0;
+        // Another contract's flags mean nothing here: its END_OF_RUN does not end the run.
+        let flags = if state.contract_version == CONTRACT_VERSION {
+            state.flags
+        } else {
+            0
+        };
+        let end_of_run = flags & StateFlags::END_OF_RUN != 0;
+        self.lockstep = flags & StateFlags::LOCKSTEP != 0;
+        self.record_plant_report(state, flags);
 
         let mut command = Command::zeroed();
         command.seq = state.seq;
@@ -221,6 +238,7 @@ impl ControllerLoop {
                 }
                 self.counters.hold_commands += 1;
                 command.flags = CommandFlags::HOLD;
+                command.hold_reason = refusal.hold_reason() as u32;
                 command.u = 0.0;
                 command.stage = Stage::Idle as u32;
                 command.t_computed_ns = monotonic_ns();
@@ -240,6 +258,7 @@ impl ControllerLoop {
                     self.counters.non_finite_outputs += 1;
                     self.counters.hold_commands += 1;
                     command.flags = CommandFlags::HOLD;
+                    command.hold_reason = HoldReason::ControllerFault as u32;
                     command.u = 0.0;
                     command.stage = Stage::Idle as u32;
                 } else {
@@ -257,6 +276,7 @@ impl ControllerLoop {
         }
         command.t_published_ns = monotonic_ns();
         self.bus.send(command)?;
+        self.last_sent = Some((command.seq, state.t_published_ns, command.t_published_ns));
         self.counters.commands_published += 1;
         self.last_stage = command.stage;
         self.rec
@@ -268,6 +288,22 @@ impl ControllerLoop {
             seq: state.seq,
             end_of_run,
         })
+    }
+
+    /// Command -> plant and the round trip of the last command, from the plant's report of it in
+    /// `state` (when it applied that command and says when it received it).
+    fn record_plant_report(&mut self, state: &State, flags: u32) {
+        let Some((seq, state_published, command_published)) = self.last_sent else {
+            return;
+        };
+        let received = state.t_command_received_ns;
+        if state.command_seq_applied == seq && received != 0 && flags & StateFlags::SAFE_STATE == 0
+        {
+            self.rec
+                .record_span(Metric::CommandToPlant, command_published, received);
+            self.rec
+                .record_span(Metric::RoundTrip, state_published, received);
+        }
     }
 
     /// Handles the newest state if one is waiting; returns at once otherwise. Allocation-free.
@@ -393,18 +429,48 @@ impl ControllerLoop {
         }
     }
 
-    /// Writes the summary and histograms into `dir`.
-    pub fn write_outputs(&self, dir: &Path, summary: &ControllerSummary) -> anyhow::Result<()> {
-        std::fs::create_dir_all(dir)
-            .with_context(|| format!("cannot create --out-dir {}", dir.display()))?;
-        timing::write_json(&timing::summary_path(dir, Role::Controller), summary)?;
+    /// Writes the histograms, then the summary, which says the run failed when the histograms
+    /// were lost; each whole or not at all, both tried. Returns the failures.
+    pub fn write_outputs(
+        &self,
+        files: ControllerOutputs,
+        summary: &mut ControllerSummary,
+    ) -> Vec<OutputError> {
         let run = Duration::from_nanos(summary.run.ended_ns.saturating_sub(summary.run.started_ns));
-        self.rec.write_interval_log(
-            &timing::histograms_path(dir, Role::Controller),
-            Role::Controller,
-            run,
-        )?;
-        Ok(())
+        let mut failures: Vec<OutputError> = files
+            .histograms
+            .write(|w| self.rec.write_interval_log_to(w, Role::Controller, run))
+            .err()
+            .into_iter()
+            .collect();
+        summary.run.add_failures(&failures);
+        if let Err(e) = files.summary.write(|w| timing::write_json_to(w, &*summary)) {
+            summary.run.add_failures(std::slice::from_ref(&e));
+            failures.push(e);
+        }
+        failures
+    }
+}
+
+/// The files of `--out-dir` (`controller-*`, see `plant::timing`), opened before the run so a
+/// bad directory is refused before any work and is still open at the end.
+#[derive(Debug)]
+pub struct ControllerOutputs {
+    pub summary: OutputFile,
+    pub histograms: OutputFile,
+}
+
+impl ControllerOutputs {
+    /// Creates `dir` and opens its files; the error names the flag, the path and the cause.
+    pub fn open(dir: &Path) -> anyhow::Result<Self> {
+        let open = || -> Result<Self, OutputError> {
+            output::create_dir(dir)?;
+            Ok(Self {
+                summary: OutputFile::create(&timing::summary_path(dir, Role::Controller))?,
+                histograms: OutputFile::create(&timing::histograms_path(dir, Role::Controller))?,
+            })
+        };
+        open().with_context(|| format!("--out-dir {}", dir.display()))
     }
 }
 
@@ -412,17 +478,16 @@ impl ControllerLoop {
 pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     let loop_name =
         LoopName::new(&args.loop_name).map_err(|e| anyhow!("--loop {:?}: {e}", args.loop_name))?;
-    for (flag, value) in [
-        ("--peer-timeout", args.peer_timeout),
-        ("--state-timeout", args.state_timeout),
-    ] {
-        if !(value.is_finite() && value > 0.0) {
-            bail!("{flag} {value}: must be positive");
-        }
-    }
     let config = Config::load_with_model(&args.preset, args.model.as_deref())
         .with_context(|| format!("--preset {:?}", args.preset))?;
     let controller = Controller::new(config)?;
+    // Before the bus and the peer: a directory that cannot be written is refused now, not
+    // after the run.
+    let outputs = args
+        .out_dir
+        .as_deref()
+        .map(ControllerOutputs::open)
+        .transpose()?;
     shutdown::install();
     let (rt_granted, mlock_granted) = setup_process(args.cpu, args.rt_priority, args.mlock)?;
     let bus = ControllerEndpoint::controller(&loop_name, &args.bus, args.wait)?;
@@ -453,7 +518,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         outcome,
         error: error.clone(),
     };
-    let summary = ctl.summary(&args.preset, info);
+    let mut summary = ctl.summary(&args.preset, info);
     if let Some(seen) = summary.plant_period_s {
         let tuned = summary.controller_period_s;
         if (seen - tuned).abs() > 0.01 * tuned {
@@ -463,13 +528,14 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
             );
         }
     }
-    if let Some(dir) = &args.out_dir {
-        ctl.write_outputs(dir, &summary)?;
+    if let Some(files) = outputs {
+        // The failures are in the summary, and so in the report and the exit code below.
+        ctl.write_outputs(files, &mut summary);
     }
     let c = &summary.counters;
     eprintln!(
         "controller: {}, loop {}: {} states, {} answered, {} gaps, {} regressions, {} refused ({} version, {} non-finite, {} out of range, {} stale), {} holds, {} clamped, {} outages, {} plant losses",
-        match outcome {
+        match summary.run.outcome {
             Outcome::Completed => "completed",
             Outcome::Signal => "stopped by signal",
             Outcome::Error => "failed",
@@ -489,12 +555,12 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         c.state_outages,
         c.plant_losses,
     );
-    match outcome {
+    match summary.run.outcome {
         Outcome::Completed | Outcome::Signal => Ok(ExitCode::SUCCESS),
         Outcome::Error => {
             eprintln!(
                 "controller: error: {}",
-                error.as_deref().unwrap_or("unknown")
+                summary.run.error.as_deref().unwrap_or("unknown")
             );
             Ok(ExitCode::from(1))
         }

@@ -1,15 +1,18 @@
 //! `controller simulate`: the in-process closed loop from hanging at rest.
 //!
 //! Prints a one-line summary, optionally writes the JSON summary and the trajectory CSV. Exit
-//! code 0 when the run completed (whether or not it succeeded: `success` says that), 2 on bad
-//! input (one-line error).
+//! code 0 when the run completed (whether or not it succeeded: `success` says that), 1 when an
+//! output could not be written (the other one still is), 2 on bad input, a bad output path
+//! included, refused before the run (one-line error).
 
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use plant::Params;
 use plant::faults::Encoders;
+use plant::flags::within;
+use plant::output::OutputFile;
 
 use crate::Config;
 use crate::closed_loop::{self, Kick, RunConfig, RunResult};
@@ -29,11 +32,11 @@ pub struct Args {
     /// actuator_tau (s), actuator_gain; default Table 1, no friction, an ideal actuator.
     #[arg(long, value_name = "FILE")]
     pub plant_params: Option<PathBuf>,
-    /// Pure command delay, ms (rounded to whole control periods).
-    #[arg(long, value_name = "MS", default_value_t = 0.0)]
+    /// Pure command delay [0, 1000] ms (rounded to whole control periods).
+    #[arg(long, value_name = "MS", default_value_t = 0.0, value_parser = within(0.0, 1000.0))]
     pub delay_ms: f64,
-    /// Standard deviation of the angle measurement noise, rad.
-    #[arg(long, value_name = "SD", default_value_t = 0.0)]
+    /// Standard deviation of the angle measurement noise [0, 1] rad.
+    #[arg(long, value_name = "SD", default_value_t = 0.0, value_parser = within(0.0, 1.0))]
     pub noise_rad: f64,
     /// Measure positions only; the controller estimates the velocities.
     #[arg(long)]
@@ -51,8 +54,8 @@ pub struct Args {
     /// Seed of the noise generator.
     #[arg(long, value_name = "N", default_value_t = 0)]
     pub seed: u64,
-    /// Simulated time, s.
-    #[arg(long, value_name = "S", default_value_t = 20.0)]
+    /// Simulated time [0.001, 3600] s.
+    #[arg(long, value_name = "S", default_value_t = 20.0, value_parser = within(0.001, 3600.0))]
     pub duration: f64,
     /// Write the summary as JSON.
     #[arg(long, value_name = "FILE")]
@@ -122,21 +125,6 @@ pub fn run_config(args: &Args) -> anyhow::Result<RunConfig> {
         Some(path) => Params::from_file(path)?,
         None => Params::TABLE_1,
     };
-    if !(args.delay_ms.is_finite() && (0.0..=1000.0).contains(&args.delay_ms)) {
-        bail!(
-            "--delay-ms {}: must be a number in [0, 1000]",
-            args.delay_ms
-        );
-    }
-    if !(args.noise_rad.is_finite() && (0.0..=1.0).contains(&args.noise_rad)) {
-        bail!("--noise-rad {}: must be a number in [0, 1]", args.noise_rad);
-    }
-    if !(args.duration.is_finite() && args.duration > 0.0 && args.duration <= 3600.0) {
-        bail!(
-            "--duration {}: must be a number in (0, 3600]",
-            args.duration
-        );
-    }
     let encoders = match &args.quantize {
         Some(text) => parse_quantize(text, args.positions_only)?,
         None => Encoders {
@@ -158,10 +146,7 @@ pub fn run_config(args: &Args) -> anyhow::Result<RunConfig> {
 
 /// Writes the trajectory CSV (`t,x,x_dot,theta1,theta1_dot,theta2,theta2_dot,u,stage`; angles
 /// not wrapped, stage as its wire value).
-pub fn write_csv(path: &std::path::Path, result: &RunResult) -> anyhow::Result<()> {
-    let file =
-        std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
-    let mut w = std::io::BufWriter::new(file);
+pub fn write_csv(w: &mut impl Write, result: &RunResult) -> std::io::Result<()> {
     writeln!(w, "t,x,x_dot,theta1,theta1_dot,theta2,theta2_dot,u,stage")?;
     for r in &result.trajectory {
         writeln!(
@@ -170,24 +155,32 @@ pub fn write_csv(path: &std::path::Path, result: &RunResult) -> anyhow::Result<(
             r.t, r.x[0], r.x[1], r.x[2], r.x[3], r.x[4], r.x[5], r.u, r.stage as u32
         )?;
     }
-    w.flush()
-        .with_context(|| format!("cannot write {}", path.display()))?;
     Ok(())
 }
 
-/// Runs `controller simulate`.
+/// Opens an output up front; the error names the flag, the path and the cause.
+fn open_output(flag: &str, path: Option<&Path>) -> anyhow::Result<Option<OutputFile>> {
+    path.map(|p| OutputFile::create(p).with_context(|| format!("{flag} {}", p.display())))
+        .transpose()
+}
+
+/// Runs `controller simulate`: exit 0 when the run completed, 1 when an output could not be
+/// written (the other is still written), 2 on bad input.
 pub fn run(args: Args) -> anyhow::Result<std::process::ExitCode> {
     let cfg = run_config(&args)?;
+    // Before the run: a bad --json or --csv is refused now, not after the simulation.
+    let json = open_output("--json", args.json.as_deref())?;
+    let csv = open_output("--csv", args.csv.as_deref())?;
     let result = closed_loop::run(&cfg)?;
     let s = &result.summary;
-    if let Some(path) = &args.json {
-        let text = serde_json::to_string_pretty(s)?;
-        std::fs::write(path, text + "\n")
-            .with_context(|| format!("cannot write {}", path.display()))?;
-    }
-    if let Some(path) = &args.csv {
-        write_csv(path, &result)?;
-    }
+    let failures: Vec<_> = [
+        json.map(|f| f.write(|w| plant::timing::write_json_to(w, s))),
+        csv.map(|f| f.write(|w| write_csv(w, &result))),
+    ]
+    .into_iter()
+    .flatten()
+    .filter_map(Result::err)
+    .collect();
     let upright = s
         .upright_time_s
         .map_or_else(|| "never".to_owned(), |t| format!("{t:.3} s"));
@@ -195,7 +188,14 @@ pub fn run(args: Args) -> anyhow::Result<std::process::ExitCode> {
         "success: {}  upright: {upright}  max |x|: {:.3} m  max |u|: {:.2} m/s^2  rail touched: {}  transitions: {}",
         s.success, s.max_abs_x_m, s.max_abs_u, s.rail_touched, s.transitions_total
     );
-    Ok(std::process::ExitCode::SUCCESS)
+    for e in &failures {
+        eprintln!("controller simulate: error: {e}");
+    }
+    Ok(if failures.is_empty() {
+        std::process::ExitCode::SUCCESS
+    } else {
+        std::process::ExitCode::from(1)
+    })
 }
 
 #[cfg(test)]

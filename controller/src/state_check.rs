@@ -51,6 +51,18 @@ pub enum Refusal {
     Stale,
 }
 
+impl Refusal {
+    /// The reason the HOLD answering a refused state carries on the bus.
+    pub const fn hold_reason(self) -> bus_types::HoldReason {
+        match self {
+            Self::BadVersion => bus_types::HoldReason::ContractVersion,
+            Self::NonFinite => bus_types::HoldReason::NonFinite,
+            Self::OutOfRange => bus_types::HoldReason::OutOfRange,
+            Self::Stale => bus_types::HoldReason::Stale,
+        }
+    }
+}
+
 impl StateCheckConfig {
     /// Checks `state`, received at `received_ns` (`CLOCK_MONOTONIC`). Velocities are only
     /// checked when the plant says they are valid.

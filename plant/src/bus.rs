@@ -13,6 +13,7 @@
 //! iceoryx2 also allocates when a peer's ports come or go (connection updates). Every service allows one publisher, so a second plant (or controller) on the same loop
 //! fails at start instead of interleaving samples.
 
+use std::os::unix::fs::DirBuilderExt;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
@@ -62,9 +63,13 @@ pub struct BusArgs {
     /// iceoryx2 `global.prefix` of every file of this loop (both processes must agree).
     #[arg(long = "iox-prefix", value_name = "PREFIX")]
     pub iox_prefix: Option<String>,
-    /// iceoryx2 root directory (both processes must agree).
+    /// iceoryx2 root directory (both processes must agree); created owner-only when absent.
     #[arg(long = "iox-root", value_name = "DIR")]
     pub iox_root: Option<PathBuf>,
+    /// Accept an iceoryx2 root directory that another user owns or may write to (whoever
+    /// controls it can read and replace the loop's files).
+    #[arg(long = "iox-trust-root")]
+    pub iox_trust_root: bool,
 }
 
 /// The iceoryx2 configuration for `args`: defaults, with the prefix and root path replaced.
@@ -82,7 +87,10 @@ pub fn iox_config(args: &BusArgs) -> anyhow::Result<Config> {
             .map_err(|e| anyhow!("--iox-prefix {prefix:?} is not a valid file name: {e:?}"))?;
     }
     if let Some(root) = &args.iox_root {
-        std::fs::create_dir_all(root)
+        std::fs::DirBuilder::new()
+            .recursive(true)
+            .mode(0o700)
+            .create(root)
             .with_context(|| format!("cannot create --iox-root {}", root.display()))?;
         let text = root
             .to_str()
@@ -91,7 +99,41 @@ pub fn iox_config(args: &BusArgs) -> anyhow::Result<Config> {
             .map_err(|e| anyhow!("--iox-root {text:?} is not a valid path: {e:?}"))?;
         config.global.set_root_path(&path);
     }
+    if !args.iox_trust_root {
+        check_root(&config)?;
+    }
     Ok(config)
+}
+
+/// Refuses an iceoryx2 root directory that another user owns or can write to: they could
+/// read, replace or delete the loop's files (iceoryx2 itself checks neither). An absent root
+/// is fine: iceoryx2 creates it owner-only.
+fn check_root(config: &Config) -> anyhow::Result<()> {
+    use std::os::unix::fs::MetadataExt;
+    let text = config.global.root_path().to_string();
+    let root = std::path::PathBuf::from(text.trim_end_matches('/'));
+    let meta = match std::fs::symlink_metadata(&root) {
+        Ok(meta) => meta,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(e) => bail!("cannot inspect the iceoryx2 root {}: {e}", root.display()),
+    };
+    // SAFETY: geteuid has no preconditions and cannot fail.
+    let me = unsafe { libc::geteuid() };
+    if !meta.is_dir() {
+        bail!(
+            "the iceoryx2 root {} is not a directory (a symlink or a file); use --iox-root DIR",
+            root.display()
+        );
+    }
+    if meta.uid() != me || meta.mode() & 0o022 != 0 {
+        bail!(
+            "the iceoryx2 root {} is owned by uid {} with mode {:o} (you are uid {me}): another user could replace the loop's files; use --iox-root DIR of your own, or --iox-trust-root to accept it",
+            root.display(),
+            meta.uid(),
+            meta.mode() & 0o7777
+        );
+    }
+    Ok(())
 }
 
 /// Which side of the loop an endpoint is.
@@ -195,12 +237,87 @@ fn create_node(side: Side, loop_name: &LoopName, args: &BusArgs) -> anyhow::Resu
     // Our own handler (see `shutdown`) turns SIGINT/SIGTERM into a flag the loops poll, so a
     // signal ends the run cleanly wherever the loop is waiting; iceoryx2's handler would only
     // be seen by iceoryx2's own wait calls.
-    NodeBuilder::new()
+    let builder = NodeBuilder::new()
         .name(&node_name)
         .config(&config)
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<Ipc>()
-        .map_err(|e| anyhow!("cannot create the iceoryx2 node: {e:?}"))
+        .signal_handling_mode(SignalHandlingMode::Disabled);
+    let node = create_within(builder, NODE_CREATION_LIMIT).map_err(|e| match e {
+        Some(e) => anyhow!("cannot create the iceoryx2 node: {e:?}"),
+        None => anyhow!(
+            "iceoryx2 node creation did not finish within {} s: its global management file {} may be damaged (truncated by someone); remove it when no loop with this prefix runs",
+            NODE_CREATION_LIMIT.as_secs(),
+            global_mgmt_files(&config)
+        ),
+    })?;
+    harden_global_mgmt(&config);
+    Ok(node)
+}
+
+/// How long node creation may take; it takes milliseconds, but iceoryx2 retries forever on a
+/// damaged global management file.
+pub const NODE_CREATION_LIMIT: Duration = Duration::from_secs(10);
+
+/// Creates the node on a helper thread and gives up after `limit` (`Err(None)`): a process
+/// stuck in iceoryx2's retry loop then still ends with a message (the thread dies with it).
+fn create_within(
+    builder: NodeBuilder,
+    limit: Duration,
+) -> Result<Node<Ipc>, Option<iceoryx2::node::NodeCreationFailure>> {
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::Builder::new()
+        .name("iox-node".into())
+        .spawn(move || {
+            let _ = tx.send(builder.create::<Ipc>());
+        })
+        .map_err(|_| None)?;
+    match rx.recv_timeout(limit) {
+        Ok(result) => result.map_err(Some),
+        Err(_) => Err(None),
+    }
+}
+
+/// The shared-memory files of iceoryx2's global management for `config`'s prefix.
+fn global_mgmt_files(config: &Config) -> String {
+    let prefix = config.global.prefix.to_string();
+    let files: Vec<String> = std::fs::read_dir("/dev/shm")
+        .into_iter()
+        .flatten()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with(&prefix) && n.ends_with("global_mgmt"))
+        .map(|n| format!("/dev/shm/{n}"))
+        .collect();
+    if files.is_empty() {
+        format!("/dev/shm/{prefix}*global_mgmt")
+    } else {
+        files.join(", ")
+    }
+}
+
+/// iceoryx2 creates its global management file writable by everyone; whoever truncates it
+/// hangs every later node of the prefix. Ours becomes owner-only (the loop's processes run as
+/// one user); a file of another user's is left alone.
+fn harden_global_mgmt(config: &Config) {
+    use std::os::unix::fs::{MetadataExt, PermissionsExt};
+    let prefix = config.global.prefix.to_string();
+    // SAFETY: geteuid has no preconditions and cannot fail.
+    let me = unsafe { libc::geteuid() };
+    for entry in std::fs::read_dir("/dev/shm")
+        .into_iter()
+        .flatten()
+        .flatten()
+    {
+        let name = entry.file_name().to_string_lossy().into_owned();
+        if !(name.starts_with(&prefix) && name.ends_with("global_mgmt")) {
+            continue;
+        }
+        if let Ok(meta) = entry.metadata()
+            && meta.uid() == me
+            && meta.mode() & 0o077 != 0
+        {
+            let _ = std::fs::set_permissions(entry.path(), std::fs::Permissions::from_mode(0o600));
+        }
+    }
 }
 
 impl<Tx, Rx> Endpoint<Tx, Rx>

@@ -16,6 +16,9 @@ use crate::model::StateVector;
 /// Longest sample or command delay accepted, in periods (the delay lines are pre-allocated).
 pub const MAX_DELAY_PERIODS: u32 = 1000;
 
+/// Largest kick accepted, rad/s: ten times the rods' rates during a swing-up.
+pub const MAX_KICK_RAD_S: f64 = 100.0;
+
 /// One value per state channel, `[x, x_dot, theta1, theta1_dot, theta2, theta2_dot]`.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -186,10 +189,11 @@ pub struct FaultSpec {
 /// Why a fault specification was refused.
 #[derive(Debug, thiserror::Error)]
 pub enum FaultSpecError {
-    #[error("cannot read fault file {path}: {source}")]
+    // The reason is in the message, not a `source`: a chain printer would say it twice.
+    #[error("cannot read fault file {path}: {error}")]
     Io {
         path: String,
-        source: std::io::Error,
+        error: crate::input_file::InputFileError,
     },
     #[error("fault file {path}: {message}")]
     Parse { path: String, message: String },
@@ -208,12 +212,15 @@ impl FaultSpec {
         Ok(spec)
     }
 
-    /// Reads a fault file (see [`FaultSpec::from_toml_str`]).
+    /// Reads a fault file (see [`FaultSpec::from_toml_str`]): a regular file of at most
+    /// [`CONFIG_LIMIT`](crate::input_file::CONFIG_LIMIT) bytes (1 MiB).
     pub fn from_file(path: &Path) -> Result<Self, FaultSpecError> {
-        let text = std::fs::read_to_string(path).map_err(|source| FaultSpecError::Io {
-            path: path.display().to_string(),
-            source,
-        })?;
+        let limit = crate::input_file::CONFIG_LIMIT;
+        let text =
+            crate::input_file::read_to_string(path, limit).map_err(|error| FaultSpecError::Io {
+                path: path.display().to_string(),
+                error,
+            })?;
         Self::from_toml_str(&text, &path.display().to_string())
     }
 
@@ -225,17 +232,13 @@ impl FaultSpec {
         };
         for (section, channels) in [("noise", &self.noise), ("bias", &self.bias)] {
             for (name, value) in CHANNEL_NAMES.iter().zip(channels.as_array()) {
-                if !value.is_finite() || (section == "noise" && value < 0.0) {
+                // One unit of the channel (1 m, 1 rad, per s for rates) is already far beyond
+                // any sensor's error; more only fills the run with nonsense.
+                let lo = if section == "noise" { 0.0 } else { -1.0 };
+                if !(value.is_finite() && (lo..=1.0).contains(&value)) {
                     return Err(invalid(
                         &format!("{section}.{name}"),
-                        format!(
-                            "{value} must be a finite{} number",
-                            if section == "noise" {
-                                " non-negative"
-                            } else {
-                                ""
-                            }
-                        ),
+                        format!("{value} must be a number in [{lo}, 1]"),
                     ));
                 }
             }
@@ -289,10 +292,10 @@ impl FaultSpec {
             if !(kick.rod == 1 || kick.rod == 2) {
                 return Err(invalid("kicks.rod", format!("{} must be 1 or 2", kick.rod)));
             }
-            if !(kick.t_s.is_finite() && kick.t_s >= 0.0 && kick.rate.is_finite()) {
+            if !(kick.t_s.is_finite() && kick.t_s >= 0.0 && kick.rate.abs() <= MAX_KICK_RAD_S) {
                 return Err(invalid(
                     "kicks",
-                    "t_s must be >= 0 and rate finite".to_owned(),
+                    format!("t_s must be >= 0 and |rate| <= {MAX_KICK_RAD_S} rad/s"),
                 ));
             }
         }

@@ -6,15 +6,19 @@
 //! * [`backend`]: the driver seam between the runner and a plant (the simulator is one).
 //! * [`bus`]: the iceoryx2 endpoints of a loop, shared with the controller process.
 //! * [`runner`]: the `plant run` process loop: clock, bus I/O, watchdog, safe state.
+//! * [`output`]: output files opened before the run and written whole or not at all.
 //! * [`timing`]: metric names, histograms and the file layout of a run (shared with the bench).
 //! * [`faults`]: the fault specification and its injector on the sensor and actuator paths.
 //! * [`fault_cli`]: the fault flags of `plant run`.
 //! * [`recording`]: recordings of every bus sample, for replay.
 //! * [`replay`]: the replay driver and the `plant replay` / `plant recording` commands.
 //! * [`rt`]: pinning, priority, memory locking and absolute-deadline sleeps.
+//! * [`input_file`]: reading the files a user names, regular files within a size limit only.
 
 pub mod fault_cli;
 pub mod faults;
+pub mod flags;
+pub mod input_file;
 pub mod integrator;
 pub mod model;
 pub mod rapier_plant;
@@ -27,6 +31,7 @@ pub use simulator::{Limits, Simulator};
 pub mod backend;
 pub mod bus;
 pub mod offline;
+pub mod output;
 pub mod rt;
 pub mod runner;
 pub mod timing;

@@ -87,14 +87,23 @@ impl Default for Params {
 pub enum ParamsError {
     // The io error is in the message, not a `source`: a chain printer would say it twice.
     #[error("cannot read parameter file {path}: {error}")]
-    Io { path: String, error: std::io::Error },
+    Io {
+        path: String,
+        error: crate::input_file::InputFileError,
+    },
     #[error("parameter file {path}: {message}")]
     Parse { path: String, message: String },
-    #[error("parameter {name} = {value} is not physical: {why}")]
+    #[error(
+        "parameter {name} = {} is not physical: it must be a finite number in \
+         [{lower}, {upper}]{unit}",
+        readable(*.value)
+    )]
     NotPhysical {
         name: &'static str,
         value: f64,
-        why: &'static str,
+        lower: f64,
+        upper: f64,
+        unit: &'static str,
     },
 }
 
@@ -161,78 +170,69 @@ impl Params {
         Ok(params)
     }
 
-    /// Reads and validates a parameter file (see [`Params::from_toml_str`]).
+    /// Reads and validates a parameter file (see [`Params::from_toml_str`]): a regular file of
+    /// at most [`CONFIG_LIMIT`](crate::input_file::CONFIG_LIMIT) bytes (1 MiB).
     pub fn from_file(path: &Path) -> Result<Self, ParamsError> {
-        let text = std::fs::read_to_string(path).map_err(|error| ParamsError::Io {
-            path: path.display().to_string(),
-            error,
-        })?;
+        let limit = crate::input_file::CONFIG_LIMIT;
+        let text =
+            crate::input_file::read_to_string(path, limit).map_err(|error| ParamsError::Io {
+                path: path.display().to_string(),
+                error,
+            })?;
         Self::from_toml_str(&text, &path.display().to_string())
     }
 
-    /// Refuses non-finite, non-positive or implausible values.
+    /// The physical range of each key, `(key, lower, upper, unit)`, in the order of
+    /// [`Params::KEYS`]: a laboratory cart and rods, generously. Masses and lengths below the
+    /// lower bounds are not rods (and at 1e-300 the mass matrix vanishes in double precision).
+    pub const RANGES: [(&'static str, f64, f64, &'static str); 13] = [
+        ("m0", 1e-6, 1e3, " kg"),
+        ("m1", 1e-6, 1e3, " kg"),
+        ("l1", 1e-6, 1e2, " m"),
+        ("m2", 1e-6, 1e3, " kg"),
+        ("l2", 1e-6, 1e2, " m"),
+        // The joint mass may be absent.
+        ("m3", 0.0, 1e3, " kg"),
+        ("g", 0.1, 100.0, " m/s^2"),
+        ("joint1_viscous", 0.0, 1.0, " N m s/rad"),
+        ("joint2_viscous", 0.0, 1.0, " N m s/rad"),
+        ("joint1_coulomb", 0.0, 1.0, " N m"),
+        ("joint2_coulomb", 0.0, 1.0, " N m"),
+        ("actuator_tau", 0.0, 1.0, " s"),
+        ("actuator_gain", 0.05, 20.0, ""),
+    ];
+
+    /// The values, in the order of [`Params::KEYS`].
+    pub fn values(&self) -> [f64; 13] {
+        [
+            self.m0,
+            self.m1,
+            self.l1,
+            self.m2,
+            self.l2,
+            self.m3,
+            self.g,
+            self.joint1_viscous,
+            self.joint2_viscous,
+            self.joint1_coulomb,
+            self.joint2_coulomb,
+            self.actuator_tau,
+            self.actuator_gain,
+        ]
+    }
+
+    /// Refuses a value that is not finite or outside its [`Params::RANGES`].
     pub fn validate(&self) -> Result<(), ParamsError> {
-        let fields = [
-            ("m0", self.m0, 1e3),
-            ("m1", self.m1, 1e3),
-            ("l1", self.l1, 1e2),
-            ("m2", self.m2, 1e3),
-            ("l2", self.l2, 1e2),
-            ("g", self.g, 1e3),
-        ];
-        for (name, value, upper) in fields {
-            if !value.is_finite() {
+        for ((name, lower, upper, unit), value) in Self::RANGES.into_iter().zip(self.values()) {
+            if !(value.is_finite() && (lower..=upper).contains(&value)) {
                 return Err(ParamsError::NotPhysical {
                     name,
                     value,
-                    why: "it must be a finite number",
+                    lower,
+                    upper,
+                    unit,
                 });
             }
-            if value <= 0.0 {
-                return Err(ParamsError::NotPhysical {
-                    name,
-                    value,
-                    why: "it must be positive",
-                });
-            }
-            if value > upper {
-                return Err(ParamsError::NotPhysical {
-                    name,
-                    value,
-                    why: "it is implausibly large for a laboratory cart",
-                });
-            }
-        }
-        // The joint mass may be absent, but not negative.
-        if !self.m3.is_finite() || self.m3 < 0.0 || self.m3 > 1e3 {
-            return Err(ParamsError::NotPhysical {
-                name: "m3",
-                value: self.m3,
-                why: "it must be a finite number in [0, 1000]",
-            });
-        }
-        let rig = [
-            ("joint1_viscous", self.joint1_viscous, 1.0),
-            ("joint2_viscous", self.joint2_viscous, 1.0),
-            ("joint1_coulomb", self.joint1_coulomb, 1.0),
-            ("joint2_coulomb", self.joint2_coulomb, 1.0),
-            ("actuator_tau", self.actuator_tau, 1.0),
-        ];
-        for (name, value, upper) in rig {
-            if !(value.is_finite() && (0.0..=upper).contains(&value)) {
-                return Err(ParamsError::NotPhysical {
-                    name,
-                    value,
-                    why: "it must be a finite number in [0, 1]",
-                });
-            }
-        }
-        if !(self.actuator_gain.is_finite() && (0.05..=20.0).contains(&self.actuator_gain)) {
-            return Err(ParamsError::NotPhysical {
-                name: "actuator_gain",
-                value: self.actuator_gain,
-                why: "it must be a finite number in [0.05, 20]",
-            });
         }
         Ok(())
     }
@@ -256,6 +256,16 @@ impl Params {
             p2: m2 * l2,
             g,
         }
+    }
+}
+
+/// `value` as `{}` prints it, or in exponent form when that is long (1e-300, not 302 digits).
+pub fn readable(value: f64) -> String {
+    let plain = value.to_string();
+    if plain.len() > 24 {
+        format!("{value:e}")
+    } else {
+        plain
     }
 }
 
@@ -460,5 +470,33 @@ mod tests {
         let p = Params::from_toml_str("m2 = 0.15\n", "test").unwrap();
         assert_eq!(p.m2, 0.15);
         assert_eq!(p.l1, Params::TABLE_1.l1);
+    }
+
+    #[test]
+    fn every_key_has_a_range_that_holds_table_1() {
+        let names: Vec<&str> = Params::RANGES.iter().map(|r| r.0).collect();
+        assert_eq!(names, Params::KEYS);
+        assert!(Params::TABLE_1.validate().is_ok());
+    }
+
+    #[test]
+    fn a_value_outside_its_range_is_refused_naming_key_value_and_range() {
+        let err = |text: &str| {
+            Params::from_toml_str(text, "p.toml")
+                .unwrap_err()
+                .to_string()
+        };
+        assert_eq!(
+            err("l1 = 1e-300"),
+            "parameter l1 = 1e-300 is not physical: it must be a finite number in \
+             [0.000001, 100] m"
+        );
+        assert!(err("g = 1e-300").contains("g = 1e-300 is not physical"));
+        assert!(err("g = 1e-300").ends_with("in [0.1, 100] m/s^2"));
+        assert!(err("g = 101").contains("g = 101 is not physical"));
+        assert!(err("m1 = 1e308").contains("m1 = 1e308 is not physical"));
+        assert!(err("actuator_gain = 0.04").ends_with("in [0.05, 20]"));
+        // The bounds themselves are inside.
+        assert!(Params::from_toml_str("m1 = 1e-6\nl2 = 100\ng = 0.1\n", "p.toml").is_ok());
     }
 }

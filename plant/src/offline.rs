@@ -10,14 +10,20 @@
 //! equations, for comparing the two engines (neither has a rail or an actuator limit here);
 //! rapier models neither joint friction nor the actuator's lag and gain, so parameters with
 //! them are refused up front.
+//!
+//! `u.csv` is read from a regular file of at most [`DATA_LIMIT`](crate::input_file::DATA_LIMIT)
+//! bytes (64 MiB); `|u|` is at most [`U_LIMIT`] (1e4 m/s^2). Exit 2: bad input, refused before
+//! anything is integrated. Exit 1: the state
+//! stopped being finite (an input, a `--dt` or parameters beyond what the integrator follows);
+//! the error names the step, `traj.csv` holds the rows before it and no non-finite row.
 
 use std::fmt::Write as _;
-use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use crate::backend::BackendKind;
 use crate::model::{Model, Params, StateVector};
+use crate::output::OutputFile;
 use crate::rapier_plant::{self, DEFAULT_ENGINE_SUBSTEPS, RapierPlant};
 use crate::simulator::{DEFAULT_DT, DEFAULT_SUBSTEPS, Limits, Simulator};
 
@@ -38,12 +44,13 @@ pub struct SimulateArgs {
     /// no friction and an ideal actuator otherwise).
     #[arg(long)]
     pub params: Option<PathBuf>,
-    /// Integration period, s: the step between the time grid's points inside each input interval.
-    #[arg(long, default_value_t = DEFAULT_DT)]
+    /// Integration period [1e-6, 0.1] s: the step between the time grid's points inside each
+    /// input interval.
+    #[arg(long, default_value_t = DEFAULT_DT, value_parser = crate::flags::within(1e-6, 0.1))]
     pub dt: f64,
-    /// RK4 sub-steps per period (`--backend sim`; `--backend rapier` takes engine steps per
-    /// period, default 8).
-    #[arg(long)]
+    /// RK4 sub-steps per period [1, 1000] (`--backend sim`; `--backend rapier` takes engine
+    /// steps per period, default 8).
+    #[arg(long, value_parser = crate::flags::within(1u32, 1000))]
     pub substeps: Option<u32>,
     /// The engine that integrates.
     #[arg(long, value_enum, default_value_t = BackendKind::Sim)]
@@ -66,10 +73,11 @@ pub struct InputSample {
     pub u: f64,
 }
 
-/// Runs `plant simulate`; exit code 2 on bad input.
+/// Runs `plant simulate`; exit code 2 on bad input, 1 when the state stops being finite or the
+/// trajectory cannot be written.
 pub fn run(args: SimulateArgs) -> anyhow::Result<ExitCode> {
     match simulate_files(&args) {
-        Ok(()) => Ok(ExitCode::SUCCESS),
+        Ok(code) => Ok(code),
         Err(message) => {
             eprintln!("plant simulate: {message}");
             Ok(ExitCode::from(2))
@@ -77,7 +85,10 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<ExitCode> {
     }
 }
 
-fn simulate_files(args: &SimulateArgs) -> Result<(), String> {
+/// Most integration steps one `plant simulate` takes (about a minute of computing).
+pub const MAX_STEPS: u64 = 100_000_000;
+
+fn simulate_files(args: &SimulateArgs) -> Result<ExitCode, String> {
     if !(args.dt.is_finite() && args.dt > 0.0) {
         return Err(format!(
             "--dt {} must be a positive number of seconds",
@@ -99,15 +110,46 @@ fn simulate_files(args: &SimulateArgs) -> Result<(), String> {
     if args.backend == BackendKind::Rapier {
         rapier_plant::check_params(&params)?;
     }
-    let text = std::fs::read_to_string(&args.input)
+    // Opened before the input is read and integrated, so a bad --out is refused first.
+    let out =
+        OutputFile::create(&args.out).map_err(|e| format!("--out {}: {e}", args.out.display()))?;
+    let text = crate::input_file::read_to_string(&args.input, crate::input_file::DATA_LIMIT)
         .map_err(|e| format!("{}: cannot read: {e}", args.input.display()))?;
     let input = parse_input(&text, &args.input).map_err(|e| e.to_string())?;
+    let steps: u64 = (0..input.len()).map(|i| grid(&input, i, args.dt).0).sum();
+    if steps > MAX_STEPS {
+        return Err(format!(
+            "{} at --dt {} is {steps} steps; at most {MAX_STEPS} (a coarser --dt, or a shorter input)",
+            args.input.display(),
+            args.dt
+        ));
+    }
     let rows = match args.backend {
         BackendKind::Sim => simulate(&Model::new(params), init, &input, args.dt, substeps),
         BackendKind::Rapier => simulate_rapier(params, init, &input, args.dt, substeps),
     };
-    write_trajectory(&args.out, &rows)
-        .map_err(|e| format!("{}: cannot write: {e}", args.out.display()))
+    Ok(write_rows(out, rows))
+}
+
+/// Writes the trajectory, or the finite rows before a divergence (they show how the run got
+/// there); exit 1 when it diverged or cannot be written.
+fn write_rows(out: OutputFile, rows: Result<Vec<Row>, Diverged>) -> ExitCode {
+    let (rows, diverged) = match rows {
+        Ok(rows) => (rows, None),
+        Err(mut d) => (std::mem::take(&mut d.rows), Some(d)),
+    };
+    let path = out.path().display().to_string();
+    if let Err(e) = out.write(|w| write_trajectory(w, &rows)) {
+        eprintln!("plant simulate: {e}");
+        return ExitCode::from(1);
+    }
+    match diverged {
+        None => ExitCode::SUCCESS,
+        Some(d) => {
+            eprintln!("plant simulate: {d}; the trajectory up to then is in {path}");
+            ExitCode::from(1)
+        }
+    }
 }
 
 /// Parses the six comma-separated numbers of `--init`.
@@ -131,7 +173,11 @@ pub fn parse_init(text: &str) -> Result<StateVector, String> {
     Ok(StateVector::from_column_slice(&values))
 }
 
-/// Parses an input file: header `t,u`, then finite rows with strictly increasing `t`.
+/// Largest cart acceleration an input may ask for, m/s^2 (about 1000 g, far beyond any drive).
+pub const U_LIMIT: f64 = 1e4;
+
+/// Parses an input file: header `t,u`, then finite rows with strictly increasing `t` and
+/// `|u| <=` [`U_LIMIT`].
 pub fn parse_input(text: &str, path: &Path) -> Result<Vec<InputSample>, InputError> {
     let file = path.display().to_string();
     let error = |line: usize, message: String| InputError {
@@ -182,6 +228,12 @@ pub fn parse_input(text: &str, path: &Path) -> Result<Vec<InputSample>, InputErr
             t: number("t", fields[0])?,
             u: number("u", fields[1])?,
         };
+        if sample.u.abs() > U_LIMIT {
+            return Err(error(
+                n,
+                format!("u = {s} is beyond +-{U_LIMIT} m/s^2", s = fields[1]),
+            ));
+        }
         if let Some(last) = samples.last()
             && sample.t <= last.t
         {
@@ -211,6 +263,47 @@ pub struct Row {
     pub u_delivered: f64,
 }
 
+/// The state stopped being finite: where, and the rows before it (all finite).
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "the state is not finite after step {step} (t = {t} s): the input, --dt or the parameters \
+     are beyond what the integrator follows"
+)]
+pub struct Diverged {
+    /// The first step whose result is not finite, counted from 1.
+    pub step: u64,
+    /// The time at its end, s.
+    pub t: f64,
+    /// The rows before it.
+    pub rows: Vec<Row>,
+}
+
+/// Fails with the rows so far when the state `x` or the delivered `u` after a step (its number
+/// and end time `at`) is not finite.
+fn check_finite(
+    x: &StateVector,
+    delivered: f64,
+    at: (u64, f64),
+    rows: &mut Vec<Row>,
+) -> Result<(), Diverged> {
+    if delivered.is_finite() && x.iter().all(|v| v.is_finite()) {
+        return Ok(());
+    }
+    Err(Diverged {
+        step: at.0,
+        t: at.1,
+        rows: std::mem::take(rows),
+    })
+}
+
+/// The steps across input interval `i`: whole steps of `dt` where they fit, one shorter step
+/// for the remainder; the last input is held for one `dt`. Returns their count and length.
+fn grid(input: &[InputSample], i: usize, dt: f64) -> (u64, f64) {
+    let span = input.get(i + 1).map_or(dt, |next| next.t - input[i].t);
+    let steps = (span / dt - 1e-9).ceil().max(1.0) as u64;
+    (steps, span / steps as f64)
+}
+
 /// No rail and no actuator limit: the input is integrated as it is.
 const UNLIMITED: Limits = Limits {
     rail_half_length: f64::INFINITY,
@@ -219,15 +312,15 @@ const UNLIMITED: Limits = Limits {
 
 /// Integrates `input` from `init` at the first input time, through the actuator's lag and gain
 /// when the model's parameters have them. Returns a row at every input time and at the end of
-/// the last step. Each interval `[t_i, t_i+1)` is crossed in steps of at most `dt`; the last
-/// input is held for one `dt`.
+/// the last step, or [`Diverged`] at the first step whose state is not finite. Each interval
+/// `[t_i, t_i+1)` is crossed in steps of at most `dt`; the last input is held for one `dt`.
 pub fn simulate(
     model: &Model,
     init: StateVector,
     input: &[InputSample],
     dt: f64,
     substeps: u32,
-) -> Vec<Row> {
+) -> Result<Vec<Row>, Diverged> {
     // The simulator without limits: an ideal actuator is then the plain RK4 step, bit for bit.
     let mut sim = Simulator::new(*model, UNLIMITED, substeps, init);
     let mut rows = Vec::with_capacity(input.len() + 1);
@@ -236,19 +329,20 @@ pub fn simulate(
         x: *sim.state(),
         u_delivered: sim.delivered(),
     };
+    let mut step = 0;
     for (i, sample) in input.iter().enumerate() {
         rows.push(row(sample.t, &sim));
-        let span = input.get(i + 1).map_or(dt, |next| next.t - sample.t);
-        // Whole steps of dt where they fit, one shorter step for the remainder.
-        let steps = (span / dt - 1e-9).ceil().max(1.0) as u64;
-        let h = span / steps as f64;
-        for _ in 0..steps {
+        let (steps, h) = grid(input, i, dt);
+        for j in 1..=steps {
             sim.step(sample.u, h);
+            step += 1;
+            let at = (step, sample.t + j as f64 * h);
+            check_finite(sim.state(), sim.delivered(), at, &mut rows)?;
         }
     }
     let last = input.last().expect("input is not empty");
     rows.push(row(last.t + dt, &sim));
-    rows
+    Ok(rows)
 }
 
 /// [`simulate`] on the rapier multibody, `substeps` engine steps per step, with no rail and no
@@ -260,22 +354,24 @@ pub fn simulate_rapier(
     input: &[InputSample],
     dt: f64,
     substeps: u32,
-) -> Vec<Row> {
+) -> Result<Vec<Row>, Diverged> {
     let mut plant = RapierPlant::with_substeps(params, UNLIMITED, substeps, init);
     let mut rows = Vec::with_capacity(input.len() + 1);
     let mut delivered = 0.0;
+    let mut step = 0;
     for (i, sample) in input.iter().enumerate() {
         rows.push(Row {
             t: sample.t,
             x: *plant.state(),
             u_delivered: delivered,
         });
-        let span = input.get(i + 1).map_or(dt, |next| next.t - sample.t);
         // The same time grid as `simulate`.
-        let steps = (span / dt - 1e-9).ceil().max(1.0) as u64;
-        let h = span / steps as f64;
-        for _ in 0..steps {
+        let (steps, h) = grid(input, i, dt);
+        for j in 1..=steps {
             plant.step(sample.u, h);
+            step += 1;
+            let at = (step, sample.t + j as f64 * h);
+            check_finite(plant.state(), sample.u, at, &mut rows)?;
         }
         delivered = sample.u;
     }
@@ -285,13 +381,13 @@ pub fn simulate_rapier(
         x: *plant.state(),
         u_delivered: delivered,
     });
-    rows
+    Ok(rows)
 }
 
 /// The header of the trajectory CSV.
 pub const TRAJECTORY_HEADER: &str = "t,x,x_dot,theta1,theta1_dot,theta2,theta2_dot,u_delivered";
 
-fn write_trajectory(path: &Path, rows: &[Row]) -> std::io::Result<()> {
+fn write_trajectory(out: &mut impl std::io::Write, rows: &[Row]) -> std::io::Result<()> {
     let mut text = String::from(TRAJECTORY_HEADER);
     text.push('\n');
     for r in rows {
@@ -301,8 +397,7 @@ fn write_trajectory(path: &Path, rows: &[Row]) -> std::io::Result<()> {
         }
         let _ = writeln!(text, ",{}", r.u_delivered);
     }
-    let mut file = std::fs::File::create(path)?;
-    file.write_all(text.as_bytes())
+    out.write_all(text.as_bytes())
 }
 
 #[cfg(test)]
@@ -336,7 +431,7 @@ mod tests {
     #[test]
     fn rows_are_at_input_times_plus_one_final_step() {
         let input = parse("t,u\n0,1\n0.0105,0\n0.02,-1\n").unwrap();
-        let rows = simulate(&Model::default(), StateVector::zeros(), &input, 0.001, 1);
+        let rows = simulate(&Model::default(), StateVector::zeros(), &input, 0.001, 1).unwrap();
         let times: Vec<f64> = rows.iter().map(|r| r.t).collect();
         assert_eq!(times, vec![0.0, 0.0105, 0.02, 0.021]);
         // u = 1 for 10.5 ms from rest: x = t^2 / 2 exactly (the cart is a double integrator).
@@ -352,7 +447,7 @@ mod tests {
         let input = parse("t,u\n0,2\n0.3,-2\n0.7,0\n").unwrap();
         let model = Model::default();
         let start = StateVector::new(0.0, 0.0, 3.0, 0.0, 3.1, 0.0);
-        let rows = simulate(&model, start, &input, 0.001, 4);
+        let rows = simulate(&model, start, &input, 0.001, 4).unwrap();
         let mut s = start;
         for (i, sample) in input.iter().enumerate() {
             assert_eq!(rows[i].x, s, "row {i}");
@@ -373,7 +468,7 @@ mod tests {
             ..Params::TABLE_1
         };
         let input = parse("t,u\n0,2\n0.05,2\n0.1,0\n").unwrap();
-        let rows = simulate(&Model::new(params), StateVector::zeros(), &input, 0.001, 4);
+        let rows = simulate(&Model::new(params), StateVector::zeros(), &input, 0.001, 4).unwrap();
         let step = |t: f64| 0.8 * 2.0 * (1.0 - (-t / 0.02f64).exp());
         assert_eq!(rows[0].u_delivered, 0.0);
         assert!((rows[1].u_delivered - step(0.05)).abs() < 1e-12);
@@ -389,11 +484,11 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("traj.csv");
         let input = parse("t,u\n0,1.5\n").unwrap();
-        write_trajectory(
-            &path,
-            &simulate(&Model::default(), StateVector::zeros(), &input, 0.001, 1),
-        )
-        .unwrap();
+        let rows = simulate(&Model::default(), StateVector::zeros(), &input, 0.001, 1).unwrap();
+        OutputFile::create(&path)
+            .unwrap()
+            .write(|w| write_trajectory(w, &rows))
+            .unwrap();
         let text = std::fs::read_to_string(&path).unwrap();
         let lines: Vec<&str> = text.lines().collect();
         assert_eq!(lines[0], TRAJECTORY_HEADER);

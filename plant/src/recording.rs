@@ -7,7 +7,7 @@
 //! bits that crossed the bus.
 
 use std::fmt::Write as _;
-use std::io::{BufRead, BufReader, BufWriter, Write};
+use std::io::{BufRead, BufReader, Write};
 use std::path::Path;
 
 use bus_types::{Command, State};
@@ -106,9 +106,14 @@ impl Recording {
         })
     }
 
-    /// Writes the recording as JSON lines.
-    pub fn write(&self, path: &Path) -> std::io::Result<()> {
-        let mut out = BufWriter::new(std::fs::File::create(path)?);
+    /// Writes the recording as JSON lines to `path`, whole or not at all (see
+    /// [`crate::output`]).
+    pub fn write(&self, path: &Path) -> Result<(), crate::output::OutputError> {
+        crate::output::write_file(path, |out| self.write_to(out))
+    }
+
+    /// Writes the recording as JSON lines to `out`.
+    pub fn write_to<W: Write>(&self, mut out: W) -> std::io::Result<()> {
         serde_json::to_writer(&mut out, &self.header)?;
         out.write_all(b"\n")?;
         for entry in &self.entries {

@@ -6,6 +6,7 @@
 //! run was recorded. A difference is a regression in the controller (or a non-deterministic
 //! one), and the command says at which seq it first appeared.
 
+use std::io::Write as _;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -14,6 +15,7 @@ use bus_types::StateFlags;
 
 use crate::backend::{Backend, BackendInfo, BackendKind, Health, Reading};
 use crate::bus::{BusArgs, WaitMode};
+use crate::output::OutputFile;
 use crate::recording::Recording;
 use crate::runner::{ClockMode, PlantConfig, RunArgs, execute};
 use crate::simulator::Limits;
@@ -98,8 +100,8 @@ pub struct ReplayArgs {
     /// How to wait for commands.
     #[arg(long, value_enum, default_value_t = WaitMode::Spin)]
     pub wait: WaitMode,
-    /// Seconds to wait for the controller, and for each command.
-    #[arg(long, default_value_t = 5.0)]
+    /// Seconds to wait for the controller, and for each command [0.001, 3600].
+    #[arg(long, default_value_t = 5.0, value_parser = crate::flags::within(0.001, 3600.0))]
     pub peer_timeout: f64,
     /// Where to write the replay's own summary, histograms and trajectory.
     #[arg(long)]
@@ -153,7 +155,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         engine_substeps: 1,
         cpu: None,
         wait: args.wait,
-        watchdog_periods: u64::MAX / 2,
+        watchdog_periods: 1,
         peer_timeout: args.peer_timeout,
         out_dir: args.out_dir.clone(),
         rt_priority: None,
@@ -166,7 +168,14 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
     let mut cfg = PlantConfig::from_args(&run_args)?;
     // The recorded run's length, exactly (the duration above may round).
     cfg.ticks = ticks as u64;
-    let (plant, _summary) = execute(&run_args, cfg, backend).context("replay")?;
+    // No safe state: the replay feeds back what was recorded, whatever the controller answers.
+    cfg.watchdog_periods = u64::MAX / 2;
+    let (plant, summary) = execute(&run_args, cfg, backend).context("replay")?;
+    if let Some(error) = &summary.run.error {
+        // A failed run or a lost output: the comparison would not be the whole story.
+        eprintln!("plant replay: error: {error}");
+        return Ok(ExitCode::from(1));
+    }
     let cmp = compare(&recording, plant.records());
     match cmp.first_difference {
         None => {
@@ -227,19 +236,36 @@ pub struct RecordingArgs {
 
 /// Runs `plant recording`: a summary of a recording, or its CSV conversion.
 pub fn recording_command(args: RecordingArgs) -> anyhow::Result<ExitCode> {
+    // Both outputs are opened before the recording is read, so a bad --csv is refused first.
+    let outputs = match &args.csv {
+        Some(prefix) => {
+            let open = |what: &str| {
+                let path = PathBuf::from(format!("{}-{what}.csv", prefix.display()));
+                OutputFile::create(&path).with_context(|| format!("--csv {}", prefix.display()))
+            };
+            Some((open("states")?, open("commands")?))
+        }
+        None => None,
+    };
     let rec = Recording::read(&args.file)?;
-    if let Some(prefix) = &args.csv {
+    if let Some((states_file, commands_file)) = outputs {
         let (states, commands) = rec.to_csv();
-        let path = |what: &str| PathBuf::from(format!("{}-{what}.csv", prefix.display()));
-        std::fs::write(path("states"), states)
-            .with_context(|| format!("cannot write {}", path("states").display()))?;
-        std::fs::write(path("commands"), commands)
-            .with_context(|| format!("cannot write {}", path("commands").display()))?;
-        println!(
-            "wrote {} and {}",
-            path("states").display(),
-            path("commands").display()
+        let paths = format!(
+            "{} and {}",
+            states_file.path().display(),
+            commands_file.path().display()
         );
+        let failures: Vec<_> = [(states_file, states), (commands_file, commands)]
+            .into_iter()
+            .filter_map(|(file, text)| file.write(|w| w.write_all(text.as_bytes())).err())
+            .collect();
+        for e in &failures {
+            eprintln!("plant recording: error: {e}");
+        }
+        if !failures.is_empty() {
+            return Ok(ExitCode::from(1));
+        }
+        println!("wrote {paths}");
         return Ok(ExitCode::SUCCESS);
     }
     let h = &rec.header;

@@ -19,7 +19,9 @@
 //! its last state carries END_OF_RUN, the controller answers it and exits. SIGINT/SIGTERM end
 //! either process cleanly (the plant still sends END_OF_RUN); both write what they recorded.
 //! Outputs and their layout: [`crate::timing`]. Exit codes: 0 completed or stopped by a signal,
-//! 1 the run failed (lockstep timeout, bus error; outputs still written), 2 bad flags or no peer.
+//! 1 the run failed (lockstep timeout, bus error, an output lost; the other outputs still
+//! written), 2 bad flags, an output path that cannot be written (refused before the run, see
+//! [`PlantOutputs`]) or no peer.
 //!
 //! Faults (issue 6, `--faults FILE` and the flags of [`FaultArgs`]) act at the bus boundary:
 //! the sensor path on every state published (a withheld state is not sent; the controller sees
@@ -39,7 +41,9 @@ use crate::backend::{Backend, BackendKind, Reading, SimBackend};
 use crate::bus::{BusArgs, PlantEndpoint, WaitMode, shutdown};
 use crate::fault_cli::FaultArgs;
 use crate::faults::{FaultInjector, FaultSpec, Sensed};
+use crate::flags::within;
 use crate::model::{Model, Params, StateVector};
+use crate::output::{self, OutputError, OutputFile};
 use crate::rapier_plant::{self, DEFAULT_ENGINE_SUBSTEPS, RapierBackend, RapierPlant};
 use crate::recording::{Entry, Recording, RecordingHeader};
 use crate::rt;
@@ -80,11 +84,11 @@ pub struct RunArgs {
     /// Real-time periodic ticks, or lockstep with the controller.
     #[arg(long, value_enum, default_value_t = ClockMode::Realtime)]
     pub clock: ClockMode,
-    /// Control rate, Hz (the integration step is exactly 1/rate).
-    #[arg(long, default_value_t = 1000.0)]
+    /// Control rate [1, 100000] Hz (the integration step is exactly 1/rate).
+    #[arg(long, default_value_t = 1000.0, value_parser = within(1.0, 100_000.0))]
     pub rate: f64,
-    /// Run length, s of plant time (rounded to whole periods).
-    #[arg(long, default_value_t = 10.0)]
+    /// Run length [0.001, 86400] s of plant time (rounded to whole periods).
+    #[arg(long, default_value_t = 10.0, value_parser = within(0.001, 86_400.0))]
     pub duration: f64,
     /// Initial state "x,x_dot,theta1,theta1_dot,theta2,theta2_dot" (`pi`, `-pi`, `pi/N` allowed).
     #[arg(long, default_value = "0,0,pi,0,pi,0", allow_hyphen_values = true)]
@@ -92,29 +96,32 @@ pub struct RunArgs {
     /// Plant parameters (TOML, Table 1 when absent).
     #[arg(long)]
     pub params: Option<PathBuf>,
-    /// RK4 sub-steps per period (`--backend sim`).
-    #[arg(long, default_value_t = DEFAULT_SUBSTEPS)]
+    /// RK4 sub-steps per period [1, 1000] (`--backend sim`).
+    #[arg(long, default_value_t = DEFAULT_SUBSTEPS, value_parser = within(1u32, 1000))]
     pub substeps: u32,
-    /// Engine steps per period (`--backend rapier`).
-    #[arg(long, default_value_t = DEFAULT_ENGINE_SUBSTEPS)]
+    /// Engine steps per period [1, 1000] (`--backend rapier`).
+    #[arg(long, default_value_t = DEFAULT_ENGINE_SUBSTEPS, value_parser = within(1u32, 1000))]
     pub engine_substeps: u32,
-    /// Pin the process to this CPU.
-    #[arg(long)]
+    /// Pin the process to this CPU [0, 1023].
+    #[arg(long, value_parser = within(0usize, 1023))]
     pub cpu: Option<usize>,
     /// How to wait for commands: busy-poll, or block on the controller's event.
     #[arg(long, value_enum, default_value_t = WaitMode::Event)]
     pub wait: WaitMode,
-    /// Consecutive missed periods before the safe state (brake the cart to rest).
-    #[arg(long, default_value_t = 20)]
+    /// Consecutive missed periods before the safe state (brake the cart to rest) [1, 1000],
+    /// and at most 0.25 s at the rate: a longer watchdog lets a cart without commands reach
+    /// the rail before it brakes.
+    #[arg(long, default_value_t = 20, value_parser = within(1u64, 1000))]
     pub watchdog_periods: u64,
-    /// Seconds to wait for the controller to appear, and (lockstep) for each command.
-    #[arg(long, default_value_t = 5.0)]
+    /// Seconds to wait for the controller to appear, and (lockstep) for each command
+    /// [0.001, 3600].
+    #[arg(long, default_value_t = 5.0, value_parser = within(0.001, 3600.0))]
     pub peer_timeout: f64,
     /// Where to write the summary, histograms and trajectory.
     #[arg(long)]
     pub out_dir: Option<PathBuf>,
-    /// Ask for SCHED_FIFO at this priority (carries on when not granted).
-    #[arg(long)]
+    /// Ask for SCHED_FIFO at this priority [1, 99] (carries on when not granted).
+    #[arg(long, value_parser = within(1, 99))]
     pub rt_priority: Option<i32>,
     /// Lock memory with mlockall (carries on when not granted).
     #[arg(long)]
@@ -196,9 +203,23 @@ pub const LIVENESS_CHECK_NS: u64 = 20_000_000;
 /// Room reserved for [`PlantSummary::events`]; more are counted as lost.
 pub const MAX_EVENTS: usize = 256;
 
+/// The longest the watchdog may wait for commands before the safe state, s: at the 2 m/s a
+/// swing-up reaches, the cart coasts 0.5 m (the rail's half length) in this time.
+pub const MAX_WATCHDOG_S: f64 = 0.25;
+
 /// More ticks than this are refused: the per-tick records (about 100 bytes each) are
 /// pre-allocated and touched before the loop starts.
 pub const MAX_TICKS: u64 = 5_000_000;
+
+/// The whole periods in `seconds` (flag `flag`) at `rate` Hz: 1 to [`MAX_TICKS`], or a
+/// one-line error (what a run records per tick is allocated up front).
+pub fn ticks_for(flag: &str, seconds: f64, rate: f64) -> anyhow::Result<u64> {
+    let ticks = (seconds * rate).round();
+    if !(ticks >= 1.0 && ticks <= MAX_TICKS as f64) {
+        bail!("{flag} {seconds} at {rate} Hz is {ticks} periods; 1 to {MAX_TICKS} allowed");
+    }
+    Ok(ticks as u64)
+}
 
 impl PlantConfig {
     /// Resolves and validates the flags.
@@ -211,23 +232,22 @@ impl PlantConfig {
         if !(args.duration.is_finite() && args.duration > 0.0) {
             bail!("--duration {}: must be positive", args.duration);
         }
-        let ticks = (args.duration * args.rate).round();
-        if ticks < 1.0 || ticks > MAX_TICKS as f64 {
-            bail!(
-                "--duration {} at --rate {} is {ticks} periods; between 1 and {MAX_TICKS} allowed",
-                args.duration,
-                args.rate
-            );
-        }
+        let ticks = ticks_for("--duration", args.duration, args.rate)?;
         if args.substeps == 0 {
             bail!("--substeps must be at least 1");
         }
-        if args.watchdog_periods == 0 {
-            bail!("--watchdog-periods must be at least 1");
+        let watchdog_s = args.watchdog_periods as f64 / args.rate;
+        if args.watchdog_periods == 0 || watchdog_s > MAX_WATCHDOG_S {
+            bail!(
+                "--watchdog-periods {} at --rate {} is {watchdog_s} s without commands before the safe state; 1 period to {MAX_WATCHDOG_S} s allowed",
+                args.watchdog_periods,
+                args.rate
+            );
         }
-        if !(args.peer_timeout.is_finite() && args.peer_timeout > 0.0) {
-            bail!("--peer-timeout {}: must be positive", args.peer_timeout);
-        }
+        let peer_timeout = Duration::try_from_secs_f64(args.peer_timeout)
+            .ok()
+            .filter(|d| !d.is_zero())
+            .ok_or_else(|| anyhow!("--peer-timeout {}: must be positive", args.peer_timeout))?;
         let params = match &args.params {
             Some(path) => Params::from_file(path)?,
             None => Params::default(),
@@ -237,14 +257,14 @@ impl PlantConfig {
             loop_name,
             clock: args.clock,
             rate_hz: args.rate,
-            ticks: ticks as u64,
+            ticks,
             init: parse_init(&args.init)?,
             params,
             limits: Limits::default(),
             substeps: args.substeps,
             wait: args.wait,
             watchdog_periods: args.watchdog_periods,
-            peer_timeout: Duration::from_secs_f64(args.peer_timeout),
+            peer_timeout,
         })
     }
 
@@ -489,6 +509,21 @@ impl<B: Backend> PlantLoop<B> {
         self.faults = Some(FaultInjector::new(spec, self.dt)?);
         self.command_delay_periods = u64::from(spec.command_delay_periods);
         Ok(())
+    }
+
+    /// Ends the run before the state of seq `k` is published when the backend is not healthy
+    /// (a simulated state that is not finite): the controller never sees it, and the records
+    /// before it are kept.
+    fn check_health(&self, k: u64) -> Result<(), StopReason> {
+        let health = self.backend.health();
+        if health.ok {
+            return Ok(());
+        }
+        Err(StopReason::Failed(anyhow!(
+            "state {k} (t = {} s): {}",
+            k as f64 * self.dt,
+            health.fault.unwrap_or("the plant reports a fault")
+        )))
     }
 
     /// Kicks due at the state of seq `k`, applied to the backend before it is read.
@@ -1084,6 +1119,7 @@ impl<B: Backend> PlantLoop<B> {
         self.backend.advance(self.dt);
         self.apply_due_kicks(k + 1);
         let reading = self.backend.read();
+        self.check_health(k + 1)?;
         if reading.flags & StateFlags::ACTUATOR_SATURATED != 0 {
             self.counters.saturated_ticks += 1;
         }
@@ -1223,46 +1259,115 @@ impl<B: Backend> PlantLoop<B> {
         }
     }
 
-    /// Writes the summary, histograms, trajectory and tick CSVs into `dir`.
-    pub fn write_outputs(&self, dir: &Path, summary: &PlantSummary) -> anyhow::Result<()> {
-        use std::io::Write;
-        std::fs::create_dir_all(dir)
-            .with_context(|| format!("cannot create --out-dir {}", dir.display()))?;
-        timing::write_json(&timing::summary_path(dir, Role::Plant), summary)?;
+    /// Writes every output: the records first, each whole or not at all and each tried
+    /// whatever happened to the others, then the summary, which says the run failed when any
+    /// of them was lost. Returns the failures (the summary's own included).
+    pub fn write_outputs(
+        &self,
+        outputs: PlantOutputs,
+        summary: &mut PlantSummary,
+    ) -> Vec<OutputError> {
         let run = Duration::from_nanos(summary.run.ended_ns.saturating_sub(summary.run.started_ns));
-        self.rec.write_interval_log(
-            &timing::histograms_path(dir, Role::Plant),
-            Role::Plant,
-            run,
-        )?;
-        let rows = &self.log[..=self.k as usize];
-        let mut traj =
-            std::io::BufWriter::new(std::fs::File::create(timing::trajectory_path(dir))?);
-        writeln!(traj, "{}", timing::TRAJECTORY_HEADER)?;
-        for (k, r) in rows.iter().enumerate() {
+        let mut failures = Vec::new();
+        let mut keep = |r: Result<(), OutputError>| failures.extend(r.err());
+        if let (Some(file), Some(recording)) = (outputs.record, self.recording()) {
+            keep(file.write(|w| recording.write_to(w)));
+        }
+        let Some(files) = outputs.out_dir else {
+            summary.run.add_failures(&failures);
+            return failures;
+        };
+        keep(
+            files
+                .histograms
+                .write(|w| self.rec.write_interval_log_to(w, Role::Plant, run)),
+        );
+        keep(files.trajectory.write(|w| self.write_trajectory(w)));
+        keep(files.ticks.write(|w| self.write_ticks(w)));
+        summary.run.add_failures(&failures);
+        if let Err(e) = files.summary.write(|w| timing::write_json_to(w, &*summary)) {
+            summary.run.add_failures(std::slice::from_ref(&e));
+            failures.push(e);
+        }
+        failures
+    }
+
+    /// The trajectory CSV ([`timing::TRAJECTORY_HEADER`]).
+    fn write_trajectory(&self, out: &mut impl std::io::Write) -> std::io::Result<()> {
+        writeln!(out, "{}", timing::TRAJECTORY_HEADER)?;
+        for (k, r) in self.log[..=self.k as usize].iter().enumerate() {
             let t = k as f64 * self.dt;
             let [x, xd, t1, t1d, t2, t2d] = r.x;
             // Debug formatting: shortest round-trip digits, with an exponent for tiny values.
             writeln!(
-                traj,
+                out,
                 "{t:?},{x:?},{xd:?},{t1:?},{t1d:?},{t2:?},{t2d:?},{:?},{}",
                 r.u, r.stage
             )?;
         }
-        traj.flush()?;
-        let mut ticks = std::io::BufWriter::new(std::fs::File::create(timing::ticks_path(dir))?);
-        writeln!(ticks, "{}", timing::TICKS_HEADER)?;
-        for (k, r) in rows.iter().enumerate() {
+        Ok(())
+    }
+
+    /// The per-tick timing CSV ([`timing::TICKS_HEADER`]).
+    fn write_ticks(&self, out: &mut impl std::io::Write) -> std::io::Result<()> {
+        writeln!(out, "{}", timing::TICKS_HEADER)?;
+        for (k, r) in self.log[..=self.k as usize].iter().enumerate() {
             let cseq = r.command_seq.map_or(-1, |s| s as i64);
             writeln!(
-                ticks,
+                out,
                 "{k},{},{},{},{},{cseq},{}",
                 r.deadline_ns, r.wake_ns, r.published_ns, r.command_received_ns, r.flags
             )?;
         }
-        ticks.flush()?;
         Ok(())
     }
+}
+
+/// The files of `--out-dir` (`plant-*`, see [`crate::timing`]).
+#[derive(Debug)]
+pub struct OutDirFiles {
+    pub summary: OutputFile,
+    pub histograms: OutputFile,
+    pub trajectory: OutputFile,
+    pub ticks: OutputFile,
+}
+
+/// Every output of a plant run, opened before the run: a bad `--out-dir` or `--record` is
+/// refused before any work, and a place that was writable then is still open at the end.
+#[derive(Debug, Default)]
+pub struct PlantOutputs {
+    pub out_dir: Option<OutDirFiles>,
+    pub record: Option<OutputFile>,
+}
+
+impl PlantOutputs {
+    /// Creates `out_dir` and opens its files, and the `record` file; the error names the flag,
+    /// the path and the cause.
+    pub fn open(out_dir: Option<&Path>, record: Option<&Path>) -> anyhow::Result<Self> {
+        let out_dir = match out_dir {
+            Some(dir) => {
+                Some(open_out_dir(dir).with_context(|| format!("--out-dir {}", dir.display()))?)
+            }
+            None => None,
+        };
+        let record = match record {
+            Some(path) => Some(
+                OutputFile::create(path).with_context(|| format!("--record {}", path.display()))?,
+            ),
+            None => None,
+        };
+        Ok(Self { out_dir, record })
+    }
+}
+
+fn open_out_dir(dir: &Path) -> Result<OutDirFiles, OutputError> {
+    output::create_dir(dir)?;
+    Ok(OutDirFiles {
+        summary: OutputFile::create(&timing::summary_path(dir, Role::Plant))?,
+        histograms: OutputFile::create(&timing::histograms_path(dir, Role::Plant))?,
+        trajectory: OutputFile::create(&timing::trajectory_path(dir))?,
+        ticks: OutputFile::create(&timing::ticks_path(dir))?,
+    })
 }
 
 /// Pins, asks for priority and memory locking as the flags say; reports what was granted.
@@ -1341,6 +1446,9 @@ pub fn execute<B: Backend>(
     backend: B,
 ) -> anyhow::Result<(PlantLoop<B>, PlantSummary)> {
     let faults = args.faults.resolve()?;
+    // Before the bus and the peer: a path that cannot be written is refused now, not after
+    // the run, when everything recorded would be lost.
+    let outputs = PlantOutputs::open(args.out_dir.as_deref(), args.record.as_deref())?;
     shutdown::install();
     let (rt_granted, mlock_granted) = setup_process(args.cpu, args.rt_priority, args.mlock)?;
     let bus = PlantEndpoint::plant(&cfg.loop_name, &args.bus, cfg.wait)?;
@@ -1380,19 +1488,13 @@ pub fn execute<B: Backend>(
         outcome,
         error: None,
     };
-    let summary = plant.summary(outcome, info);
-    if let Some(dir) = &args.out_dir {
-        plant.write_outputs(dir, &summary)?;
-    }
-    if let (Some(path), Some(recording)) = (&args.record, plant.recording()) {
-        recording
-            .write(path)
-            .with_context(|| format!("cannot write --record {}", path.display()))?;
-    }
+    let mut summary = plant.summary(outcome, info);
+    // The failures are in the summary (and so in the exit code); the records still go out.
+    plant.write_outputs(outputs, &mut summary);
     let c = &summary.counters;
     eprintln!(
         "plant: {} ({}), loop {}: {} ticks, answered {}, missed {} (none {}, stale {}, refused {}, plant late {}, controller gone {}), late commands {}, gaps {}, safe-state entries {}, {:.0} steps/s",
-        match outcome {
+        match summary.run.outcome {
             Outcome::Completed => "completed",
             Outcome::Signal => "stopped by signal",
             Outcome::Error => "failed",

@@ -18,16 +18,18 @@
 
 use std::collections::BTreeMap;
 use std::fs;
-use std::io::{self, BufWriter, Write};
+use std::io::{self, Write};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use hdrhistogram::Histogram;
 use hdrhistogram::serialization::interval_log::{
-    IntervalLogIterator, IntervalLogWriterBuilder, LogEntry, Tag,
+    IntervalLogIterator, IntervalLogWriterBuilder, IntervalLogWriterError, LogEntry, Tag,
 };
 use hdrhistogram::serialization::{Deserializer, V2Serializer};
 use serde::{Deserialize, Serialize};
+
+use crate::output::OutputError;
 
 /// Now on `CLOCK_MONOTONIC`, ns: the one clock domain of every timestamp on the bus.
 #[inline]
@@ -219,10 +221,24 @@ impl Recorder {
             .collect()
     }
 
-    /// Writes every histogram as one tagged interval of length `run` to `path`.
-    pub fn write_interval_log(&self, path: &Path, role: Role, run: Duration) -> io::Result<()> {
-        let file = BufWriter::new(fs::File::create(path)?);
-        let mut out = file;
+    /// Writes every histogram as one tagged interval of length `run` to `path`, whole or not at
+    /// all (see [`crate::output`]).
+    pub fn write_interval_log(
+        &self,
+        path: &Path,
+        role: Role,
+        run: Duration,
+    ) -> Result<(), OutputError> {
+        crate::output::write_file(path, |out| self.write_interval_log_to(out, role, run))
+    }
+
+    /// Writes every histogram as one tagged interval of length `run` to `out`.
+    pub fn write_interval_log_to<W: Write>(
+        &self,
+        mut out: W,
+        role: Role,
+        run: Duration,
+    ) -> io::Result<()> {
         let mut serializer = V2Serializer::new();
         let comment = format!(
             "{} timing histograms, values in ns (CLOCK_MONOTONIC); one interval per metric",
@@ -233,8 +249,7 @@ impl Recorder {
                 .add_comment(&comment)
                 .with_base_time(std::time::UNIX_EPOCH)
                 .with_max_value_divisor(1.0)
-                .begin_log_with(&mut out, &mut serializer)
-                .map_err(io::Error::other)?;
+                .begin_log_with(&mut out, &mut serializer)?;
             for metric in Metric::ALL {
                 writer
                     .write_histogram(
@@ -243,7 +258,13 @@ impl Recorder {
                         run,
                         Tag::new(metric.name()),
                     )
-                    .map_err(|e| io::Error::other(format!("{e:?}")))?;
+                    .map_err(|e| match e {
+                        // The writer's own error unchanged, so a full disk reads as one.
+                        IntervalLogWriterError::IoError(e) => e,
+                        IntervalLogWriterError::SerializeError(e) => {
+                            io::Error::other(format!("{e:?}"))
+                        }
+                    })?;
             }
         }
         out.flush()
@@ -356,6 +377,20 @@ pub struct RunInfo {
     /// How the run ended, and the error message when it failed.
     pub outcome: Outcome,
     pub error: Option<String>,
+}
+
+impl RunInfo {
+    /// Marks the run failed by output errors, after the error that ended it, if any: a run
+    /// whose outputs were lost did not complete.
+    pub fn add_failures<E: std::fmt::Display>(&mut self, failures: &[E]) {
+        if failures.is_empty() {
+            return;
+        }
+        let mut parts: Vec<String> = self.error.take().into_iter().collect();
+        parts.extend(failures.iter().map(ToString::to_string));
+        self.error = Some(parts.join("; "));
+        self.outcome = Outcome::Error;
+    }
 }
 
 /// Counters of the plant. Invariants (checked by the tests):
@@ -566,10 +601,16 @@ pub struct ControllerSummary {
     pub metrics: BTreeMap<String, Stats>,
 }
 
-/// Writes `value` as pretty JSON to `path`.
-pub fn write_json<T: Serialize>(path: &Path, value: &T) -> io::Result<()> {
-    let text = serde_json::to_string_pretty(value).map_err(io::Error::other)?;
-    fs::write(path, text + "\n")
+/// Writes `value` as pretty JSON to `path`, whole or not at all (see [`crate::output`]).
+pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), OutputError> {
+    crate::output::write_file(path, |out| write_json_to(out, value))
+}
+
+/// Writes `value` as pretty JSON and a newline to `out`.
+pub fn write_json_to<T: Serialize, W: Write>(mut out: W, value: &T) -> io::Result<()> {
+    // `io::Error::from` hands back the writer's own error (a full disk) unchanged.
+    serde_json::to_writer_pretty(&mut out, value).map_err(io::Error::from)?;
+    out.write_all(b"\n")
 }
 
 /// Reads a summary written by [`write_json`].

@@ -19,14 +19,18 @@ proptest! {
     }
 
     #[test]
-    fn parameter_values_are_accepted_exactly_when_physical(key in prop::sample::select(vec!["m1", "l1", "m2", "l2", "g"]), value in prop::num::f64::ANY) {
+    fn parameter_values_are_accepted_exactly_when_physical(
+        key in prop::sample::select(Params::KEYS.to_vec()),
+        value in prop_oneof![prop::num::f64::ANY, -1.0..200.0f64, 0.0..1e-5f64],
+    ) {
         let text = format!("{key} = {value:?}\n").replace("NaN", "nan");
+        let (_, lower, upper, _) = Params::RANGES.into_iter().find(|r| r.0 == key).unwrap();
+        let physical = value.is_finite() && (lower..=upper).contains(&value);
         match Params::from_toml_str(&text, "p.toml") {
-            Ok(_) => prop_assert!(value.is_finite() && value > 0.0),
+            Ok(_) => prop_assert!(physical, "accepted {text}"),
             Err(e) => {
-                if value.is_finite() && value > 0.0 && value < 100.0 {
-                    prop_assert!(false, "refused physical {key} = {value}: {e}");
-                }
+                prop_assert!(!physical, "refused physical {text}: {e}");
+                prop_assert!(e.to_string().contains(key), "{e}");
             }
         }
     }

@@ -378,8 +378,10 @@ fn plant_simulate_agrees_with_its_rapier_backend() {
         &input,
         DEFAULT_DT,
         DEFAULT_SUBSTEPS,
-    );
-    let rapier = simulate_rapier(params, start, &input, DEFAULT_DT, DEFAULT_ENGINE_SUBSTEPS);
+    )
+    .unwrap();
+    let rapier =
+        simulate_rapier(params, start, &input, DEFAULT_DT, DEFAULT_ENGINE_SUBSTEPS).unwrap();
     assert_eq!(rk4.len(), rapier.len());
     let mut worst = [0.0f64; 6];
     for (a, b) in rk4.iter().zip(&rapier) {

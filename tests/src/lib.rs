@@ -58,10 +58,10 @@ impl StateMonitor {
     }
 }
 
-/// Path of a workspace binary (`plant`, `controller`), built first if needed.
+/// Path of a workspace binary (`plant`, `controller`, `bench`), built first if needed.
 ///
 /// `cargo test --workspace` builds every binary before the tests run; for `cargo test -p tests`
-/// this runs `cargo build` for the two binaries into the same target directory and profile
+/// this runs `cargo build` for the three binaries into the same target directory and profile
 /// once per test executable (set `DIP_TESTS_NO_BUILD=1` to skip).
 pub fn bin(name: &str) -> PathBuf {
     let profile = profile_dir();
@@ -82,6 +82,8 @@ pub fn bin(name: &str) -> PathBuf {
             "plant",
             "-p",
             "controller",
+            "-p",
+            "bench",
             "--bins",
         ])
         .env("CARGO_TARGET_DIR", &target)
@@ -97,7 +99,10 @@ pub fn bin(name: &str) -> PathBuf {
             None => {}
         }
         let status = cmd.status().expect("run cargo build");
-        assert!(status.success(), "cargo build of plant/controller failed");
+        assert!(
+            status.success(),
+            "cargo build of plant/controller/bench failed"
+        );
     });
     let path = profile.join(name);
     assert!(
@@ -160,6 +165,7 @@ impl Fixture {
         let config = plant::bus::iox_config(&plant::bus::BusArgs {
             iox_prefix: Some(self.prefix.clone()),
             iox_root: Some(self.iox_root.clone()),
+            ..Default::default()
         })
         .expect("iceoryx2 config");
         let node = NodeBuilder::new()

@@ -170,6 +170,7 @@ fn the_driver_keeps_the_contract() {
     let bus_args = BusArgs {
         iox_prefix: Some(fx.prefix.clone()),
         iox_root: Some(fx.iox_root.clone()),
+        ..Default::default()
     };
     let bus = ControllerEndpoint::controller(&loop_name, &bus_args, WaitMode::Spin).unwrap();
     let mut driver = fx.spawn("driver", driver_command(&fx, &name));

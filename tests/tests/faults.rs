@@ -4,7 +4,7 @@
 
 use std::time::{Duration, Instant};
 
-use bus_types::{CONTRACT_VERSION, CommandFlags, LoopName, State, StateFlags};
+use bus_types::{CONTRACT_VERSION, CommandFlags, HoldReason, LoopName, State, StateFlags};
 use controller::closed_loop::{self, Kick, RunConfig};
 use plant::bus::{BusArgs, PlantEndpoint, WaitMode};
 use plant::model::wrap_angle;
@@ -398,6 +398,7 @@ impl FakePlant {
         let args = BusArgs {
             iox_prefix: Some(fx.prefix.clone()),
             iox_root: Some(fx.iox_root.clone()),
+            ..Default::default()
         };
         let bus = PlantEndpoint::plant(&LoopName::new(name).unwrap(), &args, WaitMode::Spin)
             .expect("fake plant endpoint");
@@ -453,9 +454,13 @@ fn the_controller_holds_on_bad_states_and_counts_each_cause() {
     let mut ctl = fx.spawn("controller", fx.controller(&name, "c", &["--wait", "spin"]));
     let plant = FakePlant::new(&fx, &name);
     let good = |c: &bus_types::Command| c.flags & CommandFlags::HOLD == 0 && c.u.is_finite();
-    let hold = |c: &bus_types::Command| c.flags & CommandFlags::HOLD != 0 && c.u == 0.0;
+    let hold_for = |c: &bus_types::Command, reason: HoldReason| {
+        c.flags & CommandFlags::HOLD != 0 && c.u == 0.0 && c.hold_reason == reason as u32
+    };
+    let hold = |c: &bus_types::Command| hold_for(c, HoldReason::NonFinite);
 
-    assert!(good(&plant.exchange(FakePlant::state(0))));
+    let first = plant.exchange(FakePlant::state(0));
+    assert!(good(&first) && first.hold_reason == HoldReason::None as u32);
     let mut nan = FakePlant::state(1);
     nan.x[2] = f64::NAN;
     assert!(hold(&plant.exchange(nan)), "NaN angle");
@@ -465,24 +470,39 @@ fn the_controller_holds_on_bad_states_and_counts_each_cause() {
     let mut bad_time = FakePlant::state(3);
     bad_time.plant_time_s = f64::NAN;
     assert!(hold(&plant.exchange(bad_time)), "NaN plant time");
+    // Another contract's state is refused whole: its END_OF_RUN does not end the run.
     let mut version = FakePlant::state(4);
     version.contract_version = CONTRACT_VERSION + 1;
-    assert!(hold(&plant.exchange(version)), "wrong contract version");
+    version.flags |= StateFlags::END_OF_RUN;
+    let answer = plant.exchange(version);
+    assert!(
+        hold_for(&answer, HoldReason::ContractVersion),
+        "wrong contract version"
+    );
     assert!(good(&plant.exchange(FakePlant::state(5))), "good again");
     // A jump of 6 in seq: counted as a gap, the state itself is good.
     assert!(good(&plant.exchange(FakePlant::state(12))));
     // Finite but beyond the preset's [state_check] bounds: a cart 3 m out, a rod at 500 rad/s.
     let mut far = FakePlant::state(13);
     far.x[0] = 3.0;
-    assert!(hold(&plant.exchange(far)), "cart beyond the rail");
+    assert!(
+        hold_for(&plant.exchange(far), HoldReason::OutOfRange),
+        "cart beyond the rail"
+    );
     let mut spinning = FakePlant::state(14);
     spinning.x[5] = 500.0;
-    assert!(hold(&plant.exchange(spinning)), "rod 2 at 500 rad/s");
+    assert!(
+        hold_for(&plant.exchange(spinning), HoldReason::OutOfRange),
+        "rod 2 at 500 rad/s"
+    );
     // A real-time state (no LOCKSTEP flag) sampled a second before it was sent is stale.
     let mut stale = FakePlant::state(15);
     stale.flags &= !StateFlags::LOCKSTEP;
     stale.t_sampled_ns = plant::timing::monotonic_ns() - 1_000_000_000;
-    assert!(hold(&plant.exchange(stale)), "a state sampled 1 s ago");
+    assert!(
+        hold_for(&plant.exchange(stale), HoldReason::Stale),
+        "a state sampled 1 s ago"
+    );
     let mut last = FakePlant::state(16);
     last.flags |= StateFlags::END_OF_RUN;
     assert!(good(&plant.exchange(last)), "good again at the end");

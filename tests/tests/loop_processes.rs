@@ -38,6 +38,10 @@ fn assert_exact_lockstep(fx: &Fixture, out_p: &str, out_c: &str, ticks: u64) {
     assert_eq!(p.metrics["round_trip"].n, ticks + 1);
     assert_eq!(p.metrics["plant_step"].n, ticks);
     assert_eq!(c.metrics["control_law"].n, ticks + 1);
+    // The controller reads command -> plant and the round trip off the plant's report of each
+    // applied command in the next state: every command but the last (never applied).
+    assert_eq!(c.metrics["command_to_plant"].n, ticks);
+    assert_eq!(c.metrics["round_trip"].n, ticks);
 
     let rows = trajectory(&fx.out_dir(out_p));
     assert_eq!(rows.len() as u64, ticks + 1);
@@ -743,6 +747,7 @@ fn a_monitor_on_the_bus_does_not_disturb_the_loop() {
     let config = plant::bus::iox_config(&plant::bus::BusArgs {
         iox_prefix: Some(fx.prefix.clone()),
         iox_root: Some(fx.iox_root.clone()),
+        ..Default::default()
     })
     .unwrap();
     let node = NodeBuilder::new()

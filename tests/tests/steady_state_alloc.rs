@@ -66,6 +66,7 @@ fn bus_args(fx: &Fixture) -> BusArgs {
     BusArgs {
         iox_prefix: Some(fx.prefix.clone()),
         iox_root: Some(fx.iox_root.clone()),
+        ..Default::default()
     }
 }
 

@@ -1,0 +1,150 @@
+//! Bounded numeric flags and one-line command-line errors, shared by every binary.
+//!
+//! Every number a user types has a documented range, checked by clap before anything runs: a
+//! flag declares `value_parser = within(LO, HI)` and states the same `[LO, HI]` in its help
+//! (a test reads the help and checks the parser refuses just outside it). Bad flags end with
+//! one line on stderr and exit 2, like every other bad input.
+
+use std::ffi::OsStr;
+use std::fmt::Display;
+use std::str::FromStr;
+
+use clap::builder::TypedValueParser;
+use clap::error::ErrorKind;
+
+/// A number of type `T` in the closed range `[lo, hi]` (finite, for floats).
+#[derive(Debug, Clone, Copy)]
+pub struct Within<T> {
+    lo: T,
+    hi: T,
+}
+
+/// The value parser of a flag whose value must lie in `[lo, hi]`.
+pub const fn within<T>(lo: T, hi: T) -> Within<T> {
+    Within { lo, hi }
+}
+
+/// What a bounded flag's type must offer: parsing, ordering, and (for floats) finiteness.
+pub trait Bounded: FromStr + PartialOrd + Display + Copy + Send + Sync + 'static {
+    fn is_finite_number(&self) -> bool;
+}
+
+impl Bounded for f64 {
+    fn is_finite_number(&self) -> bool {
+        self.is_finite()
+    }
+}
+
+macro_rules! bounded_int {
+    ($($t:ty),*) => {$(
+        impl Bounded for $t {
+            fn is_finite_number(&self) -> bool {
+                true
+            }
+        }
+    )*};
+}
+bounded_int!(u32, u64, usize, i32);
+
+impl<T: Bounded> TypedValueParser for Within<T> {
+    type Value = T;
+
+    fn parse_ref(
+        &self,
+        cmd: &clap::Command,
+        arg: Option<&clap::Arg>,
+        value: &OsStr,
+    ) -> Result<T, clap::Error> {
+        let name = arg
+            .and_then(|a| a.get_long().map(|l| format!("--{l}")))
+            .unwrap_or_else(|| "value".to_owned());
+        let text = value.to_string_lossy();
+        let invalid = |why: String| {
+            clap::Error::raw(
+                ErrorKind::ValueValidation,
+                format!("{name} {text}: {why}\n"),
+            )
+            .with_cmd(cmd)
+        };
+        let v: T = text
+            .trim()
+            .parse()
+            .map_err(|_| invalid(format!("not a number in [{}, {}]", self.lo, self.hi)))?;
+        if !(v.is_finite_number() && v >= self.lo && v <= self.hi) {
+            return Err(invalid(format!(
+                "must be within [{}, {}]",
+                self.lo, self.hi
+            )));
+        }
+        Ok(v)
+    }
+}
+
+/// Parses the command line of binary `bin`; help and version go to stdout (exit 0), an error
+/// is one line on stderr naming the flag (exit 2).
+pub fn parse<C: clap::Parser>(bin: &str) -> C {
+    match C::try_parse() {
+        Ok(cli) => cli,
+        Err(e) if !e.use_stderr() => e.exit(),
+        Err(e) => {
+            // clap's first paragraph, joined (a missing-arguments error lists them below).
+            let text = e.render().to_string();
+            let first: Vec<&str> = text
+                .trim_start()
+                .lines()
+                .take_while(|l| !l.trim().is_empty())
+                .map(str::trim)
+                .collect();
+            let line = first.join(" ");
+            let line = line.strip_prefix("error: ").unwrap_or(&line);
+            eprintln!("{bin}: error: {line}");
+            std::process::exit(2);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser, Debug)]
+    struct Cli {
+        /// A timeout [0.001, 10] s.
+        #[arg(long, default_value_t = 1.0, value_parser = within(0.001, 10.0))]
+        timeout: f64,
+        /// A count [1, 5].
+        #[arg(long, default_value_t = 1, value_parser = within(1u32, 5))]
+        count: u32,
+    }
+
+    fn parse(args: &[&str]) -> Result<Cli, String> {
+        Cli::try_parse_from(std::iter::once("t").chain(args.iter().copied()))
+            .map_err(|e| e.to_string())
+    }
+
+    #[test]
+    fn values_inside_the_range_are_taken() {
+        let cli = parse(&["--timeout", "0.001", "--count=5"]).unwrap();
+        assert_eq!((cli.timeout, cli.count), (0.001, 5));
+        assert_eq!(parse(&[]).unwrap().timeout, 1.0);
+    }
+
+    #[test]
+    fn values_outside_the_range_or_not_finite_are_refused_naming_the_flag() {
+        for bad in ["nan", "inf", "-inf", "0", "10.001", "1e300", "-1", "x", ""] {
+            let err = parse(&[&format!("--timeout={bad}")]).unwrap_err();
+            assert!(
+                err.contains("--timeout") && err.contains("[0.001, 10]"),
+                "{bad}: {err}"
+            );
+        }
+        for bad in ["0", "6", "-1", "99999999999999999999", "1.5"] {
+            let err = parse(&[&format!("--count={bad}")]).unwrap_err();
+            assert!(
+                err.contains("--count") && err.contains("[1, 5]"),
+                "{bad}: {err}"
+            );
+        }
+    }
+}

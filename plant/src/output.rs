@@ -1,0 +1,258 @@
+//! Output files: opened before the work starts, so a bad path is refused up front, and written
+//! whole at the end or not at all.
+//!
+//! [`OutputFile::create`] creates the missing directories and opens a temporary file beside the
+//! final path and keeps it open, so the check that the place is writable cannot pass now and
+//! fail after a long run. [`OutputFile::write`] fills it, syncs it and renames it over the final
+//! path: a reader sees the previous complete file or the new complete file, never a torn one,
+//! and a failed write leaves the previous file as it was. A path that exists and is not a
+//! regular file (`/dev/null`, a pipe) is written in place, since renaming over it would replace
+//! the device. Every error names the path and the OS cause.
+
+use std::fs::{self, File, OpenOptions};
+use std::io::{self, BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+/// An I/O error on an output, naming the path and the cause in one line.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot {action} {}: {cause}", path.display())]
+pub struct OutputError {
+    /// What was tried: `create directory`, `create`, `write`.
+    pub action: &'static str,
+    pub path: PathBuf,
+    /// Not a `source`: the message already carries it, and a chain would print it twice.
+    pub cause: io::Error,
+}
+
+impl OutputError {
+    fn new(action: &'static str, path: &Path, cause: io::Error) -> Self {
+        Self {
+            action,
+            path: path.to_owned(),
+            cause,
+        }
+    }
+}
+
+/// Creates `dir` and its missing parents.
+pub fn create_dir(dir: &Path) -> Result<(), OutputError> {
+    fs::create_dir_all(dir).map_err(|e| {
+        // "File exists" would not say that the thing in the way is not a directory.
+        let e = match fs::metadata(dir) {
+            Ok(m) if !m.is_dir() => io::Error::from_raw_os_error(libc::ENOTDIR),
+            _ => e,
+        };
+        OutputError::new("create directory", dir, e)
+    })
+}
+
+/// Creates `dir` and proves a file can be created in it (the probe file is removed again),
+/// for commands whose many outputs are written by path at the end.
+pub fn probe_dir(dir: &Path) -> Result<(), OutputError> {
+    create_dir(dir)?;
+    probe_file(&dir.join(".write-probe"))
+}
+
+/// Proves `path` can be written now (its directory created, a file created beside it),
+/// leaving no file behind and any existing one untouched.
+pub fn probe_file(path: &Path) -> Result<(), OutputError> {
+    OutputFile::create(path).map(drop)
+}
+
+/// Writes `path` whole with `fill` (see the module documentation).
+pub fn write_file(
+    path: &Path,
+    fill: impl FnOnce(&mut BufWriter<&File>) -> io::Result<()>,
+) -> Result<(), OutputError> {
+    OutputFile::create(path)?.write(fill)
+}
+
+/// One output, open for writing; dropping it unwritten leaves the path as it was.
+#[derive(Debug)]
+pub struct OutputFile {
+    path: PathBuf,
+    file: File,
+    /// The file renamed over `path` once written; `None` when writing in place.
+    temp: Option<PathBuf>,
+}
+
+impl OutputFile {
+    /// Opens the output at `path`, creating missing directories; refuses a directory, and a
+    /// place where no file can be created (permissions, a read-only file system, `/proc`).
+    pub fn create(path: &Path) -> Result<Self, OutputError> {
+        let err = |e| OutputError::new("create", path, e);
+        match fs::metadata(path) {
+            Ok(m) if m.is_dir() => return Err(err(io::Error::from_raw_os_error(libc::EISDIR))),
+            Ok(m) if !m.is_file() => {
+                let file = OpenOptions::new().write(true).open(path).map_err(err)?;
+                return Ok(Self {
+                    path: path.to_owned(),
+                    file,
+                    temp: None,
+                });
+            }
+            _ => {}
+        }
+        let name = path.file_name().ok_or_else(|| {
+            err(io::Error::new(
+                io::ErrorKind::InvalidInput,
+                "the path names no file",
+            ))
+        })?;
+        let dir = match path.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p,
+            _ => Path::new("."),
+        };
+        create_dir(dir)?;
+        // The process id keeps two writers of one directory apart.
+        let temp = dir.join(format!(
+            ".{}.{}.tmp",
+            name.to_string_lossy(),
+            std::process::id()
+        ));
+        let file = File::create(&temp).map_err(err)?;
+        Ok(Self {
+            path: path.to_owned(),
+            file,
+            temp: Some(temp),
+        })
+    }
+
+    /// The final path.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Writes the whole content with `fill`, then puts it at the path (on an error, the temporary
+    /// file is removed and the previous file stands).
+    pub fn write(
+        mut self,
+        fill: impl FnOnce(&mut BufWriter<&File>) -> io::Result<()>,
+    ) -> Result<(), OutputError> {
+        let result = (|| {
+            let mut out = BufWriter::new(&self.file);
+            fill(&mut out)?;
+            out.flush()?;
+            drop(out);
+            if let Some(temp) = &self.temp {
+                // Errors a full disk reports only at write-back surface here, before the rename.
+                self.file.sync_all()?;
+                fs::rename(temp, &self.path)?;
+            }
+            Ok(())
+        })();
+        match result {
+            Ok(()) => {
+                self.temp = None;
+                Ok(())
+            }
+            Err(e) => Err(OutputError::new("write", &self.path, e)),
+        }
+    }
+}
+
+impl Drop for OutputFile {
+    fn drop(&mut self) {
+        if let Some(temp) = self.temp.take() {
+            let _ = fs::remove_file(temp);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scratch(tag: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("output-{tag}-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&dir);
+        fs::create_dir_all(&dir).unwrap();
+        dir
+    }
+
+    fn entries(dir: &Path) -> Vec<String> {
+        let mut names: Vec<String> = fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        names.sort();
+        names
+    }
+
+    #[test]
+    fn a_written_file_replaces_the_old_one_and_leaves_no_temporary() {
+        let dir = scratch("replace");
+        let path = dir.join("sub/a.txt");
+        write_file(&path, |w| w.write_all(b"old\n")).unwrap();
+        let out = OutputFile::create(&path).unwrap();
+        // Until it is written, the previous content stands.
+        assert_eq!(fs::read_to_string(&path).unwrap(), "old\n");
+        out.write(|w| w.write_all(b"new\n")).unwrap();
+        assert_eq!(fs::read_to_string(&path).unwrap(), "new\n");
+        assert_eq!(entries(&dir.join("sub")), ["a.txt"]);
+        fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_failed_write_keeps_the_previous_content_and_names_the_path() {
+        let dir = scratch("fail");
+        let path = dir.join("a.txt");
+        write_file(&path, |w| w.write_all(b"complete\n")).unwrap();
+        let e = write_file(&path, |w| {
+            w.write_all(b"half")?;
+            Err(io::Error::from_raw_os_error(libc::ENOSPC))
+        })
+        .unwrap_err();
+        let msg = e.to_string();
+        assert!(msg.contains(&path.display().to_string()), "{msg}");
+        assert!(msg.contains("No space left on device"), "{msg}");
+        assert_eq!(fs::read_to_string(&path).unwrap(), "complete\n");
+        assert_eq!(entries(&dir), ["a.txt"]);
+        // Dropped unwritten: nothing changes either.
+        drop(OutputFile::create(&path).unwrap());
+        assert_eq!(entries(&dir), ["a.txt"]);
+        fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_full_device_is_an_error_naming_the_path() {
+        let dir = scratch("full");
+        let path = dir.join("a.csv");
+        std::os::unix::fs::symlink("/dev/full", &path).unwrap();
+        let e = write_file(&path, |w| w.write_all(&[b'x'; 100_000])).unwrap_err();
+        let msg = e.to_string();
+        assert!(
+            msg.starts_with(&format!("cannot write {}: ", path.display())),
+            "{msg}"
+        );
+        assert!(msg.contains("No space left on device"), "{msg}");
+        // Written in place: the link to the device is still there.
+        assert!(fs::symlink_metadata(&path).unwrap().is_symlink());
+        fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn unwritable_places_are_refused_when_opened() {
+        let dir = scratch("refuse");
+        let file = dir.join("f");
+        fs::write(&file, "x").unwrap();
+        for (path, cause) in [
+            (file.join("a.csv"), "Not a directory"),
+            (dir.clone(), "Is a directory"),
+            (PathBuf::from("/proc/self/dip-output-test/a.csv"), ""),
+            (PathBuf::from("/proc/self/a.csv"), ""),
+        ] {
+            let msg = OutputFile::create(&path).unwrap_err().to_string();
+            assert!(msg.starts_with("cannot create"), "{msg}");
+            assert!(msg.contains(cause), "{msg}");
+        }
+        let msg = probe_dir(&file).unwrap_err().to_string();
+        assert!(
+            msg.contains(&format!("directory {}", file.display())),
+            "{msg}"
+        );
+        assert_eq!(fs::read_to_string(&file).unwrap(), "x");
+        assert_eq!(entries(&dir), ["f"]);
+        fs::remove_dir_all(&dir).unwrap();
+    }
+}

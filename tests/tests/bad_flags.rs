@@ -1,0 +1,207 @@
+//! Every numeric flag of every binary is bounded: its help states `[LO, HI]`, and NaN, the
+//! infinities, huge values and values just outside the range are refused up front with one
+//! line naming the flag and exit 2, never a panic.
+
+use std::process::Command;
+
+/// The numeric flags each subcommand must document with a range (so a flag that loses its
+/// bound, or its help, is caught).
+const SUBCOMMANDS: &[(&str, &str, &[&str])] = &[
+    ("plant", "simulate", &["dt", "substeps"]),
+    (
+        "plant",
+        "run",
+        &[
+            "rate",
+            "duration",
+            "substeps",
+            "engine-substeps",
+            "cpu",
+            "watchdog-periods",
+            "peer-timeout",
+            "rt-priority",
+        ],
+    ),
+    ("plant", "replay", &["peer-timeout"]),
+    (
+        "controller",
+        "simulate",
+        &["delay-ms", "noise-rad", "duration"],
+    ),
+    (
+        "controller",
+        "run",
+        &["cpu", "peer-timeout", "state-timeout", "rt-priority"],
+    ),
+    (
+        "bench",
+        "sweep",
+        &[
+            "seconds",
+            "warmup",
+            "plant-cpu",
+            "controller-cpu",
+            "rt-priority",
+            "cpu-dma-latency",
+            "deadline-us",
+            "rates",
+        ],
+    ),
+    (
+        "bench",
+        "swingup",
+        &[
+            "rate",
+            "duration",
+            "plant-cpu",
+            "controller-cpu",
+            "rt-priority",
+            "floor-s",
+        ],
+    ),
+    (
+        "bench",
+        "loop",
+        &[
+            "seconds",
+            "warmup",
+            "plant-cpu",
+            "controller-cpu",
+            "rt-priority",
+            "cpu-dma-latency",
+            "deadline-us",
+            "rate",
+        ],
+    ),
+    (
+        "bench",
+        "floors",
+        &["seconds", "rate", "plant-cpu", "controller-cpu"],
+    ),
+    (
+        "bench",
+        "soak",
+        &[
+            "minutes",
+            "duration-s",
+            "rate",
+            "plant-cpu",
+            "controller-cpu",
+            "rt-priority",
+            "floor-s",
+        ],
+    ),
+    ("bench", "faults", &["cases"]),
+];
+
+/// A flag's documented range, as its help states it.
+#[derive(Debug)]
+struct Ranged {
+    flag: String,
+    lo: String,
+    hi: String,
+}
+
+/// The flags of `bin sub --help` whose description states a range `[LO, HI]`.
+fn ranged_flags(help: &str) -> Vec<Ranged> {
+    let mut out = Vec::new();
+    let mut current: Option<String> = None;
+    for line in help.lines() {
+        let trimmed = line.trim_start();
+        if let Some(rest) = trimmed
+            .strip_prefix("--")
+            .or_else(|| trimmed.get(4..).and_then(|r| r.strip_prefix("--")))
+            .filter(|_| line.starts_with("  ") && !line.starts_with("          "))
+        {
+            current = rest.split_whitespace().next().map(str::to_owned);
+        }
+        let (Some(flag), Some(open)) = (&current, line.find('[')) else {
+            continue;
+        };
+        let Some(close) = line[open..].find(']') else {
+            continue;
+        };
+        let inside = &line[open + 1..open + close];
+        if let Some((lo, hi)) = inside.split_once(", ")
+            && lo.parse::<f64>().is_ok()
+            && hi.parse::<f64>().is_ok()
+        {
+            out.push(Ranged {
+                flag: flag.clone(),
+                lo: lo.to_owned(),
+                hi: hi.to_owned(),
+            });
+            current = None;
+        }
+    }
+    out
+}
+
+/// Values that must be refused for a flag documented as `[lo, hi]`.
+fn refused_values(r: &Ranged) -> Vec<String> {
+    let (lo, hi): (f64, f64) = (r.lo.parse().unwrap(), r.hi.parse().unwrap());
+    let integer = !r.lo.contains('.') && !r.hi.contains('.') && !r.lo.contains('e');
+    let (below, above) = if integer {
+        (format!("{}", lo as i64 - 1), format!("{}", hi as i64 + 1))
+    } else {
+        let step = |v: f64| (v.abs() * 0.01).max(1e-9);
+        (format!("{}", lo - step(lo)), format!("{}", hi + step(hi)))
+    };
+    let mut values: Vec<String> = ["nan", "inf", "-inf", "1e300", "-1e300"]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    values.extend([
+        "99999999999999999999".to_owned(),
+        "x".to_owned(),
+        below,
+        above,
+    ]);
+    values
+}
+
+#[test]
+fn every_numeric_flag_is_bounded_and_refused_outside_its_range_in_one_line() {
+    let mut cases = 0;
+    for (bin, sub, expected) in SUBCOMMANDS {
+        let path = tests::bin(bin);
+        let help = Command::new(&path).args([sub, "--help"]).output().unwrap();
+        assert!(help.status.success(), "{bin} {sub} --help");
+        let help = String::from_utf8_lossy(&help.stdout);
+        let ranged = ranged_flags(&help);
+        for flag in *expected {
+            assert!(
+                ranged.iter().any(|r| r.flag == *flag),
+                "{bin} {sub}: --{flag} states no range in its help; found {ranged:?}"
+            );
+        }
+        for r in &ranged {
+            for value in refused_values(r) {
+                let arg = format!("--{}={value}", r.flag);
+                let out = Command::new(&path).args([*sub, &arg]).output().unwrap();
+                let err = String::from_utf8_lossy(&out.stderr);
+                let what = format!("{bin} {sub} {arg}");
+                assert_eq!(out.status.code(), Some(2), "{what}: {err}");
+                assert!(!err.contains("panicked"), "{what}: {err}");
+                assert_eq!(err.trim_end().lines().count(), 1, "{what}: {err}");
+                assert!(err.contains(&format!("--{}", r.flag)), "{what}: {err}");
+                cases += 1;
+            }
+        }
+    }
+    assert!(cases > 400, "only {cases} cases");
+}
+
+#[test]
+fn a_watchdog_longer_than_a_quarter_second_is_refused() {
+    let out = Command::new(tests::bin("plant"))
+        .args(["run", "--rate", "100", "--watchdog-periods", "30"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("--watchdog-periods 30") && err.contains("0.25 s"),
+        "{err}"
+    );
+}

@@ -1,0 +1,88 @@
+//! The bus's trust model: the iceoryx2 root must be the user's own, the global management
+//! file is made owner-only, and a damaged one ends node creation with a message naming it
+//! instead of a hang.
+
+use std::os::unix::fs::{MetadataExt, PermissionsExt};
+use std::time::Duration;
+
+use tests::Fixture;
+
+const TIMEOUT: Duration = Duration::from_secs(60);
+
+fn global_mgmt_files(fx: &Fixture) -> Vec<std::path::PathBuf> {
+    fx.shm_files()
+        .into_iter()
+        .filter(|p| p.to_string_lossy().ends_with("global_mgmt"))
+        .collect()
+}
+
+#[test]
+fn a_root_others_may_write_is_refused_unless_trusted() {
+    let fx = Fixture::new("trust");
+    let shared = fx.dir.join("shared");
+    std::fs::create_dir_all(&shared).unwrap();
+    std::fs::set_permissions(&shared, std::fs::Permissions::from_mode(0o777)).unwrap();
+    let run = |extra: &[&str]| {
+        let mut cmd = std::process::Command::new(tests::bin("plant"));
+        cmd.args(["run", "--peer-timeout", "0.2", "--iox-prefix", &fx.prefix])
+            .arg("--iox-root")
+            .arg(&shared)
+            .args(extra);
+        let mut p = fx.spawn("plant", cmd);
+        let status = p.wait(TIMEOUT);
+        (status.code(), p.stderr())
+    };
+    let (code, err) = run(&[]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("iceoryx2 root")
+            && err.contains("mode 777")
+            && err.contains("--iox-trust-root"),
+        "{err}"
+    );
+    // Trusted knowingly: the run gets as far as waiting for its controller.
+    let (code, err) = run(&["--iox-trust-root"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("no controller appeared"), "{err}");
+}
+
+#[test]
+fn a_root_created_for_the_loop_is_owner_only_and_the_global_file_is_made_private() {
+    let fx = Fixture::new("private");
+    let root = fx.dir.join("fresh/root");
+    let mut cmd = std::process::Command::new(tests::bin("plant"));
+    cmd.args(["run", "--peer-timeout", "0.2", "--iox-prefix", &fx.prefix])
+        .arg("--iox-root")
+        .arg(&root);
+    let mut p = fx.spawn("plant", cmd);
+    assert_eq!(p.wait(TIMEOUT).code(), Some(2), "{}", p.stderr());
+    let mode = std::fs::metadata(&root).unwrap().mode() & 0o777;
+    assert_eq!(mode, 0o700, "root mode {mode:o}");
+    let files = global_mgmt_files(&fx);
+    assert!(!files.is_empty(), "no global management file");
+    for f in files {
+        let mode = std::fs::metadata(&f).unwrap().mode() & 0o777;
+        assert_eq!(mode, 0o600, "{} mode {mode:o}", f.display());
+    }
+}
+
+#[test]
+fn a_truncated_global_management_file_ends_node_creation_with_its_name() {
+    let fx = Fixture::new("trunc");
+    let mut first = fx.spawn("first", fx.plant("trunc", "p1", &["--peer-timeout", "0.2"]));
+    first.wait(TIMEOUT);
+    let files = global_mgmt_files(&fx);
+    assert_eq!(files.len(), 1, "{files:?}");
+    std::fs::File::create(&files[0]).unwrap();
+    let mut second = fx.spawn(
+        "second",
+        fx.plant("trunc", "p2", &["--peer-timeout", "0.2"]),
+    );
+    let status = second.wait(TIMEOUT);
+    let err = second.stderr();
+    assert_eq!(status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("node creation did not finish") && err.contains(&*files[0].to_string_lossy()),
+        "{err}"
+    );
+}
