@@ -5,17 +5,22 @@
 //! ```
 //!
 //! The suite is the controller: it spawns `DRIVER_CMD` with `--loop NAME --iox-prefix P
-//! --iox-root DIR` appended (a driver must accept them), answers its states over the real bus,
-//! and checks, by counts and invariants only (never wall time):
+//! --iox-root DIR` appended (a driver must accept them), answers its states over the real bus
+//! (woken by the state-ready event), and checks, by counts and invariants only (never wall
+//! time):
 //! 1. every state: contract version, finite numbers, only defined flags, seq strictly
-//!    increasing, plant time consistent with seq, timestamps ordered;
+//!    increasing, plant time consistent with seq (exact for a simulator, within half a period
+//!    for a driver's own clock), timestamps ordered, and `COMMAND_MISSED` set exactly when the
+//!    tick did not run on the answer to the state before it (the driver's own echo);
 //! 2. the response to a known open-loop input (sign and units): `u = +2 m/s^2` from hanging at
-//!    rest moves the cart right by about `t^2` m and swings rod 1 to angles below pi, as the
-//!    model says; the applied command is echoed in `u_applied`;
-//! 3. on command loss the driver flags the miss, enters the safe state within the watchdog
-//!    limit (`DRIVER_WATCHDOG_PERIODS`, default 20) and brings the cart to rest inside the rail;
-//!    it leaves it when commands come back;
-//! 4. SIGTERM ends it cleanly (exit code 0).
+//!    rest moves the cart and swings rod 1 to angles below pi as the model says, given what the
+//!    driver reports it applied; the applied command is echoed in `u_applied`;
+//! 3. a HOLD, a NaN command and another contract's command are misses, never applied;
+//! 4. on command loss the driver enters the safe state within the watchdog limit
+//!    (`DRIVER_WATCHDOG_PERIODS`, default 20, two periods of slack) and brings the cart to rest
+//!    (by its position, so positions-only drivers are judged the same) inside the rail, off
+//!    the end stops; it leaves it only after as many answers as the limit;
+//! 5. SIGTERM ends it cleanly (exit code 0).
 //!
 //! Without `DRIVER_CMD` the built-in simulator (`plant run`) is the driver under test.
 
@@ -38,17 +43,22 @@ const DEFINED_STATE_FLAGS: u32 = StateFlags::VELOCITIES_VALID
     | StateFlags::COMMAND_MISSED
     | StateFlags::END_OF_RUN;
 
-fn driver_command(fx: &Fixture, loop_name: &str) -> Process {
+/// `DRIVER_CMD`, or the built-in simulator with `default_extra` flags.
+fn driver_command(fx: &Fixture, loop_name: &str, default_extra: &[&str]) -> Process {
     let words: Vec<String> = match std::env::var("DRIVER_CMD") {
         Ok(cmd) => cmd.split_whitespace().map(str::to_owned).collect(),
-        Err(_) => vec![
-            bin("plant").display().to_string(),
-            "run".into(),
-            "--clock".into(),
-            "realtime".into(),
-            "--duration".into(),
-            "60".into(),
-        ],
+        Err(_) => [
+            bin("plant").display().to_string().as_str(),
+            "run",
+            "--clock",
+            "realtime",
+            "--duration",
+            "60",
+        ]
+        .iter()
+        .chain(default_extra)
+        .map(|w| w.to_string())
+        .collect(),
     };
     let mut cmd = Process::new(&words[0]);
     cmd.args(&words[1..])
@@ -77,7 +87,8 @@ struct Checker {
 }
 
 impl Checker {
-    /// The next state (spinning; the driver's absence is a failure after `TIMEOUT`).
+    /// The next state, woken by the driver's state-ready event (so the suite leaves the
+    /// driver its CPU); the driver's absence is a failure after `TIMEOUT`.
     fn next(&mut self) -> State {
         let started = std::time::Instant::now();
         let s = loop {
@@ -85,7 +96,9 @@ impl Checker {
                 break s;
             }
             assert!(started.elapsed() < TIMEOUT, "no state from the driver");
-            std::hint::spin_loop();
+            self.bus
+                .wait_event(std::time::Duration::from_millis(1))
+                .expect("wait for the state-ready event");
         };
         self.check(&s);
         s
@@ -129,9 +142,16 @@ impl Checker {
                     assert!(dt > 0.0, "plant time does not advance at seq {}", s.seq);
                     self.period_s = Some(dt);
                 }
-                Some(p) => assert!(
+                // A simulator's time is exact; a hardware driver stamps its own clock, which
+                // jitters from tick to tick.
+                Some(p) if s.flags & StateFlags::SIMULATED != 0 => assert!(
                     (dt - p).abs() <= 1e-6 * p.max(1e-3),
                     "plant time per seq {dt} s, earlier {p} s (seq {})",
+                    s.seq
+                ),
+                Some(p) => assert!(
+                    dt > 0.5 * p && dt < 1.5 * p,
+                    "plant time per seq {dt} s, period {p} s (seq {})",
                     s.seq
                 ),
             }
@@ -145,26 +165,88 @@ impl Checker {
                 );
             }
         }
+        // COMMAND_MISSED says exactly whether the tick ran on the answer to the state before it
+        // (the driver's own echo tells), outside the safe state where commands are ignored.
+        if s.seq > 0 && s.flags & StateFlags::SAFE_STATE == 0 {
+            let fresh = s.command_seq_applied == s.seq - 1;
+            let missed = s.flags & StateFlags::COMMAND_MISSED != 0;
+            assert!(
+                fresh != missed || s.command_seq_applied == u64::MAX,
+                "COMMAND_MISSED is {missed} but the command applied answers seq {} (state {})",
+                s.command_seq_applied,
+                s.seq
+            );
+        }
         self.states += 1;
         self.last = Some(*s);
     }
 
     fn answer(&self, s: &State, u: f64) {
-        let mut c = Command::zeroed();
-        c.seq = s.seq;
-        c.u = u;
-        c.t_state_sampled_ns = s.t_sampled_ns;
-        c.t_state_published_ns = s.t_published_ns;
-        c.t_state_received_ns = monotonic_ns();
-        c.t_computed_ns = c.t_state_received_ns;
-        c.t_published_ns = monotonic_ns();
-        self.bus.send(c).expect("send command");
+        self.bus.send(good_command(s, u)).expect("send command");
     }
+}
+
+/// A well-formed answer to `s` asking for `u`.
+fn good_command(s: &State, u: f64) -> Command {
+    let mut c = Command::zeroed();
+    c.seq = s.seq;
+    c.u = u;
+    c.t_state_sampled_ns = s.t_sampled_ns;
+    c.t_state_published_ns = s.t_published_ns;
+    c.t_state_received_ns = monotonic_ns();
+    c.t_computed_ns = c.t_state_received_ns;
+    c.t_published_ns = monotonic_ns();
+    c
 }
 
 #[test]
 fn the_driver_keeps_the_contract() {
-    let fx = Fixture::new("contract");
+    run_suite("contract", &[]);
+}
+
+/// The simulator as a rig's driver: whole encoder counts, positions only (skipped when
+/// `DRIVER_CMD` names another driver).
+#[test]
+fn a_positions_only_driver_keeps_the_contract() {
+    if std::env::var_os("DRIVER_CMD").is_none() {
+        run_suite(
+            "contractpos",
+            &[
+                "--positions-only",
+                "--quantize",
+                "0.0015339807878856412,0.0001",
+            ],
+        );
+    }
+}
+
+/// Answers states with `command(s)` until `n` states came; returns the states seen after the
+/// first answer.
+fn answer_with(
+    ck: &mut Checker,
+    s: &mut State,
+    n: u64,
+    command: impl Fn(&State) -> Command,
+) -> Vec<State> {
+    let from = s.seq;
+    let mut seen = Vec::new();
+    while s.seq < from + n {
+        ck.bus.send(command(s)).expect("send command");
+        *s = ck.next();
+        seen.push(*s);
+    }
+    seen
+}
+
+/// One suite at a time: it runs a real-time loop against the driver, and two at once on a
+/// 2-core machine starve each other of answers.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn run_suite(tag: &str, default_extra: &[&str]) {
+    let _one = ONE_AT_A_TIME
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    let fx = Fixture::new(tag);
     let name = fx.loop_name("d");
     let loop_name = LoopName::new(&name).unwrap();
     let bus_args = BusArgs {
@@ -172,8 +254,8 @@ fn the_driver_keeps_the_contract() {
         iox_root: Some(fx.iox_root.clone()),
         ..Default::default()
     };
-    let bus = ControllerEndpoint::controller(&loop_name, &bus_args, WaitMode::Spin).unwrap();
-    let mut driver = fx.spawn("driver", driver_command(&fx, &name));
+    let bus = ControllerEndpoint::controller(&loop_name, &bus_args, WaitMode::Event).unwrap();
+    let mut driver = fx.spawn("driver", driver_command(&fx, &name, default_extra));
     let mut ck = Checker {
         bus,
         last: None,
@@ -202,38 +284,45 @@ fn the_driver_keeps_the_contract() {
     let start = s;
     let push_states = (push_s / period).round() as u64;
     let mut echoed = 0;
+    // What the driver says it applied over the period ending at each state it sent.
+    let mut applied: Vec<(u64, f64)> = Vec::new();
     while s.seq < start.seq + push_states {
         ck.answer(&s, u);
         s = ck.next();
+        applied.push((s.seq, s.u_applied));
         if s.u_applied == u && s.command_seq_applied != u64::MAX {
             echoed += 1;
         }
     }
     let end = s;
-    let elapsed = end.plant_time_s - start.plant_time_s;
     assert!(
         echoed > 0,
         "the applied command is never echoed in u_applied"
     );
-    // The cart is a double integrator in the commanded acceleration: x = u t^2 / 2 from rest,
-    // give or take the periods the command spent in flight (real time).
-    let moved = end.x[0] - start.x[0];
-    let expected = 0.5 * u * elapsed * elapsed;
-    assert!(
-        moved > 0.5 * expected && moved < 1.5 * expected,
-        "u = +{u} m/s^2 for {elapsed} s moved the cart {moved} m, expected about {expected} m (sign or units)"
-    );
-    // From hanging, a push to the right swings rod 1 to angles below pi (the model's sign).
+    // The model, driven by what the driver applied (how many periods the push lasted depends
+    // on how promptly the host let the suite answer); a period the suite did not see held the
+    // command of the next one it saw.
     let mut model_run = Simulator::new(
         Model::default(),
         Limits::default(),
         DEFAULT_SUBSTEPS,
         plant::StateVector::from_row_slice(&start.x),
     );
-    let steps = (elapsed / period).round() as u64;
-    for _ in 0..steps {
-        model_run.step(u, period);
+    let mut next = applied.iter().peekable();
+    for k in start.seq..end.seq {
+        while next.peek().is_some_and(|(seq, _)| *seq <= k) {
+            next.next();
+        }
+        model_run.step(next.peek().map_or(0.0, |(_, u)| *u), period);
     }
+    // The cart is a double integrator in the delivered acceleration (sign and units).
+    let moved = end.x[0] - start.x[0];
+    let expected = model_run.state()[0] - start.x[0];
+    assert!(
+        expected > 0.0 && moved > 0.5 * expected && moved < 1.5 * expected,
+        "u = +{u} m/s^2 moved the cart {moved} m; the model, given what the driver says it applied, {expected} m (sign or units)"
+    );
+    // From hanging, a push to the right swings rod 1 to angles below pi (the model's sign).
     let model_dth1 = model_run.state()[2] - start.x[2];
     let driver_dth1 = end.x[2] - start.x[2];
     assert!(
@@ -245,7 +334,40 @@ fn the_driver_keeps_the_contract() {
         "rod 1 moved by {driver_dth1} rad; the model says {model_dth1} rad"
     );
 
-    // 3. Command loss: answer nothing. COMMAND_MISSED at once, SAFE_STATE within the limit,
+    // 3. Commands a driver must not apply: HOLD, a NaN, another contract's. Each is a miss:
+    // the previous command is held (u = 0 here) and the tick flagged COMMAND_MISSED. Five in
+    // a row stay below any watchdog limit.
+    answer_with(&mut ck, &mut s, 30, |st| good_command(st, 0.0));
+    let bad: [(&str, fn(&State) -> Command); 3] = [
+        ("HOLD", |st| {
+            let mut c = good_command(st, 5.0);
+            c.flags = bus_types::CommandFlags::HOLD;
+            c.hold_reason = bus_types::HoldReason::OutOfRange as u32;
+            c
+        }),
+        ("u = NaN", |st| good_command(st, f64::NAN)),
+        ("another contract version", |st| {
+            let mut c = good_command(st, 5.0);
+            c.contract_version = CONTRACT_VERSION + 1;
+            c
+        }),
+    ];
+    for (what, command) in bad {
+        let seen = answer_with(&mut ck, &mut s, 5, command);
+        // The first state seen may report the tick before the first bad command arrived.
+        for st in seen[1..]
+            .iter()
+            .filter(|st| st.flags & StateFlags::SAFE_STATE == 0)
+        {
+            assert!(
+                st.flags & StateFlags::COMMAND_MISSED != 0 && st.u_applied == 0.0,
+                "a {what} command was applied, or not flagged as a miss: {st:?}"
+            );
+        }
+        answer_with(&mut ck, &mut s, 30, |st| good_command(st, 0.0));
+    }
+
+    // 4. Command loss: answer nothing. COMMAND_MISSED at once, SAFE_STATE within the limit,
     // then the cart at rest inside the rail.
     let lost_at = s.seq;
     let limit = watchdog_periods();
@@ -266,24 +388,35 @@ fn the_driver_keeps_the_contract() {
     // safe state it happens to see: every state past the limit is in the safe state. The slack
     // covers the answer in flight when the suite stopped and the tick that detects the miss.
     assert!(
-        last_not_safe <= lost_at + limit + 5,
+        last_not_safe <= lost_at + limit + 2,
         "state {last_not_safe} not in the safe state; commands stopped after {lost_at}, limit {limit} periods"
     );
+    // At rest by its position (a positions-only driver's velocities are meaningless), and
+    // not merely stopped against an end stop.
+    let before = s.x[0];
+    for _ in 0..100 {
+        s = ck.next();
+    }
     assert!(
-        s.x[1].abs() < 1e-3,
-        "cart not at rest in the safe state: x_dot = {}",
-        s.x[1]
+        (s.x[0] - before).abs() < 1e-4,
+        "cart not at rest in the safe state: x moved {} m over 100 states",
+        s.x[0] - before
     );
     assert!(
-        s.x[0].abs() <= Limits::default().rail_half_length,
-        "cart off the rail: {}",
-        s.x[0]
+        s.x[0].abs() < Limits::default().rail_half_length - 1e-3
+            && s.flags & StateFlags::RAIL_END_STOP == 0,
+        "the safe state did not brake the cart inside the rail: x = {}, flags {:#x}",
+        s.x[0],
+        s.flags
     );
 
-    // Commands come back: the driver leaves the safe state.
+    // Commands come back: the driver leaves the safe state, but only after as many answers as
+    // its watchdog limit (one fresh command is not yet a controller back).
+    let mut answers = 0;
     let mut left = false;
     for _ in 0..2000 {
         ck.answer(&s, 0.0);
+        answers += 1;
         s = ck.next();
         if s.flags & StateFlags::SAFE_STATE == 0 {
             left = true;
@@ -294,8 +427,12 @@ fn the_driver_keeps_the_contract() {
         left,
         "the driver stays in its safe state although commands came back"
     );
+    assert!(
+        answers + 2 >= limit,
+        "the driver left its safe state after {answers} answers; its watchdog limit is {limit}"
+    );
 
-    // 4. Clean shutdown.
+    // 5. Clean shutdown.
     driver.signal(libc::SIGTERM);
     let status = driver.wait(TIMEOUT);
     assert!(
