@@ -186,6 +186,9 @@ impl Checker {
     }
 }
 
+/// How the suite answers one state.
+type MakeCommand = fn(&State) -> Command;
+
 /// A well-formed answer to `s` asking for `u`.
 fn good_command(s: &State, u: f64) -> Command {
     let mut c = Command::zeroed();
@@ -338,7 +341,7 @@ fn run_suite(tag: &str, default_extra: &[&str]) {
     // the previous command is held (u = 0 here) and the tick flagged COMMAND_MISSED. Five in
     // a row stay below any watchdog limit.
     answer_with(&mut ck, &mut s, 30, |st| good_command(st, 0.0));
-    let bad: [(&str, fn(&State) -> Command); 3] = [
+    let bad: [(&str, MakeCommand); 3] = [
         ("HOLD", |st| {
             let mut c = good_command(st, 5.0);
             c.flags = bus_types::CommandFlags::HOLD;
