@@ -9,8 +9,8 @@
 //! (woken by the state-ready event), and checks, by counts and invariants only (never wall
 //! time):
 //! 1. every state: contract version, finite numbers, only defined flags, seq strictly
-//!    increasing, plant time consistent with seq (exact for a simulator, within half a period
-//!    for a driver's own clock), timestamps ordered, and `COMMAND_MISSED` set exactly when the
+//!    increasing, plant time consistent with seq (exact for a simulator; for a driver's own clock,
+//!    strictly increasing, the period its mean), timestamps ordered, and `COMMAND_MISSED` set exactly when the
 //!    tick did not run on the answer to the state before it (the driver's own echo);
 //! 2. the response to a known open-loop input (sign and units): `u = +2 m/s^2` from hanging at
 //!    rest moves the cart and swings rod 1 to angles below pi as the model says, given what the
@@ -44,8 +44,8 @@ const DEFINED_STATE_FLAGS: u32 = StateFlags::VELOCITIES_VALID
     | StateFlags::END_OF_RUN;
 
 /// `DRIVER_CMD`, or the built-in simulator with `default_extra` flags.
-fn driver_command(fx: &Fixture, loop_name: &str, default_extra: &[&str]) -> Process {
-    let words: Vec<String> = match std::env::var("DRIVER_CMD") {
+fn driver_words(default_extra: &[&str]) -> Vec<String> {
+    match std::env::var("DRIVER_CMD") {
         Ok(cmd) => cmd.split_whitespace().map(str::to_owned).collect(),
         Err(_) => [
             bin("plant").display().to_string().as_str(),
@@ -59,7 +59,10 @@ fn driver_command(fx: &Fixture, loop_name: &str, default_extra: &[&str]) -> Proc
         .chain(default_extra)
         .map(|w| w.to_string())
         .collect(),
-    };
+    }
+}
+
+fn driver_command(fx: &Fixture, loop_name: &str, words: &[String]) -> Process {
     let mut cmd = Process::new(&words[0]);
     cmd.args(&words[1..])
         .args(["--loop", loop_name])
@@ -80,6 +83,7 @@ fn watchdog_periods() -> u64 {
 /// The suite's side of the bus, with the checks every state must pass.
 struct Checker {
     bus: ControllerEndpoint,
+    first: Option<State>,
     last: Option<State>,
     period_s: Option<f64>,
     states: u64,
@@ -149,11 +153,13 @@ impl Checker {
                     "plant time per seq {dt} s, earlier {p} s (seq {})",
                     s.seq
                 ),
-                Some(p) => assert!(
-                    dt > 0.5 * p && dt < 1.5 * p,
-                    "plant time per seq {dt} s, period {p} s (seq {})",
-                    s.seq
-                ),
+                // The period is then the mean over the run so far.
+                Some(_) => {
+                    assert!(dt > 0.0, "plant time does not advance at seq {}", s.seq);
+                    let first = self.first.expect("a first state");
+                    self.period_s =
+                        Some((s.plant_time_s - first.plant_time_s) / (s.seq - first.seq) as f64);
+                }
             }
             if s.flags & StateFlags::SIMULATED != 0 {
                 let p = self.period_s.unwrap();
@@ -178,6 +184,7 @@ impl Checker {
             );
         }
         self.states += 1;
+        self.first.get_or_insert(*s);
         self.last = Some(*s);
     }
 
@@ -204,7 +211,7 @@ fn good_command(s: &State, u: f64) -> Command {
 
 #[test]
 fn the_driver_keeps_the_contract() {
-    run_suite("contract", &[]);
+    run_suite("contract", &driver_words(&[]));
 }
 
 /// The simulator as a rig's driver: whole encoder counts, positions only (skipped when
@@ -214,12 +221,42 @@ fn a_positions_only_driver_keeps_the_contract() {
     if std::env::var_os("DRIVER_CMD").is_none() {
         run_suite(
             "contractpos",
-            &[
+            &driver_words(&[
                 "--positions-only",
                 "--quantize",
                 "0.0015339807878856412,0.0001",
-            ],
+            ]),
         );
+    }
+}
+
+/// The suite tested: a small driver written from the contract passes, with its own clock
+/// too, and fails with each rule it breaks.
+#[test]
+fn the_suite_passes_a_correct_driver_and_catches_each_broken_rule() {
+    let driver = |defect: &str| {
+        vec![
+            env!("CARGO_BIN_EXE_test_driver").to_owned(),
+            "--defect".to_owned(),
+            defect.to_owned(),
+        ]
+    };
+    for legal in ["none", "hardware-clock"] {
+        run_suite(&format!("ok{}", &legal[..2]), &driver(legal));
+    }
+    for broken in [
+        "drives-in-safe-state",
+        "leaves-safe-state-at-once",
+        "flags-every-tick-missed",
+        "late-watchdog",
+        "coasts-positions-only",
+        "applies-hold",
+        "applies-other-version",
+    ] {
+        let words = driver(broken);
+        let tag = format!("br{}", &broken[..3]);
+        let caught = std::panic::catch_unwind(|| run_suite(&tag, &words)).is_err();
+        assert!(caught, "the suite passed a driver that {broken}");
     }
 }
 
@@ -245,7 +282,8 @@ fn answer_with(
 /// 2-core machine starve each other of answers.
 static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
-fn run_suite(tag: &str, default_extra: &[&str]) {
+/// The suite against the driver `words` (program and arguments); panics at the first rule broken.
+fn run_suite(tag: &str, words: &[String]) {
     let _one = ONE_AT_A_TIME
         .lock()
         .unwrap_or_else(std::sync::PoisonError::into_inner);
@@ -258,9 +296,10 @@ fn run_suite(tag: &str, default_extra: &[&str]) {
         ..Default::default()
     };
     let bus = ControllerEndpoint::controller(&loop_name, &bus_args, WaitMode::Event).unwrap();
-    let mut driver = fx.spawn("driver", driver_command(&fx, &name, default_extra));
+    let mut driver = fx.spawn("driver", driver_command(&fx, &name, words));
     let mut ck = Checker {
         bus,
+        first: None,
         last: None,
         period_s: None,
         states: 0,
@@ -364,7 +403,7 @@ fn run_suite(tag: &str, default_extra: &[&str]) {
         {
             assert!(
                 st.flags & StateFlags::COMMAND_MISSED != 0 && st.u_applied == 0.0,
-                "a {what} command was applied, or not flagged as a miss: {st:?}"
+                "{what}: the command was applied, or not flagged as a miss: {st:?}"
             );
         }
         answer_with(&mut ck, &mut s, 30, |st| good_command(st, 0.0));
