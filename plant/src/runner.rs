@@ -662,7 +662,9 @@ impl<B: Backend> PlantLoop<B> {
         self.state_withheld = withheld;
         if k > 0 {
             let prev = &self.log[k as usize - 1];
-            state.u_applied = prev.u;
+            // What the drive was given: the command within the actuator's limit.
+            let u_max = self.cfg.limits.u_max;
+            state.u_applied = prev.u.clamp(-u_max, u_max);
             state.command_seq_applied = if self.safe {
                 u64::MAX
             } else {

@@ -14,7 +14,9 @@
 //!    tick did not run on the answer to the state before it (the driver's own echo);
 //! 2. the response to a known open-loop input (sign and units): `u = +2 m/s^2` from hanging at
 //!    rest moves the cart and swings rod 1 to angles below pi as the model says, given what the
-//!    driver reports it applied; the applied command is echoed in `u_applied`;
+//!    driver reports it applied (and the measured rates too, where the driver measures them);
+//!    the applied command is echoed in `u_applied`; a command beyond the actuator is clamped,
+//!    reported as applied clamped, and flagged `ACTUATOR_SATURATED`;
 //! 3. a HOLD, a NaN command and another contract's command are misses, never applied;
 //! 4. on command loss the driver enters the safe state within the watchdog limit
 //!    (`DRIVER_WATCHDOG_PERIODS`, default 20, two periods of slack) and brings the cart to rest
@@ -252,9 +254,10 @@ fn the_suite_passes_a_correct_driver_and_catches_each_broken_rule() {
         "coasts-positions-only",
         "applies-hold",
         "applies-other-version",
+        "hides-saturation",
     ] {
         let words = driver(broken);
-        let tag = format!("br{}", &broken[..3]);
+        let tag = format!("br{}", &broken[..4]);
         let caught = std::panic::catch_unwind(|| run_suite(&tag, &words)).is_err();
         assert!(caught, "the suite passed a driver that {broken}");
     }
@@ -375,6 +378,31 @@ fn run_suite(tag: &str, words: &[String]) {
         (driver_dth1 - model_dth1).abs() < 0.5 * model_dth1.abs(),
         "rod 1 moved by {driver_dth1} rad; the model says {model_dth1} rad"
     );
+    // Measured rates, where the driver says they are: the cart's and rod 1's, as the model's.
+    if end.flags & StateFlags::VELOCITIES_VALID != 0 {
+        for (i, name) in [(1, "x_dot"), (3, "theta1_dot")] {
+            let (driver, model) = (end.x[i] - start.x[i], model_run.state()[i] - start.x[i]);
+            assert!(
+                driver * model > 0.0 && (driver - model).abs() < 0.5 * model.abs(),
+                "{name} changed by {driver}; the model says {model}"
+            );
+        }
+    }
+
+    // A command beyond the actuator: clamped, finite, and flagged ACTUATOR_SATURATED.
+    answer_with(&mut ck, &mut s, 10, |st| good_command(st, 0.0));
+    let seen = answer_with(&mut ck, &mut s, 3, |st| good_command(st, 1000.0));
+    for st in seen[1..]
+        .iter()
+        .filter(|st| st.flags & (StateFlags::COMMAND_MISSED | StateFlags::SAFE_STATE) == 0)
+    {
+        assert!(
+            st.flags & StateFlags::ACTUATOR_SATURATED != 0
+                && st.u_applied > 0.0
+                && st.u_applied < 1000.0,
+            "u = 1000 m/s^2 was not clamped and flagged ACTUATOR_SATURATED: {st:?}"
+        );
+    }
 
     // 3. Commands a driver must not apply: HOLD, a NaN, another contract's. Each is a miss:
     // the previous command is held (u = 0 here) and the tick flagged COMMAND_MISSED. Five in

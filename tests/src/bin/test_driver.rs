@@ -33,6 +33,8 @@ enum Defect {
     AppliesHold,
     /// Applies a command of another contract version.
     AppliesOtherVersion,
+    /// Clamps a command beyond its actuator without flagging it.
+    HidesSaturation,
 }
 
 #[derive(Debug, clap::Parser)]
@@ -122,6 +124,7 @@ fn main() -> anyhow::Result<()> {
         dog.tick(fresh, args.defect);
         let commanded = held.map_or(0.0, |c| c.u);
         let brake = (-sim.state()[1] / (5.0 * PERIOD_S)).clamp(-limits.u_max, limits.u_max);
+        let saturated = !dog.safe && commanded.abs() > limits.u_max;
         let u = match (dog.safe, args.defect) {
             (true, Defect::DrivesInSafeState) => commanded,
             (true, Defect::CoastsPositionsOnly) => 0.0,
@@ -155,6 +158,10 @@ fn main() -> anyhow::Result<()> {
             (dog.safe, StateFlags::SAFE_STATE),
             (missed, StateFlags::COMMAND_MISSED),
             (end_stop, StateFlags::RAIL_END_STOP),
+            (
+                saturated && args.defect != Defect::HidesSaturation,
+                StateFlags::ACTUATOR_SATURATED,
+            ),
         ]
         .iter()
         .filter(|(on, _)| *on)
