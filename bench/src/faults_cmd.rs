@@ -1,5 +1,5 @@
 //! `bench faults`: a fault-injection campaign over a matrix of fault classes x seeds, with the
-//! plant and controller as processes (issue 6, item 5).
+//! plant and controller as processes.
 //!
 //! Lockstep by default, so a case is fast and its outcome reproducible. The classes of the
 //! controller's robustness campaign (`mismatch`, `delay`, `noise`, `kick`, `combined`, and
@@ -682,7 +682,7 @@ struct KillOutcome {
     recovery_s: Option<f64>,
 }
 
-/// Judges a kill case against issue 6's targets. A killed controller: the plant brakes within
+/// Judges a kill case against the targets of a fault campaign. A killed controller: the plant brakes within
 /// the watchdog limit and the cart comes to rest inside the rail before a new controller takes
 /// over. A killed plant: the controller finds it gone, answers nothing unasked, and finishes
 /// the replacement's run.

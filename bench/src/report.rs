@@ -182,7 +182,7 @@ impl FloorRatios {
 }
 
 impl Targets {
-    /// The targets of issue 5 against the measured figures.
+    /// The benchmark's targets against the measured figures.
     pub fn of(figures: &LoopFigures, ratios: &FloorRatios) -> Self {
         let rt = ratios.round_trip_vs_pingpong.p50;
         let l50 = ratios.tick_lateness_vs_periodic.p50;

@@ -1,5 +1,5 @@
-//! `bench soak`: the long real-time run of issue 6 ("a 10-minute real-time soak at 1 kHz: no
-//! memory growth, every miss and gap counted, nothing lost").
+//! `bench soak`: the long real-time run (a 10-minute real-time soak at 1 kHz: no memory
+//! growth, every miss and gap counted, nothing lost).
 //!
 //! The plant (`plant run --clock realtime`) and the controller (`controller run`) run as two
 //! processes on their own loop name and iceoryx2 namespace, pinned to cores 0 and 1 when there

@@ -1,6 +1,6 @@
 //! Monte Carlo sweep for tuning: `cargo run --release -p controller --example sweep -- [N] [SEED] [PRESET]`.
 //!
-//! Runs the nominal case, the named robustness cases of issue 3, and N random combinations
+//! Runs the nominal case, the named robustness cases, and N random combinations
 //! (mismatch up to +-20 % on m2, m3, l1, l2; delay 0-2 ms; noise 0-1 mrad with estimated
 //! velocities; a kick once upright), in parallel over the available cores.
 

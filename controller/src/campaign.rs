@@ -1,4 +1,4 @@
-//! Robustness campaigns: the named cases of issue 3 and random combinations of them, run in
+//! Robustness campaigns: the named mismatch, delay, noise and kick cases and random combinations of them, run in
 //! parallel with the in-process closed loop. Used by the tests and the `sweep` example.
 
 use plant::Params;
@@ -109,7 +109,7 @@ impl Case {
 
 const PARAM_NAMES: [&str; 4] = ["m2", "m3", "l1", "l2"];
 
-/// The named cases of issue 3: nominal; +-20 % on each of m2, m3, l1, l2 and on each pair;
+/// The named cases: nominal; +-20 % on each of m2, m3, l1, l2 and on each pair;
 /// 1 and 2 ms of delay; 1 mrad noise with estimated velocities; 2 rad/s kicks on either rod.
 pub fn named_cases() -> Vec<Case> {
     let mut cases = vec![Case::nominal("nominal")];

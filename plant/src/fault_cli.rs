@@ -9,7 +9,7 @@ use anyhow::{anyhow, bail};
 
 use crate::faults::{FaultSpec, Kick, Stuck};
 
-/// Fault-injection flags (issue 6). Absent flags inject nothing.
+/// Fault-injection flags. Absent flags inject nothing.
 #[derive(Debug, Clone, Default, clap::Args)]
 pub struct FaultArgs {
     /// Fault specification (TOML, see `plant::faults::FaultSpec`); the flags below override it.

@@ -1,4 +1,4 @@
-//! Fault injection on the real processes (issue 6): each fault class does what it says and is
+//! Fault injection on the real processes: each fault class does what it says and is
 //! counted. Lockstep runs only, checked by exact counts or bit for bit against the in-process
 //! closed loop (same seed, same faults), never by wall time.
 
