@@ -561,19 +561,30 @@ pub fn prepare_outputs(out_dir: &Path, json: Option<&Path>) -> anyhow::Result<()
 }
 
 /// Writes the report, the harness's histograms and (unless `no_plots`) the plots.
-pub fn write_outputs(run: &mut LoopRun, out_dir: &Path, no_plots: bool) -> anyhow::Result<()> {
+/// Writes the bench's own files beside the processes'; every one is tried whatever happened
+/// to the others, and the failures (each naming its file) are returned.
+pub fn write_outputs(run: &mut LoopRun, out_dir: &Path, no_plots: bool) -> Vec<String> {
+    let mut failures = Vec::new();
+    let mut note = |result: anyhow::Result<()>| {
+        if let Err(e) = result {
+            failures.push(format!("{e:#}"));
+        }
+    };
     let hlog = out_dir.join("bench-histograms.hlog");
     let tagged: Vec<(&str, &Histogram<u64>)> = run
         .histograms
         .iter()
         .map(|(k, v)| (k.as_str(), v))
         .collect();
-    report::write_interval_log(
-        &hlog,
-        "bench loop: loop figures (warm-up excluded where the report says so) and floors, ns",
-        Duration::from_secs_f64(run.report.settings.seconds),
-        &tagged,
-    )?;
+    note(
+        report::write_interval_log(
+            &hlog,
+            "bench loop: loop figures (warm-up excluded where the report says so) and floors, ns",
+            Duration::from_secs_f64(run.report.settings.seconds),
+            &tagged,
+        )
+        .map_err(anyhow::Error::from),
+    );
     let files = &mut run.report.files;
     files.insert("report".into(), "report.json".into());
     files.insert("bench_histograms".into(), "bench-histograms.hlog".into());
@@ -600,27 +611,33 @@ pub fn write_outputs(run: &mut LoopRun, out_dir: &Path, no_plots: bool) -> anyho
         .iter()
         .filter_map(|(label, tag)| run.histograms.get(*tag).map(|h| (*label, h)))
         .collect();
-        crate::plot::percentile_plot(
-            &percentiles,
-            "Latency by percentile: loop vs floors",
-            &curves,
-        )
-        .with_context(|| format!("cannot write {}", percentiles.display()))?;
+        note(
+            crate::plot::percentile_plot(
+                &percentiles,
+                "Latency by percentile: loop vs floors",
+                &curves,
+            )
+            .with_context(|| format!("cannot write {}", percentiles.display())),
+        );
         files.insert("plot_percentiles".into(), "latency-percentiles.png".into());
         let lateness = out_dir.join("lateness-over-time.png");
-        crate::plot::lateness_over_time(
-            &lateness,
-            run.report.settings.period_ns,
-            &[
-                ("loop tick lateness", &run.lateness_series),
-                ("periodic floor lateness", &run.floor_lateness_series),
-            ],
-        )
-        .with_context(|| format!("cannot write {}", lateness.display()))?;
+        note(
+            crate::plot::lateness_over_time(
+                &lateness,
+                run.report.settings.period_ns,
+                &[
+                    ("loop tick lateness", &run.lateness_series),
+                    ("periodic floor lateness", &run.floor_lateness_series),
+                ],
+            )
+            .with_context(|| format!("cannot write {}", lateness.display())),
+        );
         files.insert("plot_lateness".into(), "lateness-over-time.png".into());
     }
-    timing::write_json(&out_dir.join("report.json"), &run.report)?;
-    Ok(())
+    note(
+        timing::write_json(&out_dir.join("report.json"), &run.report).map_err(anyhow::Error::from),
+    );
+    failures
 }
 
 /// Runs `bench loop`.
@@ -632,11 +649,18 @@ pub fn run(args: LoopArgs) -> anyhow::Result<ExitCode> {
         .unwrap_or_else(|| default_out_dir("loop"));
     prepare_outputs(&out_dir, args.json.as_deref())?;
     let mut run = run_once(&args.opts, args.rate, args.wait, &out_dir, true)?;
-    write_outputs(&mut run, &out_dir, args.no_plots)?;
-    if let Some(json) = &args.json {
-        timing::write_json(json, &run.report)?;
+    let mut failures = write_outputs(&mut run, &out_dir, args.no_plots);
+    if let Some(json) = &args.json
+        && let Err(e) = timing::write_json(json, &run.report)
+    {
+        failures.push(e.to_string());
     }
     println!("{}", report::table(&run.report));
+    if !failures.is_empty() {
+        // The run itself is in the table above and in every file that could be written.
+        eprintln!("bench loop: error: {}", failures.join("; "));
+        return Ok(ExitCode::from(1));
+    }
     println!("wrote {}", out_dir.display());
     Ok(ExitCode::SUCCESS)
 }

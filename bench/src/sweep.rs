@@ -89,6 +89,7 @@ pub fn run(args: SweepArgs) -> anyhow::Result<ExitCode> {
     loop_cmd::prepare_outputs(&out_dir, args.json.as_deref())?;
     let started_utc = crate::report::utc_now();
     let mut points = Vec::new();
+    let mut write_failures: Vec<String> = Vec::new();
     let total = args.rates.len() * args.waits.len();
     for wait in &args.waits {
         for rate in &args.rates {
@@ -102,7 +103,9 @@ pub fn run(args: SweepArgs) -> anyhow::Result<ExitCode> {
             let point_dir = out_dir.join(&dir);
             let point = match loop_cmd::run_once(&args.opts, *rate, *wait, &point_dir, false) {
                 Ok(mut run) => {
-                    let _ = loop_cmd::write_outputs(&mut run, &point_dir, true);
+                    for failure in loop_cmd::write_outputs(&mut run, &point_dir, true) {
+                        write_failures.push(failure);
+                    }
                     let r = &run.report;
                     let scaled = r.budget.misses as f64 - r.ratios.misses_beyond_floor;
                     SweepPoint {
@@ -176,9 +179,15 @@ pub fn run(args: SweepArgs) -> anyhow::Result<ExitCode> {
         highest_clean_rate_hz,
     };
     println!("{}", table(&report));
-    plant::timing::write_json(&out_dir.join("sweep.json"), &report)?;
-    if let Some(json) = &args.json {
-        plant::timing::write_json(json, &report)?;
+    let sweep_json = out_dir.join("sweep.json");
+    for path in std::iter::once(sweep_json.as_path()).chain(args.json.as_deref()) {
+        if let Err(e) = plant::timing::write_json(path, &report) {
+            write_failures.push(e.to_string());
+        }
+    }
+    if !write_failures.is_empty() {
+        eprintln!("bench sweep: error: {}", write_failures.join("; "));
+        return Ok(ExitCode::from(1));
     }
     println!("wrote {}", out_dir.display());
     Ok(ExitCode::SUCCESS)

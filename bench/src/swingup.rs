@@ -141,7 +141,8 @@ pub fn read_trajectory(path: &Path) -> anyhow::Result<Vec<TrajRow>> {
     let text = plant::input_file::read_to_string(path, plant::input_file::DATA_LIMIT)
         .with_context(|| format!("cannot read {}", path.display()))?;
     let mut rows = Vec::new();
-    for (i, line) in text.lines().enumerate().skip(1) {
+    // A streamed file may end in a cut line (the plant was killed): only whole lines count.
+    for (i, line) in timing::complete_lines(&text).enumerate().skip(1) {
         if line.trim().is_empty() {
             continue;
         }

@@ -194,34 +194,18 @@ impl ControllerLoop {
         self.last_state_ns = received_ns;
         self.quiet = false;
         self.plant_lost = false;
-        match self.last_seq {
-            Some(last) if state.seq > last + 1 => {
-                self.counters.state_seq_gaps += state.seq - last - 1;
-            }
-            Some(last) if state.seq <= last => {
-                // A plant that starts over (restart, new run on the same loop): so does the law.
-                self.counters.state_seq_regressions += 1;
-                self.controller.reset();
-            }
-            _ => {}
+        // Another contract's sample means nothing here but that it came: its flags (an
+        // END_OF_RUN), its seq (a restart) and its report are not ours to act on.
+        let ours = state.contract_version == CONTRACT_VERSION;
+        let flags = if ours { state.flags } else { 0 };
+        if ours {
+            self.track_seq(state);
+            self.record_plant_report(state, flags);
         }
-        if self.first_seq.is_none() || matches!(self.last_seq, Some(l) if state.seq <= l) {
-            self.first_seq = Some(state.seq);
-            self.first_time_s = state.plant_time_s;
-        }
-        self.last_seq = Some(state.seq);
-        self.last_time_s = state.plant_time_s;
         self.rec
             .record_span(Metric::StateToController, state.t_published_ns, received_ns);
-        // Another contract's flags mean nothing here: its END_OF_RUN does not end the run.
-        let flags = if state.contract_version == CONTRACT_VERSION {
-            state.flags
-        } else {
-            0
-        };
         let end_of_run = flags & StateFlags::END_OF_RUN != 0;
         self.lockstep = flags & StateFlags::LOCKSTEP != 0;
-        self.record_plant_report(state, flags);
 
         let mut command = Command::zeroed();
         command.seq = state.seq;
@@ -288,6 +272,27 @@ impl ControllerLoop {
             seq: state.seq,
             end_of_run,
         })
+    }
+
+    /// Counts gaps in `state`'s seq, and starts the law over when the plant does.
+    fn track_seq(&mut self, state: &State) {
+        match self.last_seq {
+            Some(last) if state.seq > last + 1 => {
+                self.counters.state_seq_gaps += state.seq - last - 1;
+            }
+            Some(last) if state.seq <= last => {
+                // A plant that starts over (restart, new run on the same loop): so does the law.
+                self.counters.state_seq_regressions += 1;
+                self.controller.reset();
+            }
+            _ => {}
+        }
+        if self.first_seq.is_none() || matches!(self.last_seq, Some(l) if state.seq <= l) {
+            self.first_seq = Some(state.seq);
+            self.first_time_s = state.plant_time_s;
+        }
+        self.last_seq = Some(state.seq);
+        self.last_time_s = state.plant_time_s;
     }
 
     /// Command -> plant and the round trip of the last command, from the plant's report of it in
@@ -539,6 +544,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
             Outcome::Completed => "completed",
             Outcome::Signal => "stopped by signal",
             Outcome::Error => "failed",
+            Outcome::Running => "running",
         },
         summary.run.loop_name,
         c.states_received,
@@ -557,7 +563,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     );
     match summary.run.outcome {
         Outcome::Completed | Outcome::Signal => Ok(ExitCode::SUCCESS),
-        Outcome::Error => {
+        Outcome::Error | Outcome::Running => {
             eprintln!(
                 "controller: error: {}",
                 summary.run.error.as_deref().unwrap_or("unknown")

@@ -34,4 +34,5 @@ pub mod offline;
 pub mod output;
 pub mod rt;
 pub mod runner;
+pub mod stream;
 pub mod timing;

@@ -8,6 +8,10 @@
 //! and a failed write leaves the previous file as it was. A path that exists and is not a
 //! regular file (`/dev/null`, a pipe) is written in place, since renaming over it would replace
 //! the device. Every error names the path and the OS cause.
+//!
+//! [`StreamFile`] is the other kind: a file that grows while the run goes (the plant's CSV
+//! rows), written in place at its path in blocks of whole lines, so whatever ends the process
+//! leaves every block written before it.
 
 use std::fs::{self, File, OpenOptions};
 use std::io::{self, BufWriter, Write};
@@ -80,6 +84,13 @@ impl OutputFile {
     /// Opens the output at `path`, creating missing directories; refuses a directory, and a
     /// place where no file can be created (permissions, a read-only file system, `/proc`).
     pub fn create(path: &Path) -> Result<Self, OutputError> {
+        Self::create_tagged(path, "")
+    }
+
+    /// As [`OutputFile::create`], with `tag` in the temporary file's name: a second writer of
+    /// the same path in this process (the periodic summary beside the final one) must not
+    /// share its temporary file.
+    pub fn create_tagged(path: &Path, tag: &str) -> Result<Self, OutputError> {
         let err = |e| OutputError::new("create", path, e);
         match fs::metadata(path) {
             Ok(m) if m.is_dir() => return Err(err(io::Error::from_raw_os_error(libc::EISDIR))),
@@ -106,7 +117,7 @@ impl OutputFile {
         create_dir(dir)?;
         // The process id keeps two writers of one directory apart.
         let temp = dir.join(format!(
-            ".{}.{}.tmp",
+            ".{}.{}{tag}.tmp",
             name.to_string_lossy(),
             std::process::id()
         ));
@@ -147,6 +158,61 @@ impl OutputFile {
                 Ok(())
             }
             Err(e) => Err(OutputError::new("write", &self.path, e)),
+        }
+    }
+}
+
+/// An output written as it goes (the plant's CSV files), in place at its path: opened, and
+/// emptied, before the work starts, then appended to in blocks of whole lines, so a reader (or a
+/// crash) sees every block written so far.
+#[derive(Debug)]
+pub struct StreamFile {
+    path: PathBuf,
+    file: File,
+}
+
+impl StreamFile {
+    /// Opens `path` for streaming, creating missing directories; refuses a directory, and a
+    /// place where no file can be created.
+    pub fn create(path: &Path) -> Result<Self, OutputError> {
+        let err = |e| OutputError::new("create", path, e);
+        if fs::metadata(path).is_ok_and(|m| m.is_dir()) {
+            return Err(err(io::Error::from_raw_os_error(libc::EISDIR)));
+        }
+        if let Some(dir) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+            create_dir(dir)?;
+        }
+        let file = OpenOptions::new()
+            .write(true)
+            .create(true)
+            .truncate(true)
+            .open(path)
+            .map_err(err)?;
+        Ok(Self {
+            path: path.to_owned(),
+            file,
+        })
+    }
+
+    /// The path.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Appends `block` (whole lines) in one `write_all`.
+    pub fn append(&mut self, block: &[u8]) -> Result<(), OutputError> {
+        self.file
+            .write_all(block)
+            .map_err(|e| OutputError::new("write", &self.path, e))
+    }
+
+    /// Syncs what was written (the end of the run): a full disk that reports only at
+    /// write-back surfaces here.
+    pub fn finish(&mut self) -> Result<(), OutputError> {
+        match self.file.sync_all() {
+            // A device (`/dev/null`) cannot be synced and need not be.
+            Err(e) if e.raw_os_error() == Some(libc::EINVAL) => Ok(()),
+            r => r.map_err(|e| OutputError::new("write", &self.path, e)),
         }
     }
 }

@@ -170,7 +170,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
     cfg.ticks = ticks as u64;
     // No safe state: the replay feeds back what was recorded, whatever the controller answers.
     cfg.watchdog_periods = u64::MAX / 2;
-    let (plant, summary) = execute(&run_args, cfg, backend).context("replay")?;
+    let (plant, summary) = execute(&run_args, cfg, backend, true).context("replay")?;
     if let Some(error) = &summary.run.error {
         // A failed run or a lost output: the comparison would not be the whole story.
         eprintln!("plant replay: error: {error}");

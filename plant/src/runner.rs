@@ -8,7 +8,10 @@
 //!
 //! [`PlantLoop`] is the loop with its state; one [`PlantLoop::tick`] is one period and can be
 //! driven from a test. After [`PlantLoop::new`] the loop allocates nothing and takes no lock:
-//! it touches only the bus, the clock, the backend and pre-allocated records.
+//! it touches only the bus, the clock, the backend, pre-allocated records and, with
+//! `--out-dir`, the lock-free ring to the writer thread that streams its rows to disk
+//! ([`crate::stream`]). What it keeps in memory does not grow with the run, unless a caller
+//! asks for every record ([`PlantLoop::keep_records`], `plant replay`).
 //!
 //! ```text
 //! controller run --loop rig1 --wait spin  --cpu 1 --out-dir out &
@@ -18,6 +21,8 @@
 //! Either may start first (each waits `--peer-timeout` for the other). The plant ends the run:
 //! its last state carries END_OF_RUN, the controller answers it and exits. SIGINT/SIGTERM end
 //! either process cleanly (the plant still sends END_OF_RUN); both write what they recorded.
+//! A plant killed outright leaves what it streamed: the CSV rows and a summary about a second
+//! old with `"outcome": "running"`.
 //! Outputs and their layout: [`crate::timing`]. Exit codes: 0 completed or stopped by a signal,
 //! 1 the run failed (lockstep timeout, bus error, an output lost; the other outputs still
 //! written), 2 bad flags, an output path that cannot be written (refused before the run, see
@@ -43,11 +48,12 @@ use crate::fault_cli::FaultArgs;
 use crate::faults::{FaultInjector, FaultSpec, Sensed};
 use crate::flags::within;
 use crate::model::{Model, Params, StateVector};
-use crate::output::{self, OutputError, OutputFile};
+use crate::output::{self, OutputError, OutputFile, StreamFile};
 use crate::rapier_plant::{self, DEFAULT_ENGINE_SUBSTEPS, RapierBackend, RapierPlant};
 use crate::recording::{Entry, Recording, RecordingHeader};
 use crate::rt;
 use crate::simulator::{DEFAULT_SUBSTEPS, Limits, Simulator};
+use crate::stream::{self, Progress, Row, StreamFiles, StreamTx, Writer};
 use crate::timing::{
     self, Metric, Outcome, PlantCounters, PlantEvent, PlantEventKind, PlantSummary, Recorder, Role,
     RunInfo, monotonic_ns,
@@ -207,7 +213,11 @@ pub const MAX_EVENTS: usize = 256;
 /// swing-up reaches, the cart coasts 0.5 m (the rail's half length) in this time.
 pub const MAX_WATCHDOG_S: f64 = 0.25;
 
-/// More ticks than this are refused: the per-tick records (about 100 bytes each) are
+/// States whose publish time the loop keeps (by seq modulo this), for the round trip of late
+/// commands: 65 s at 1 kHz, 512 KiB, however long the run.
+pub const PUBLISHED_WINDOW: usize = 1 << 16;
+
+/// More ticks than this are refused: what `--record` and `plant replay` keep per tick is
 /// pre-allocated and touched before the loop starts.
 pub const MAX_TICKS: u64 = 5_000_000;
 
@@ -289,7 +299,8 @@ impl PlantConfig {
     }
 }
 
-/// What the plant keeps per published state (pre-allocated, one per seq).
+/// What the plant records per published state (streamed to the CSV files, see
+/// [`crate::stream`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TickRecord {
     pub x: [f64; 6],
@@ -354,7 +365,17 @@ pub struct PlantLoop<B: Backend> {
     bus: PlantEndpoint,
     rec: Recorder,
     counters: PlantCounters,
-    log: Vec<TickRecord>,
+    /// The record of the newest published state (seq k); the next tick completes it.
+    cur: TickRecord,
+    /// The command applied over the previous period (what state k reports as applied).
+    prev_u: f64,
+    /// Publish times of the newest states, at seq modulo the length (a power of two).
+    published: Vec<u64>,
+    /// Every record, only when a caller asked to read them back (capacity reserved up front).
+    kept: Option<Vec<TickRecord>>,
+    /// The ring to the writer thread, with `--out-dir`.
+    stream: Option<StreamTx>,
+    records_closed: bool,
     /// Every sample on the bus, when recording (capacity reserved up front).
     recording: Option<Recording>,
     dt: f64,
@@ -415,7 +436,10 @@ impl<B: Backend> PlantLoop<B> {
             );
         }
         // Filled, not just reserved: the pages are touched here, not in the loop.
-        let log = vec![TickRecord::default(); cfg.ticks as usize + 1];
+        let window = (cfg.ticks as usize + 1)
+            .next_power_of_two()
+            .min(PUBLISHED_WINDOW);
+        let published = vec![0; window];
         Ok(Self {
             dt: cfg.dt(),
             period_ns: cfg.period_ns(),
@@ -424,7 +448,12 @@ impl<B: Backend> PlantLoop<B> {
             bus,
             rec: Recorder::new(),
             counters: PlantCounters::default(),
-            log,
+            cur: TickRecord::default(),
+            prev_u: f64::NAN,
+            published,
+            kept: None,
+            stream: None,
+            records_closed: false,
             recording: None,
             k: 0,
             started: false,
@@ -467,11 +496,15 @@ impl<B: Backend> PlantLoop<B> {
     /// Logs `kind` at the current tick (into room reserved up front: no allocation).
     fn event(&mut self, kind: PlantEventKind) {
         if self.events.len() < self.events.capacity() {
-            self.events.push(PlantEvent {
+            let event = PlantEvent {
                 seq: self.k,
                 t_s: self.k as f64 * self.dt,
                 kind,
-            });
+            };
+            self.events.push(event);
+            if let Some(s) = &mut self.stream {
+                s.push_event(event);
+            }
         } else {
             self.counters.events_lost += 1;
         }
@@ -562,9 +595,95 @@ impl<B: Backend> PlantLoop<B> {
         }
     }
 
-    /// The per-tick records up to the newest published state.
+    /// Keeps every per-tick record in memory for [`PlantLoop::records`] (room for the whole
+    /// run is allocated and touched here). Only for callers that compare the records after the
+    /// run; the files get them streamed either way.
+    pub fn keep_records(&mut self) {
+        let mut kept = vec![TickRecord::default(); self.cfg.ticks as usize + 1];
+        kept.clear();
+        self.kept = Some(kept);
+    }
+
+    /// Streams every finished record from now on to the writer behind `tx`.
+    pub fn attach_stream(&mut self, tx: StreamTx) {
+        self.stream = Some(tx);
+    }
+
+    /// The per-tick records finished so far (all of them once the run is over), when
+    /// [`PlantLoop::keep_records`] was asked for; empty otherwise.
     pub fn records(&self) -> &[TickRecord] {
-        &self.log[..=self.k as usize]
+        self.kept.as_deref().unwrap_or(&[])
+    }
+
+    /// The record of state `seq` is final: hands it to the writer and the kept records, and
+    /// starts the next one. A full ring loses the row in real time (the loop never waits for
+    /// the disk); lockstep has no deadline and waits for room, so its files are complete.
+    fn finish_record(&mut self, seq: u64) {
+        let record = self.cur;
+        if let Some(kept) = &mut self.kept
+            && kept.len() < kept.capacity()
+        {
+            kept.push(record);
+        }
+        if let Some(s) = &mut self.stream {
+            let row = Row { seq, record };
+            while !s.push_row(row) {
+                if self.cfg.clock == ClockMode::Realtime || s.writer_gone() {
+                    self.counters.records_lost += 1;
+                    break;
+                }
+                std::thread::yield_now();
+            }
+        }
+        self.prev_u = record.u;
+        self.cur = TickRecord::default();
+    }
+
+    /// After the loop: hands over the newest record (waiting a little for room, the loop is
+    /// over) and closes the ring, so the writer drains it and ends.
+    fn close_records(&mut self) {
+        if std::mem::replace(&mut self.records_closed, true) {
+            return;
+        }
+        let record = self.cur;
+        if let Some(kept) = &mut self.kept
+            && kept.len() < kept.capacity()
+        {
+            kept.push(record);
+        }
+        if let Some(mut s) = self.stream.take() {
+            let row = Row {
+                seq: self.k,
+                record,
+            };
+            let until = monotonic_ns() + 1_000_000_000;
+            while !s.push_row(row) {
+                if s.writer_gone() || monotonic_ns() >= until {
+                    self.counters.records_lost += 1;
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(1));
+            }
+        }
+    }
+
+    /// Sends the counters so far to the writer's periodic summary, once per interval.
+    fn send_progress(&mut self, now_ns: u64) {
+        if !self.stream.as_ref().is_some_and(|s| s.progress_due(now_ns)) {
+            return;
+        }
+        let mut counters = self.counters;
+        counters.end_stop_hits = self.backend.health().end_stop_hits;
+        let progress = Progress {
+            counters,
+            seq: self.k,
+            x: self.cur.x,
+            started_ns: self.t0_ns,
+            now_ns,
+        };
+        if let Some(s) = &mut self.stream {
+            s.push_progress(progress);
+        }
     }
 
     /// The configuration.
@@ -661,10 +780,9 @@ impl<B: Backend> PlantLoop<B> {
         }
         self.state_withheld = withheld;
         if k > 0 {
-            let prev = &self.log[k as usize - 1];
             // What the drive was given: the command within the actuator's limit.
             let u_max = self.cfg.limits.u_max;
-            state.u_applied = prev.u.clamp(-u_max, u_max);
+            state.u_applied = self.prev_u.clamp(-u_max, u_max);
             state.command_seq_applied = if self.safe {
                 u64::MAX
             } else {
@@ -685,7 +803,9 @@ impl<B: Backend> PlantLoop<B> {
         } else {
             0
         };
-        let record = &mut self.log[k as usize];
+        let mask = self.published.len() - 1;
+        self.published[k as usize & mask] = state.t_published_ns;
+        let record = &mut self.cur;
         record.x = reading.x;
         record.flags = flags;
         record.wake_ns = wake_ns;
@@ -766,7 +886,7 @@ impl<B: Backend> PlantLoop<B> {
         let now = monotonic_ns();
         self.t0_ns = now / self.period_ns * self.period_ns;
         self.last_wake_ns = now;
-        self.log[0].deadline_ns = self.t0_ns;
+        self.cur.deadline_ns = self.t0_ns;
     }
 
     /// Sleeps (or spins) until `deadline_ns`, taking commands off the bus meanwhile in spin
@@ -845,11 +965,16 @@ impl<B: Backend> PlantLoop<B> {
         self.last_command_seq = Some(self.last_command_seq.map_or(c.seq, |l| l.max(c.seq)));
         // Timing of every command answering a state we published, late ones included, so the
         // late tail is in the histograms (no coordinated omission).
-        let state_published = self.log[c.seq as usize].published_ns;
         self.rec
             .record_span(Metric::CommandToPlant, c.t_published_ns, received_ns);
-        self.rec
-            .record_span(Metric::RoundTrip, state_published, received_ns);
+        if self.k - c.seq < self.published.len() as u64 {
+            let mask = self.published.len() - 1;
+            let state_published = self.published[c.seq as usize & mask];
+            self.rec
+                .record_span(Metric::RoundTrip, state_published, received_ns);
+        } else {
+            self.counters.round_trips_unmeasured += 1;
+        }
         self.rec.record_span(
             Metric::StateToController,
             c.t_state_published_ns,
@@ -874,7 +999,7 @@ impl<B: Backend> PlantLoop<B> {
             return;
         }
         // c.seq == k: the answer.
-        let record = &mut self.log[c.seq as usize];
+        let record = &mut self.cur;
         record.command_received_ns = received_ns;
         record.command_seq = Some(c.seq);
         if c.flags & CommandFlags::HOLD != 0 {
@@ -1072,7 +1197,7 @@ impl<B: Backend> PlantLoop<B> {
             } else if self.controller_lost {
                 self.counters.missed_peer_absent += 1;
             } else if self.cfg.clock == ClockMode::Realtime
-                && self.log[k as usize].published_ns >= self.deadline(k + 1)
+                && self.cur.published_ns >= self.deadline(k + 1)
             {
                 self.counters.missed_tick_late += 1;
             } else {
@@ -1101,7 +1226,7 @@ impl<B: Backend> PlantLoop<B> {
         let (u, stage) = if self.safe {
             self.counters.safe_state_ticks += 1;
             let reading = Reading {
-                x: self.log[k as usize].x,
+                x: self.cur.x,
                 flags: 0,
             };
             (
@@ -1112,11 +1237,8 @@ impl<B: Backend> PlantLoop<B> {
             (faulted_u.unwrap_or(self.held.u), self.held.stage)
         };
         self.last_applied_u = u;
-        {
-            let record = &mut self.log[k as usize];
-            record.u = u;
-            record.stage = stage;
-        }
+        self.cur.u = u;
+        self.cur.stage = stage;
         self.backend.write(u);
         self.backend.advance(self.dt);
         self.apply_due_kicks(k + 1);
@@ -1127,6 +1249,7 @@ impl<B: Backend> PlantLoop<B> {
         }
         self.counters.ticks += 1;
         self.k = k + 1;
+        self.finish_record(k);
         self.answer = None;
         self.rejected = false;
         self.stale_seen = false;
@@ -1140,11 +1263,9 @@ impl<B: Backend> PlantLoop<B> {
         if let Err(e) = self.publish(&reading, flags, wake_ns) {
             return Err(StopReason::Failed(e));
         }
-        self.rec.record_span(
-            Metric::PlantStep,
-            wake_ns,
-            self.log[self.k as usize].published_ns,
-        );
+        self.rec
+            .record_span(Metric::PlantStep, wake_ns, self.cur.published_ns);
+        self.send_progress(wake_ns);
         if last {
             self.ended = true;
             if signal {
@@ -1158,7 +1279,6 @@ impl<B: Backend> PlantLoop<B> {
     /// After the END_OF_RUN state: waits briefly for its answer so the record is complete
     /// (one period in real time, `--peer-timeout` in lockstep; not a tick, not counted).
     pub fn collect_final_answer(&mut self) {
-        let k = self.k as usize;
         let limit_ns = match self.cfg.clock {
             ClockMode::Realtime => self.period_ns.max(1_000_000),
             ClockMode::Lockstep => (self.cfg.peer_timeout.as_nanos() as u64).min(1_000_000_000),
@@ -1183,10 +1303,11 @@ impl<B: Backend> PlantLoop<B> {
             }
         }
         if let Some(c) = self.answer.take() {
-            self.log[k].u = c.u;
-            self.log[k].stage = c.stage;
+            self.cur.u = c.u;
+            self.cur.stage = c.stage;
         }
         self.ended_ns = monotonic_ns();
+        self.close_records();
     }
 
     /// Runs from start to the END_OF_RUN state. Errors and signals end the run early; the
@@ -1194,6 +1315,8 @@ impl<B: Backend> PlantLoop<B> {
     pub fn run(&mut self) -> Outcome {
         if let Err(e) = self.start() {
             self.stop = Some(StopReason::Failed(e));
+            self.ended_ns = monotonic_ns();
+            self.close_records();
             return Outcome::Error;
         }
         let outcome = loop {
@@ -1211,6 +1334,7 @@ impl<B: Backend> PlantLoop<B> {
             self.collect_final_answer();
         } else {
             self.ended_ns = monotonic_ns();
+            self.close_records();
         }
         outcome
     }
@@ -1249,7 +1373,7 @@ impl<B: Backend> PlantLoop<B> {
             backend: self.backend.info().name.to_owned(),
             last_seq: self.k,
             plant_time_s: self.k as f64 * self.dt,
-            final_state: self.log[self.k as usize].x,
+            final_state: self.cur.x,
             counters,
             metrics: self.rec.stats(),
             steps_per_s: if elapsed_s > 0.0 {
@@ -1261,14 +1385,17 @@ impl<B: Backend> PlantLoop<B> {
         }
     }
 
-    /// Writes every output: the records first, each whole or not at all and each tried
-    /// whatever happened to the others, then the summary, which says the run failed when any
-    /// of them was lost. Returns the failures (the summary's own included).
+    /// Writes every output: waits for the writer to finish the streamed CSV files, writes the
+    /// recording and histograms (each whole or not at all and each tried whatever happened to
+    /// the others), then the final summary, which says the run failed when any of them was
+    /// lost. Returns the failures (the summary's own included).
     pub fn write_outputs(
-        &self,
+        &mut self,
         outputs: PlantOutputs,
         summary: &mut PlantSummary,
     ) -> Vec<OutputError> {
+        // The ring closes here if the run did not (the writer ends once it is closed).
+        self.close_records();
         let run = Duration::from_nanos(summary.run.ended_ns.saturating_sub(summary.run.started_ns));
         let mut failures = Vec::new();
         let mut keep = |r: Result<(), OutputError>| failures.extend(r.err());
@@ -1284,8 +1411,11 @@ impl<B: Backend> PlantLoop<B> {
                 .histograms
                 .write(|w| self.rec.write_interval_log_to(w, Role::Plant, run)),
         );
-        keep(files.trajectory.write(|w| self.write_trajectory(w)));
-        keep(files.ticks.write(|w| self.write_ticks(w)));
+        if let Some(writer) = files.writer {
+            failures.extend(writer.finish());
+        }
+        // The records lost to a full ring, known only now that the last one was handed over.
+        summary.counters.records_lost = self.counters.records_lost;
         summary.run.add_failures(&failures);
         if let Err(e) = files.summary.write(|w| timing::write_json_to(w, &*summary)) {
             summary.run.add_failures(std::slice::from_ref(&e));
@@ -1293,45 +1423,17 @@ impl<B: Backend> PlantLoop<B> {
         }
         failures
     }
-
-    /// The trajectory CSV ([`timing::TRAJECTORY_HEADER`]).
-    fn write_trajectory(&self, out: &mut impl std::io::Write) -> std::io::Result<()> {
-        writeln!(out, "{}", timing::TRAJECTORY_HEADER)?;
-        for (k, r) in self.log[..=self.k as usize].iter().enumerate() {
-            let t = k as f64 * self.dt;
-            let [x, xd, t1, t1d, t2, t2d] = r.x;
-            // Debug formatting: shortest round-trip digits, with an exponent for tiny values.
-            writeln!(
-                out,
-                "{t:?},{x:?},{xd:?},{t1:?},{t1d:?},{t2:?},{t2d:?},{:?},{}",
-                r.u, r.stage
-            )?;
-        }
-        Ok(())
-    }
-
-    /// The per-tick timing CSV ([`timing::TICKS_HEADER`]).
-    fn write_ticks(&self, out: &mut impl std::io::Write) -> std::io::Result<()> {
-        writeln!(out, "{}", timing::TICKS_HEADER)?;
-        for (k, r) in self.log[..=self.k as usize].iter().enumerate() {
-            let cseq = r.command_seq.map_or(-1, |s| s as i64);
-            writeln!(
-                out,
-                "{k},{},{},{},{},{cseq},{}",
-                r.deadline_ns, r.wake_ns, r.published_ns, r.command_received_ns, r.flags
-            )?;
-        }
-        Ok(())
-    }
 }
 
 /// The files of `--out-dir` (`plant-*`, see [`crate::timing`]).
 #[derive(Debug)]
 pub struct OutDirFiles {
+    /// The final summary (the writer replaces the file with periodic ones meanwhile).
     pub summary: OutputFile,
     pub histograms: OutputFile,
-    pub trajectory: OutputFile,
-    pub ticks: OutputFile,
+    /// The streamed files, until [`PlantOutputs::start_stream`] hands them to the writer.
+    pub stream: Option<StreamFiles>,
+    writer: Option<Writer>,
 }
 
 /// Every output of a plant run, opened before the run: a bad `--out-dir` or `--record` is
@@ -1360,15 +1462,40 @@ impl PlantOutputs {
         };
         Ok(Self { out_dir, record })
     }
+
+    /// With `--out-dir`, starts the writer thread that streams the loop's records and writes
+    /// the periodic summary (`template`: the summary before the run), and attaches it to `plant`.
+    pub fn start_stream<B: Backend>(
+        &mut self,
+        plant: &mut PlantLoop<B>,
+        template: PlantSummary,
+    ) -> anyhow::Result<()> {
+        let Some(files) = self.out_dir.as_mut() else {
+            return Ok(());
+        };
+        let Some(stream) = files.stream.take() else {
+            return Ok(());
+        };
+        let (tx, writer) = stream::start(stream, template, plant.cfg.dt())
+            .context("cannot start the plant's file writer")?;
+        plant.attach_stream(tx);
+        files.writer = Some(writer);
+        Ok(())
+    }
 }
 
 fn open_out_dir(dir: &Path) -> Result<OutDirFiles, OutputError> {
     output::create_dir(dir)?;
+    let summary_path = timing::summary_path(dir, Role::Plant);
     Ok(OutDirFiles {
-        summary: OutputFile::create(&timing::summary_path(dir, Role::Plant))?,
+        summary: OutputFile::create(&summary_path)?,
         histograms: OutputFile::create(&timing::histograms_path(dir, Role::Plant))?,
-        trajectory: OutputFile::create(&timing::trajectory_path(dir))?,
-        ticks: OutputFile::create(&timing::ticks_path(dir))?,
+        stream: Some(StreamFiles {
+            trajectory: StreamFile::create(&timing::trajectory_path(dir))?,
+            ticks: StreamFile::create(&timing::ticks_path(dir))?,
+            summary: summary_path,
+        }),
+        writer: None,
     })
 }
 
@@ -1427,10 +1554,10 @@ pub fn run_with_backend<B: Backend>(
     cfg: PlantConfig,
     backend: B,
 ) -> anyhow::Result<ExitCode> {
-    let (_, summary) = execute(args, cfg, backend)?;
+    let (_, summary) = execute(args, cfg, backend, false)?;
     match summary.run.outcome {
         Outcome::Completed | Outcome::Signal => Ok(ExitCode::SUCCESS),
-        Outcome::Error => {
+        Outcome::Error | Outcome::Running => {
             eprintln!(
                 "plant: error: {}",
                 summary.run.error.as_deref().unwrap_or("unknown")
@@ -1441,20 +1568,25 @@ pub fn run_with_backend<B: Backend>(
 }
 
 /// Runs the loop to its end, writes every output the flags ask for, prints the one-line
-/// report, and hands back the loop (for callers that inspect its records, like `plant replay`).
+/// report, and hands back the loop (for callers that inspect its records, like `plant replay`,
+/// which asks for them with `keep_records`).
 pub fn execute<B: Backend>(
     args: &RunArgs,
     cfg: PlantConfig,
     backend: B,
+    keep_records: bool,
 ) -> anyhow::Result<(PlantLoop<B>, PlantSummary)> {
     let faults = args.faults.resolve()?;
     // Before the bus and the peer: a path that cannot be written is refused now, not after
     // the run, when everything recorded would be lost.
-    let outputs = PlantOutputs::open(args.out_dir.as_deref(), args.record.as_deref())?;
+    let mut outputs = PlantOutputs::open(args.out_dir.as_deref(), args.record.as_deref())?;
     shutdown::install();
     let (rt_granted, mlock_granted) = setup_process(args.cpu, args.rt_priority, args.mlock)?;
     let bus = PlantEndpoint::plant(&cfg.loop_name, &args.bus, cfg.wait)?;
     let mut plant = PlantLoop::new(cfg.clone(), backend, bus)?;
+    if keep_records {
+        plant.keep_records();
+    }
     if let Some(spec) = &faults {
         plant.set_faults(spec)?;
     }
@@ -1467,15 +1599,6 @@ pub fn execute<B: Backend>(
         plant.enable_recording(&source);
     }
     plant.wait_for_peer()?;
-    // One line when the loop starts, so a harness knows the peer was found.
-    eprintln!(
-        "plant: loop {} running ({}, {} Hz, {} ticks)",
-        cfg.loop_name,
-        cfg.clock.as_str(),
-        cfg.rate_hz,
-        cfg.ticks
-    );
-    let outcome = plant.run();
     let info = RunInfo {
         loop_name: cfg.loop_name.as_str().to_owned(),
         wait: cfg.wait.as_str().to_owned(),
@@ -1487,12 +1610,29 @@ pub fn execute<B: Backend>(
         pid: std::process::id(),
         started_ns: 0,
         ended_ns: 0,
-        outcome,
+        outcome: Outcome::Running,
         error: None,
     };
+    let template = plant.summary(Outcome::Running, info.clone());
+    outputs.start_stream(&mut plant, template)?;
+    // One line when the loop starts, so a harness knows the peer was found.
+    eprintln!(
+        "plant: loop {} running ({}, {} Hz, {} ticks)",
+        cfg.loop_name,
+        cfg.clock.as_str(),
+        cfg.rate_hz,
+        cfg.ticks
+    );
+    let outcome = plant.run();
     let mut summary = plant.summary(outcome, info);
     // The failures are in the summary (and so in the exit code); the records still go out.
     plant.write_outputs(outputs, &mut summary);
+    print_report(&summary, faults.as_ref());
+    Ok((plant, summary))
+}
+
+/// The run's report on stderr: the counters in one line, the events, the faults.
+fn print_report(summary: &PlantSummary, faults: Option<&FaultSpec>) {
     let c = &summary.counters;
     eprintln!(
         "plant: {} ({}), loop {}: {} ticks, answered {}, missed {} (none {}, stale {}, refused {}, plant late {}, controller gone {}), late commands {}, gaps {}, safe-state entries {}, {:.0} steps/s",
@@ -1500,6 +1640,7 @@ pub fn execute<B: Backend>(
             Outcome::Completed => "completed",
             Outcome::Signal => "stopped by signal",
             Outcome::Error => "failed",
+            Outcome::Running => "running",
         },
         summary.clock,
         summary.run.loop_name,
@@ -1522,7 +1663,7 @@ pub fn execute<B: Backend>(
             e.seq, e.t_s, e.kind
         );
     }
-    if let Some(spec) = &faults {
+    if let Some(spec) = faults {
         let e = &spec.encoders;
         let encoders = if e.is_ideal() {
             String::new()
@@ -1548,7 +1689,6 @@ pub fn execute<B: Backend>(
             c.fault_kicks
         );
     }
-    Ok((plant, summary))
 }
 
 #[cfg(test)]

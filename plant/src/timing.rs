@@ -12,6 +12,13 @@
 //! | `controller-summary.json`    | controller | [`ControllerSummary`]                              |
 //! | `controller-histograms.hlog` | controller | HdrHistogram interval log, one interval per metric |
 //!
+//! The plant's CSV files are streamed while the run goes: a writer thread appends blocks of
+//! whole rows (see [`crate::stream`]), and `plant-summary.json` is replaced (whole, by rename)
+//! about once a second with the counters so far and `"outcome": "running"`, then once more at
+//! the end with the final outcome and the metrics. So a plant killed mid-run leaves a summary at
+//! most about a second old, and at least the rows it counts (the last line may be cut short).
+//! The histogram logs and the controller's summary are written at the end only.
+//!
 //! Histogram values are nanoseconds of `CLOCK_MONOTONIC` (the log's max-value divisor is 1, so
 //! HdrHistogram tools report ns). Each histogram is one interval tagged with [`Metric::name`],
 //! spanning the whole run. Values come only from the samples' timestamps and the tick schedule.
@@ -158,6 +165,16 @@ pub const TRAJECTORY_HEADER: &str = "t,x,x_dot,theta1,theta1_dot,theta2,theta2_d
 /// * `flags`: the state's `StateFlags` bits.
 pub const TICKS_HEADER: &str =
     "seq,deadline_ns,wake_ns,state_published_ns,command_received_ns,command_seq,flags";
+
+/// The complete lines of a streamed CSV file: a last line without its newline (a process killed
+/// in the middle of a write) is left out.
+pub fn complete_lines(text: &str) -> impl Iterator<Item = &str> {
+    let complete = match text.rfind('\n') {
+        Some(i) => &text[..=i],
+        None => "",
+    };
+    complete.lines()
+}
 
 /// Highest value a histogram holds, ns; larger values are clamped to it (and counted as such
 /// by their n, never dropped).
@@ -352,6 +369,9 @@ pub enum Outcome {
     Signal,
     /// The run failed (see `error`); everything recorded up to then was written.
     Error,
+    /// The run is still going: the periodic summary of a streaming plant. Left in the file
+    /// when the process died without writing its final summary (SIGKILL, a crash).
+    Running,
 }
 
 /// What a process was asked to do and what the system granted, shared by both summaries.
@@ -477,6 +497,14 @@ pub struct PlantCounters {
     /// Events not kept because the event list's reserved room was full.
     #[serde(default)]
     pub events_lost: u64,
+    /// Real time: trajectory and tick rows not written because the ring to the file writer was
+    /// full (the loop never waits for the disk); the files then skip those seqs.
+    #[serde(default)]
+    pub records_lost: u64,
+    /// Late commands answering a state too old to still be in the loop's window of publish
+    /// times (see `plant::runner::PUBLISHED_WINDOW`): their round trip is not in the histogram.
+    #[serde(default)]
+    pub round_trips_unmeasured: u64,
 }
 
 /// What happened to the loop, and when (the plant's log of its watchdog and its peer).
@@ -519,7 +547,8 @@ pub struct PlantSummary {
     pub watchdog_periods: u64,
     /// The backend's name (`simulator`, ...).
     pub backend: String,
-    /// Seq of the last state published (it carries END_OF_RUN).
+    /// Seq of the last state published (it carries END_OF_RUN); in a periodic summary
+    /// (`"outcome": "running"`), the newest one, whose rows `0..last_seq` are on disk.
     pub last_seq: u64,
     /// Plant time of the last state, s.
     pub plant_time_s: f64,

@@ -419,10 +419,11 @@ pub struct TrajectoryRow {
     pub stage: u32,
 }
 
-/// Reads the plant's trajectory CSV (floats parse back exactly).
+/// Reads the plant's trajectory CSV (floats parse back exactly). The file is streamed, so a
+/// plant killed mid-write may leave a cut last line: it is left out.
 pub fn trajectory(dir: &Path) -> Vec<TrajectoryRow> {
     let text = fs::read_to_string(plant::timing::trajectory_path(dir)).expect("trajectory");
-    let mut lines = text.lines();
+    let mut lines = plant::timing::complete_lines(&text);
     assert_eq!(lines.next(), Some(plant::timing::TRAJECTORY_HEADER));
     lines
         .map(|line| {

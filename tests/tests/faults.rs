@@ -474,13 +474,14 @@ fn the_controller_holds_on_bad_states_and_counts_each_cause() {
     let mut version = FakePlant::state(4);
     version.contract_version = CONTRACT_VERSION + 1;
     version.flags |= StateFlags::END_OF_RUN;
+    version.seq = 1_000_000;
     let answer = plant.exchange(version);
     assert!(
         hold_for(&answer, HoldReason::ContractVersion),
         "wrong contract version"
     );
     assert!(good(&plant.exchange(FakePlant::state(5))), "good again");
-    // A jump of 6 in seq: counted as a gap, the state itself is good.
+    // A jump in seq: counted as a gap, the state itself is good.
     assert!(good(&plant.exchange(FakePlant::state(12))));
     // Finite but beyond the preset's [state_check] bounds: a cart 3 m out, a rod at 500 rad/s.
     let mut far = FakePlant::state(13);
@@ -517,7 +518,10 @@ fn the_controller_holds_on_bad_states_and_counts_each_cause() {
     assert_eq!(cc.hold_commands, 7);
     assert_eq!(cc.states_answered, 4);
     assert_eq!(cc.commands_published, 11);
-    assert_eq!(cc.state_seq_gaps, 6);
+    // 5 to 12 skips 6; the foreign state is not ours, so its seq (4, sent as 1e6) is a gap and
+    // no restart.
+    assert_eq!(cc.state_seq_gaps, 7);
+    assert_eq!(cc.state_seq_regressions, 0);
     assert!(cc.end_of_run);
 }
 

@@ -13,14 +13,17 @@
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
+use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use bus_types::LoopName;
 use controller::Controller;
 use controller::runner::{ControllerLoop, Handled};
 use plant::bus::{BusArgs, ControllerEndpoint, PlantEndpoint, WaitMode};
+use plant::output::StreamFile;
 use plant::runner::{ClockMode, PlantConfig, PlantLoop, TickStatus};
 use plant::{Limits, Params};
+use plant::{stream, timing};
 use tests::Fixture;
 
 struct CountingAllocator;
@@ -99,11 +102,41 @@ fn plant_config(
     }
 }
 
-/// Runs the plant to the end; returns the allocations of the measured ticks and the counters.
-fn run_plant(cfg: PlantConfig, args: BusArgs) -> (u64, plant::timing::PlantCounters) {
+/// Streams `p`'s records to `out` as `plant run --out-dir` does (the writer thread may
+/// allocate; the loop's thread, which is the one counted, hands rows over a ring).
+fn stream_to(p: &mut PlantLoop<plant::backend::SimBackend>, out: &Path) -> stream::Writer {
+    let files = stream::StreamFiles {
+        trajectory: StreamFile::create(&timing::trajectory_path(out)).unwrap(),
+        ticks: StreamFile::create(&timing::ticks_path(out)).unwrap(),
+        summary: timing::summary_path(out, timing::Role::Plant),
+    };
+    let info = timing::RunInfo {
+        loop_name: p.config().loop_name.as_str().to_owned(),
+        wait: p.config().wait.as_str().to_owned(),
+        cpu: None,
+        rt_priority: None,
+        rt_priority_granted: false,
+        mlock: false,
+        mlock_granted: false,
+        pid: std::process::id(),
+        started_ns: 0,
+        ended_ns: 0,
+        outcome: timing::Outcome::Running,
+        error: None,
+    };
+    let template = p.summary(timing::Outcome::Running, info);
+    let (tx, writer) = stream::start(files, template, p.config().dt()).unwrap();
+    p.attach_stream(tx);
+    writer
+}
+
+/// Runs the plant to the end, streaming its records to `out`; returns the allocations of the
+/// measured ticks and the counters.
+fn run_plant(cfg: PlantConfig, args: BusArgs, out: PathBuf) -> (u64, plant::timing::PlantCounters) {
     let bus = PlantEndpoint::plant(&cfg.loop_name, &args, cfg.wait).unwrap();
     let backend = cfg.sim_backend();
     let mut p = PlantLoop::new(cfg, backend, bus).unwrap();
+    let writer = stream_to(&mut p, &out);
     p.wait_for_peer().unwrap();
     p.start().unwrap();
     let tick = |p: &mut PlantLoop<_>| match p.tick() {
@@ -120,8 +153,16 @@ fn run_plant(cfg: PlantConfig, args: BusArgs) -> (u64, plant::timing::PlantCount
     }
     let measured = allocations() - before;
     while tick(&mut p) {}
+    // Closes the ring: the writer drains it and ends.
     p.collect_final_answer();
-    (measured, *p.counters())
+    assert!(writer.finish().is_empty());
+    let c = *p.counters();
+    let text = std::fs::read_to_string(timing::trajectory_path(&out)).unwrap();
+    assert_eq!(
+        text.lines().count() as u64,
+        1 + c.ticks + 1 - c.records_lost
+    );
+    (measured, c)
 }
 
 /// Answers states; with `answer_limit`, stops answering after that many states (to starve the
@@ -185,7 +226,8 @@ fn lockstep_case(tag: &str, wait: WaitMode) {
     let ticks = WARMUP + MEASURED + 100;
     let cfg = plant_config(&name, ClockMode::Lockstep, wait, ticks, 1000.0);
     let (pa, ca) = (bus_args(&fx), bus_args(&fx));
-    let plant = std::thread::spawn(move || run_plant(cfg, pa));
+    let out = fx.out_dir("p");
+    let plant = std::thread::spawn(move || run_plant(cfg, pa, out));
     let ctl_name = name.clone();
     let ctl = std::thread::spawn(move || run_controller(&ctl_name, ca, wait, None));
     let (plant_allocs, counters) = plant.join().unwrap();
@@ -226,7 +268,8 @@ fn realtime_plant_allocates_nothing_through_misses_and_the_safe_state() {
     let ticks = WARMUP + MEASURED + 50;
     let cfg = plant_config(&name, ClockMode::Realtime, WaitMode::Event, ticks, 2000.0);
     let (pa, ca) = (bus_args(&fx), bus_args(&fx));
-    let plant = std::thread::spawn(move || run_plant(cfg, pa));
+    let out = fx.out_dir("p");
+    let plant = std::thread::spawn(move || run_plant(cfg, pa, out));
     let ctl_name = name.clone();
     let ctl = std::thread::spawn(move || run_controller(&ctl_name, ca, WaitMode::Event, Some(300)));
     let (plant_allocs, counters) = plant.join().unwrap();

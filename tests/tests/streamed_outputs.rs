@@ -1,0 +1,127 @@
+//! The plant streams its records: a plant killed outright (SIGKILL, no chance to write
+//! anything at exit) leaves a parseable summary with the counters of about a second before, and
+//! CSV files holding at least the rows that summary counts, every complete row parseable.
+//!
+//! The test waits on the files themselves (the periodic summary's plant time), never on
+//! sleeps, and asserts counts and invariants only.
+
+use std::fs;
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use plant::timing::{self, Outcome, PlantSummary, Role};
+use tests::{Fixture, TIMEOUT};
+
+/// Plant time recorded before the kill, s.
+const RECORDED_S: f64 = 2.0;
+
+/// The periodic summary once it reports `RECORDED_S` of plant time.
+fn wait_for_summary(dir: &Path, plant: &mut tests::Proc) -> PlantSummary {
+    let path = timing::summary_path(dir, Role::Plant);
+    let started = Instant::now();
+    loop {
+        // Replaced by rename: the file is absent or whole, never torn.
+        if let Ok(s) = timing::read_json::<PlantSummary>(&path)
+            && s.run.outcome == Outcome::Running
+            && s.plant_time_s >= RECORDED_S
+        {
+            return s;
+        }
+        assert!(plant.running(), "plant ended early:\n{}", plant.stderr());
+        assert!(
+            started.elapsed() < TIMEOUT,
+            "no periodic summary with {RECORDED_S} s of plant time:\n{}",
+            plant.stderr()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// The complete rows of a streamed CSV after its header, each split into fields.
+fn rows(path: &Path, header: &str, fields: usize) -> Vec<Vec<String>> {
+    let text = fs::read_to_string(path).expect("streamed csv");
+    let mut lines = timing::complete_lines(&text);
+    assert_eq!(lines.next(), Some(header), "{}", path.display());
+    lines
+        .map(|line| {
+            let f: Vec<String> = line.split(',').map(str::to_owned).collect();
+            assert_eq!(f.len(), fields, "bad row {line:?} in {}", path.display());
+            f
+        })
+        .collect()
+}
+
+#[test]
+fn a_killed_plant_leaves_its_summary_and_rows_so_far() {
+    let fx = Fixture::new("kill9");
+    let name = fx.loop_name("a");
+    let mut ctl = fx.spawn(
+        "controller",
+        fx.controller(&name, "c", &["--wait", "event"]),
+    );
+    let mut plant = fx.spawn(
+        "plant",
+        fx.plant(
+            &name,
+            "p",
+            &[
+                "--clock",
+                "realtime",
+                "--rate",
+                "1000",
+                "--duration",
+                "60",
+                "--wait",
+                "event",
+            ],
+        ),
+    );
+    let dir = fx.out_dir("p");
+    let before = wait_for_summary(&dir, &mut plant);
+    plant.signal(libc::SIGKILL);
+    let status = plant.wait(TIMEOUT);
+    assert!(!status.success(), "the plant was killed: {status}");
+
+    // The last periodic summary stands: whole, still "running", with counters that add up.
+    let s: PlantSummary = timing::read_json(&timing::summary_path(&dir, Role::Plant)).unwrap();
+    assert_eq!(s.run.outcome, Outcome::Running);
+    assert!(s.last_seq >= before.last_seq);
+    let c = &s.counters;
+    assert!(c.ticks > 0 && c.states_published > 0 && c.commands_received > 0);
+    assert_eq!(c.answered + c.missed, c.ticks);
+    assert_eq!(s.last_seq, c.ticks);
+    assert!(s.plant_time_s >= RECORDED_S);
+
+    // At least the rows the summary counts (0..last_seq) are on disk, each one parseable.
+    let traj = rows(&timing::trajectory_path(&dir), timing::TRAJECTORY_HEADER, 9);
+    let ticks = rows(&timing::ticks_path(&dir), timing::TICKS_HEADER, 7);
+    assert!(traj.len() as u64 >= s.last_seq, "{} rows", traj.len());
+    assert!(ticks.len() as u64 >= s.last_seq, "{} rows", ticks.len());
+    let dt = 1.0 / s.rate_hz;
+    let lost = c.records_lost;
+    let mut previous = None;
+    for (i, row) in ticks.iter().enumerate() {
+        let v: Vec<i64> = row.iter().map(|f| f.parse().expect("integer")).collect();
+        let seq = v[0] as u64;
+        // In order; consecutive unless the ring was full (then counted as lost).
+        assert!(
+            previous.is_none_or(|p| seq > p),
+            "seq {seq} after {previous:?}"
+        );
+        if lost == 0 {
+            assert_eq!(seq, i as u64);
+        }
+        previous = Some(seq);
+        let t: Vec<f64> = traj
+            .get(i)
+            .map(|r| r.iter().map(|f| f.parse().expect("float")).collect())
+            .unwrap_or_default();
+        if let Some(&time) = t.first() {
+            assert_eq!(time, seq as f64 * dt, "trajectory row {i}");
+        }
+    }
+
+    // The controller outlives its plant and ends cleanly when asked.
+    ctl.signal(libc::SIGTERM);
+    ctl.wait_success(TIMEOUT);
+}
