@@ -19,7 +19,8 @@
 //!    reported as applied clamped, and flagged `ACTUATOR_SATURATED`;
 //! 3. a HOLD, a NaN command and another contract's command are misses, never applied;
 //! 4. on command loss the driver enters the safe state within the watchdog limit
-//!    (`DRIVER_WATCHDOG_PERIODS`, default 20, two periods of slack) and brings the cart to rest
+//!    (`DRIVER_WATCHDOG_PERIODS`, default 20, counted from the last command the driver says it
+//!    applied, one period of slack) and brings the cart to rest
 //!    (by its position, so positions-only drivers are judged the same) inside the rail, off
 //!    the end stops; it leaves it only after as many answers as the limit;
 //! 5. SIGTERM ends it cleanly (exit code 0).
@@ -443,11 +444,18 @@ fn run_suite(tag: &str, words: &[String]) {
     let limit = watchdog_periods();
     let mut missed_seen = false;
     let mut last_not_safe = lost_at;
+    // The last command the driver applied, by its own echo while it holds it: the misses are
+    // counted from there, whatever the suite's answers before the loss met on the way.
+    let mut held = None;
     while s.seq < lost_at + limit + 1000 {
         s = ck.next();
-        missed_seen |= s.flags & StateFlags::COMMAND_MISSED != 0;
+        let missed = s.flags & StateFlags::COMMAND_MISSED != 0;
+        missed_seen |= missed;
         if s.flags & StateFlags::SAFE_STATE == 0 {
             last_not_safe = s.seq;
+            if missed && s.command_seq_applied != u64::MAX {
+                held = held.max(Some(s.command_seq_applied));
+            }
         }
     }
     assert!(
@@ -455,11 +463,13 @@ fn run_suite(tag: &str, words: &[String]) {
         "no state flagged COMMAND_MISSED after commands stopped"
     );
     // The suite may miss states (seq gaps), so it checks the invariant rather than the first
-    // safe state it happens to see: every state past the limit is in the safe state. The slack
-    // covers the answer in flight when the suite stopped and the tick that detects the miss.
+    // safe state it happens to see: every state past the limit is in the safe state. After the
+    // answer to state L, ticks L+1 ... L+limit miss and state L+limit+1 is the first safe one;
+    // one period of slack for a driver that acts on the miss a tick later.
+    let last_applied = held.unwrap_or(lost_at);
     assert!(
-        last_not_safe <= lost_at + limit + 2,
-        "state {last_not_safe} not in the safe state; commands stopped after {lost_at}, limit {limit} periods"
+        last_not_safe <= last_applied + limit + 1,
+        "state {last_not_safe} not in the safe state; the last command applied answered state {last_applied}, limit {limit} periods"
     );
     // At rest by its position (a positions-only driver's velocities are meaningless), and
     // not merely stopped against an end stop.
