@@ -821,8 +821,12 @@ impl<B: Backend> PlantLoop<B> {
         }
         self.started = true;
         let now = monotonic_ns();
-        // Start on a whole period a little ahead, so state 0 is on the schedule too.
-        self.t0_ns = (now / self.period_ns + 2) * self.period_ns;
+        // Real time starts on a whole period a little ahead, so state 0 is on the schedule too;
+        // lockstep has no schedule and starts now (its steps per second count from here).
+        self.t0_ns = match self.cfg.clock {
+            ClockMode::Realtime => (now / self.period_ns + 2) * self.period_ns,
+            ClockMode::Lockstep => now,
+        };
         // No commands are taken before state 0 exists: any waiting now would be stale.
         let wake = if self.cfg.clock == ClockMode::Realtime {
             match self.cfg.wait {
