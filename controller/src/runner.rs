@@ -12,6 +12,12 @@
 //! [`ControllerLoop`] holds the loop's state; [`ControllerLoop::handle_next`] handles one state
 //! and can be driven from a test. After [`ControllerLoop::new`] the loop allocates nothing and
 //! takes no lock.
+//!
+//! With `--out-dir`, a writer thread replaces `controller-summary.json` about once a second
+//! with the counters so far and `"outcome": "running"` (no metrics: the histograms stay in the
+//! loop until the end), so a controller killed outright leaves them. The loop hands it a
+//! [`Progress`] snapshot over a small pre-allocated ring ([`plant::stream::NoteTx`]) and does
+//! no I/O itself; the final summary replaces the periodic one at the end.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -25,6 +31,7 @@ use plant::bus::{BusArgs, ControllerEndpoint, WaitMode, shutdown};
 use plant::flags::within;
 use plant::output::{self, OutputError, OutputFile};
 use plant::runner::{LOCKSTEP_YIELD_AFTER_NS, setup_process};
+use plant::stream::{self, NoteTx, Writer};
 use plant::timing::{
     self, ControllerCounters, ControllerSummary, Metric, Outcome, Recorder, Role, RunInfo,
     monotonic_ns,
@@ -90,6 +97,32 @@ pub enum Handled {
     Nothing,
 }
 
+/// The loop's counters at one moment, for the periodic summary.
+#[derive(Debug, Clone, Copy)]
+pub struct Progress {
+    pub counters: ControllerCounters,
+    pub first_seq: Option<u64>,
+    pub last_seq: Option<u64>,
+    pub last_stage: u32,
+    pub plant_period_s: Option<f64>,
+    pub started_ns: u64,
+    pub now_ns: u64,
+}
+
+impl Progress {
+    /// Folds the snapshot into `summary` (the summary before the run, metrics empty).
+    pub fn update(&self, summary: &mut ControllerSummary) {
+        summary.run.outcome = Outcome::Running;
+        summary.run.started_ns = self.started_ns;
+        summary.run.ended_ns = self.now_ns;
+        summary.counters = self.counters;
+        summary.first_seq = self.first_seq;
+        summary.last_seq = self.last_seq;
+        summary.last_stage = self.last_stage;
+        summary.plant_period_s = self.plant_period_s;
+    }
+}
+
 /// The controller loop: bus, law, guards, records.
 pub struct ControllerLoop {
     bus: ControllerEndpoint,
@@ -119,6 +152,8 @@ pub struct ControllerLoop {
     /// The plant was found dead in this quiet stretch.
     plant_lost: bool,
     next_liveness_check_ns: u64,
+    /// The ring to the periodic summary's writer, when there is one.
+    progress: Option<NoteTx<Progress>>,
 }
 
 impl std::fmt::Debug for ControllerLoop {
@@ -161,6 +196,36 @@ impl ControllerLoop {
             quiet: false,
             plant_lost: false,
             next_liveness_check_ns: 0,
+            progress: None,
+        }
+    }
+
+    /// Sends the counters to the writer behind `tx` about once a second from now on.
+    pub fn attach_progress(&mut self, tx: NoteTx<Progress>) {
+        self.progress = Some(tx);
+    }
+
+    /// Closes the ring to the periodic summary's writer: it writes what it was sent and ends.
+    pub fn close_progress(&mut self) {
+        self.progress = None;
+    }
+
+    /// Sends the counters so far, once per interval. Allocation-free.
+    fn send_progress(&mut self, now_ns: u64) {
+        if !self.progress.as_ref().is_some_and(|p| p.due(now_ns)) {
+            return;
+        }
+        let progress = Progress {
+            counters: self.counters,
+            first_seq: self.first_seq,
+            last_seq: self.last_seq,
+            last_stage: self.last_stage,
+            plant_period_s: self.plant_period_s(),
+            started_ns: self.started_ns,
+            now_ns,
+        };
+        if let Some(p) = &mut self.progress {
+            p.push_due(now_ns, progress);
         }
     }
 
@@ -268,6 +333,7 @@ impl ControllerLoop {
         if end_of_run {
             self.counters.end_of_run = true;
         }
+        self.send_progress(command.t_published_ns);
         Ok(Handled::Answered {
             seq: state.seq,
             end_of_run,
@@ -364,6 +430,8 @@ impl ControllerLoop {
     /// No state for `--state-timeout`: count the outage once, and (at most once per
     /// `--state-timeout`) ask iceoryx2 whether the plant is alive. Off the steady-state path.
     fn on_quiet_bus(&mut self, now: u64) {
+        // The periodic summary goes on while no state comes (outages, a lost plant).
+        self.send_progress(now);
         if !self.quiet {
             self.quiet = true;
             // A lockstep plant keeps no pace, so its pauses are not outages.
@@ -437,10 +505,15 @@ impl ControllerLoop {
     /// Writes the histograms, then the summary, which says the run failed when the histograms
     /// were lost; each whole or not at all, both tried. Returns the failures.
     pub fn write_outputs(
-        &self,
+        &mut self,
         files: ControllerOutputs,
         summary: &mut ControllerSummary,
     ) -> Vec<OutputError> {
+        // The periodic writer ends before the final summary, which must be the last one written.
+        self.close_progress();
+        if let Some(writer) = files.writer {
+            writer.finish();
+        }
         let run = Duration::from_nanos(summary.run.ended_ns.saturating_sub(summary.run.started_ns));
         let mut failures: Vec<OutputError> = files
             .histograms
@@ -461,8 +534,10 @@ impl ControllerLoop {
 /// bad directory is refused before any work and is still open at the end.
 #[derive(Debug)]
 pub struct ControllerOutputs {
+    /// The final summary (the writer replaces the file with periodic ones meanwhile).
     pub summary: OutputFile,
     pub histograms: OutputFile,
+    writer: Option<Writer>,
 }
 
 impl ControllerOutputs {
@@ -473,9 +548,29 @@ impl ControllerOutputs {
             Ok(Self {
                 summary: OutputFile::create(&timing::summary_path(dir, Role::Controller))?,
                 histograms: OutputFile::create(&timing::histograms_path(dir, Role::Controller))?,
+                writer: None,
             })
         };
         open().with_context(|| format!("--out-dir {}", dir.display()))
+    }
+
+    /// Starts the writer of the periodic summary (`template`: the summary before the run) and
+    /// attaches it to `ctl`.
+    pub fn start_stream(
+        &mut self,
+        ctl: &mut ControllerLoop,
+        mut template: ControllerSummary,
+    ) -> anyhow::Result<()> {
+        template.metrics.clear();
+        let path = self.summary.path().to_owned();
+        let (tx, writer) =
+            stream::start_summary_writer("controller", path, template, |s, p: &Progress| {
+                p.update(s)
+            })
+            .context("cannot start the controller's file writer")?;
+        ctl.attach_progress(tx);
+        self.writer = Some(writer);
+        Ok(())
     }
 }
 
@@ -488,7 +583,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     let controller = Controller::new(config)?;
     // Before the bus and the peer: a directory that cannot be written is refused now, not
     // after the run.
-    let outputs = args
+    let mut outputs = args
         .out_dir
         .as_deref()
         .map(ControllerOutputs::open)
@@ -504,12 +599,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     );
     ctl.set_state_timeout(Duration::from_secs_f64(args.state_timeout));
     ctl.wait_for_peer()?;
-    eprintln!(
-        "controller: loop {loop_name} running (preset {})",
-        args.preset
-    );
-    let (outcome, error) = ctl.run();
-    let info = RunInfo {
+    let mut info = RunInfo {
         loop_name: loop_name.as_str().to_owned(),
         wait: args.wait.as_str().to_owned(),
         cpu: args.cpu,
@@ -520,9 +610,18 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         pid: std::process::id(),
         started_ns: 0,
         ended_ns: 0,
-        outcome,
-        error: error.clone(),
+        outcome: Outcome::Running,
+        error: None,
     };
+    if let Some(files) = &mut outputs {
+        let template = ctl.summary(&args.preset, info.clone());
+        files.start_stream(&mut ctl, template)?;
+    }
+    eprintln!(
+        "controller: loop {loop_name} running (preset {})",
+        args.preset
+    );
+    (info.outcome, info.error) = ctl.run();
     let mut summary = ctl.summary(&args.preset, info);
     if let Some(seen) = summary.plant_period_s {
         let tuned = summary.controller_period_s;
@@ -537,6 +636,21 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         // The failures are in the summary, and so in the report and the exit code below.
         ctl.write_outputs(files, &mut summary);
     }
+    print_report(&summary);
+    match summary.run.outcome {
+        Outcome::Completed | Outcome::Signal => Ok(ExitCode::SUCCESS),
+        Outcome::Error | Outcome::Running => {
+            eprintln!(
+                "controller: error: {}",
+                summary.run.error.as_deref().unwrap_or("unknown")
+            );
+            Ok(ExitCode::from(1))
+        }
+    }
+}
+
+/// The run's report on stderr: the counters in one line.
+fn print_report(summary: &ControllerSummary) {
     let c = &summary.counters;
     eprintln!(
         "controller: {}, loop {}: {} states, {} answered, {} gaps, {} regressions, {} refused ({} version, {} non-finite, {} out of range, {} stale), {} holds, {} clamped, {} outages, {} plant losses",
@@ -561,14 +675,4 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         c.state_outages,
         c.plant_losses,
     );
-    match summary.run.outcome {
-        Outcome::Completed | Outcome::Signal => Ok(ExitCode::SUCCESS),
-        Outcome::Error | Outcome::Running => {
-            eprintln!(
-                "controller: error: {}",
-                summary.run.error.as_deref().unwrap_or("unknown")
-            );
-            Ok(ExitCode::from(1))
-        }
-    }
 }

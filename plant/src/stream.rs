@@ -12,6 +12,10 @@
 //!
 //! A full ring never stalls a real-time loop: the row is counted in `records_lost` instead.
 //! The writer may allocate; it runs on its own thread.
+//!
+//! The periodic summary's pieces are generic, for a process that streams nothing but its
+//! summary (the controller): [`NoteTx`] paces the loop's snapshots, [`PeriodicSummary`]
+//! replaces the file, and [`start_summary_writer`] runs a writer thread around both.
 
 use std::io::Write as _;
 use std::path::PathBuf;
@@ -19,6 +23,7 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use rtrb::{Consumer, Producer, RingBuffer};
+use serde::Serialize;
 
 use crate::output::{OutputError, OutputFile, StreamFile};
 use crate::runner::TickRecord;
@@ -38,6 +43,13 @@ const BLOCK_BYTES: usize = 64 * 1024;
 
 /// How long the writer sleeps when the rings are empty.
 const IDLE: Duration = Duration::from_millis(2);
+
+/// Snapshots in flight to a summary-only writer: it keeps only the newest anyway.
+const SUMMARY_SLOTS: usize = 4;
+
+/// How long a summary-only writer sleeps when its ring is empty: a snapshot comes once a
+/// second, so waking often would only take CPU from the loop.
+const SUMMARY_IDLE: Duration = Duration::from_millis(20);
 
 /// One finished tick record and its seq.
 #[derive(Debug, Clone, Copy, Default)]
@@ -66,11 +78,55 @@ enum Note {
     Event(PlantEvent),
 }
 
+/// The loop's end of a ring of notes for a periodic summary, and when the next snapshot is
+/// due. Every method is wait-free and allocation-free.
+pub struct NoteTx<N> {
+    notes: Producer<N>,
+    next_due_ns: u64,
+}
+
+impl<N> std::fmt::Debug for NoteTx<N> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("NoteTx")
+            .field("next_due_ns", &self.next_due_ns)
+            .finish_non_exhaustive()
+    }
+}
+
+impl<N> NoteTx<N> {
+    fn new(notes: Producer<N>) -> Self {
+        // Due at once: the first snapshot goes out with the loop's first lap.
+        Self {
+            notes,
+            next_due_ns: 0,
+        }
+    }
+
+    /// A snapshot is due at `now_ns`.
+    #[inline]
+    pub fn due(&self, now_ns: u64) -> bool {
+        now_ns >= self.next_due_ns
+    }
+
+    /// Sends the snapshot taken at `now_ns`; the next is due [`PROGRESS_INTERVAL_NS`] later.
+    /// Dropped when the ring is full: the next one supersedes it.
+    #[inline]
+    pub fn push_due(&mut self, now_ns: u64, note: N) {
+        self.next_due_ns = now_ns + PROGRESS_INTERVAL_NS;
+        let _ = self.notes.push(note);
+    }
+
+    /// Sends a note outside the schedule (dropped when the ring is full).
+    #[inline]
+    pub fn push(&mut self, note: N) {
+        let _ = self.notes.push(note);
+    }
+}
+
 /// The loop's end of the rings. Every method is wait-free and allocation-free.
 pub struct StreamTx {
     rows: Producer<Row>,
-    notes: Producer<Note>,
-    next_progress_ns: u64,
+    notes: NoteTx<Note>,
 }
 
 impl std::fmt::Debug for StreamTx {
@@ -97,19 +153,94 @@ impl StreamTx {
     /// A progress note is due at `now_ns`.
     #[inline]
     pub fn progress_due(&self, now_ns: u64) -> bool {
-        now_ns >= self.next_progress_ns
+        self.notes.due(now_ns)
     }
 
     /// Sends a progress note (dropped when the notes are full: the next one supersedes it).
     pub fn push_progress(&mut self, progress: Progress) {
-        self.next_progress_ns = progress.now_ns + PROGRESS_INTERVAL_NS;
-        let _ = self.notes.push(Note::Progress(progress));
+        self.notes
+            .push_due(progress.now_ns, Note::Progress(progress));
     }
 
     /// Sends an event for the periodic summary (the final summary has them all regardless).
     pub fn push_event(&mut self, event: PlantEvent) {
-        let _ = self.notes.push(Note::Event(event));
+        self.notes.push(Note::Event(event));
     }
+}
+
+/// A summary replaced whole (by rename) each time the writer has news; the final summary,
+/// written at the end by the process itself, replaces it last.
+#[derive(Debug)]
+pub struct PeriodicSummary<S> {
+    path: PathBuf,
+    /// The summary as it will be written next.
+    pub summary: S,
+    /// Names the process in the one message a failure prints.
+    who: &'static str,
+    failed: bool,
+}
+
+impl<S: Serialize> PeriodicSummary<S> {
+    pub fn new(path: PathBuf, summary: S, who: &'static str) -> Self {
+        Self {
+            path,
+            summary,
+            who,
+            failed: false,
+        }
+    }
+
+    /// Replaces the file with [`PeriodicSummary::summary`]. A failure is printed once and
+    /// otherwise ignored: the final summary reports its own; this one only informs.
+    pub fn write(&mut self) {
+        // Tagged: the final summary's temporary file may be open beside this one.
+        let written = OutputFile::create_tagged(&self.path, ".running")
+            .and_then(|f| f.write(|w| timing::write_json_to(w, &self.summary)));
+        if let Err(e) = written
+            && !std::mem::replace(&mut self.failed, true)
+        {
+            eprintln!("{}: periodic summary: {e}", self.who);
+        }
+    }
+}
+
+/// Starts a writer thread that keeps the summary at `path` current and nothing else: each
+/// snapshot `P` the loop sends through the returned [`NoteTx`] is folded into `template` by
+/// `update`, and the result replaces the file. Dropping the [`NoteTx`] ends the thread (after
+/// the snapshots already sent); `who` names its thread and messages.
+pub fn start_summary_writer<S, P>(
+    who: &'static str,
+    path: PathBuf,
+    template: S,
+    mut update: impl FnMut(&mut S, &P) + Send + 'static,
+) -> std::io::Result<(NoteTx<P>, Writer)>
+where
+    S: Serialize + Send + 'static,
+    P: Send + 'static,
+{
+    let (tx, mut rx) = RingBuffer::<P>::new(SUMMARY_SLOTS);
+    let mut out = PeriodicSummary::new(path, template, who);
+    let thread = std::thread::Builder::new()
+        .name(format!("{who}-writer"))
+        .spawn(move || {
+            loop {
+                // Checked before draining: whatever was pushed before the drop is drained below.
+                let done = rx.is_abandoned();
+                let mut newest = None;
+                while let Ok(p) = rx.pop() {
+                    newest = Some(p);
+                }
+                if let Some(p) = newest {
+                    update(&mut out.summary, &p);
+                    out.write();
+                }
+                if done {
+                    return Vec::new();
+                }
+                std::thread::sleep(SUMMARY_IDLE);
+            }
+        })?;
+    Ok((NoteTx::new(tx), Writer { thread }))
 }
 
 /// Where the writer puts what it is handed.
@@ -121,15 +252,16 @@ pub struct StreamFiles {
     pub summary: PathBuf,
 }
 
-/// The writer thread; [`Writer::finish`] waits for it once the [`StreamTx`] is dropped.
+/// The writer thread; [`Writer::finish`] waits for it once the loop's end ([`StreamTx`], or
+/// the [`NoteTx`] of [`start_summary_writer`]) is dropped.
 #[derive(Debug)]
 pub struct Writer {
     thread: JoinHandle<Vec<OutputError>>,
 }
 
 impl Writer {
-    /// Waits until the writer has drained the rings (the [`StreamTx`] must be gone) and
-    /// synced the files; returns the failures of the CSV files.
+    /// Waits until the writer has drained the rings (the loop's end must be gone) and synced
+    /// the files; returns the failures of the CSV files (none for a summary-only writer).
     pub fn finish(self) -> Vec<OutputError> {
         self.thread.join().unwrap_or_default()
     }
@@ -153,8 +285,7 @@ pub fn start(
         .spawn(move || write_all(rows_rx, notes_rx, files, template, dt))?;
     let tx = StreamTx {
         rows: rows_tx,
-        notes: notes_tx,
-        next_progress_ns: 0,
+        notes: NoteTx::new(notes_tx),
     };
     Ok((tx, Writer { thread }))
 }
@@ -206,7 +337,7 @@ fn write_all(
     mut rows: Consumer<Row>,
     mut notes: Consumer<Note>,
     files: StreamFiles,
-    mut summary: PlantSummary,
+    mut template: PlantSummary,
     dt: f64,
 ) -> Vec<OutputError> {
     let mut traj = Sink::new(files.trajectory, timing::TRAJECTORY_HEADER);
@@ -214,8 +345,8 @@ fn write_all(
     // The headers at once: the files are readable CSV from the first moment.
     traj.flush();
     ticks.flush();
-    summary.metrics.clear();
-    let mut summary_failed = false;
+    template.metrics.clear();
+    let mut summary = PeriodicSummary::new(files.summary, template, "plant");
     loop {
         // Checked before draining: whatever was pushed before the drop is drained below.
         let done = rows.is_abandoned() && notes.is_abandoned();
@@ -223,21 +354,14 @@ fn write_all(
         while let Ok(note) = notes.pop() {
             busy = true;
             match note {
-                Note::Event(e) => summary.events.push(e),
+                Note::Event(e) => summary.summary.events.push(e),
                 Note::Progress(p) => {
                     // Every row handed over before the note goes to disk before the summary.
                     drain(&mut rows, &mut traj, &mut ticks, dt);
                     traj.flush();
                     ticks.flush();
-                    update(&mut summary, &p, dt);
-                    let written = OutputFile::create_tagged(&files.summary, ".running")
-                        .and_then(|f| f.write(|w| timing::write_json_to(w, &summary)));
-                    if let Err(e) = written
-                        && !std::mem::replace(&mut summary_failed, true)
-                    {
-                        // The final summary reports its own failure; this one only informs.
-                        eprintln!("plant: periodic summary: {e}");
-                    }
+                    update(&mut summary.summary, &p, dt);
+                    summary.write();
                 }
             }
         }
@@ -318,6 +442,29 @@ mod tests {
         );
         assert_eq!(timing::complete_lines("h\n").count(), 1);
         assert_eq!(timing::complete_lines("h").count(), 0);
+    }
+
+    #[test]
+    fn a_summary_writer_writes_the_newest_snapshot_and_ends_when_the_loop_lets_go() {
+        let dir = std::env::temp_dir().join(format!("stream-summary-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let path = dir.join("s.json");
+        let (mut tx, writer) =
+            start_summary_writer("test", path.clone(), vec![0u64], |s: &mut Vec<u64>, p| {
+                s.push(*p)
+            })
+            .unwrap();
+        assert!(tx.due(0));
+        tx.push_due(5, 7u64);
+        assert!(!tx.due(5) && tx.due(5 + PROGRESS_INTERVAL_NS));
+        tx.push(8);
+        drop(tx);
+        assert!(writer.finish().is_empty());
+        // Both snapshots were sent before the drop; only the newest need be folded in.
+        let back: Vec<u64> = timing::read_json(&path).unwrap();
+        assert_eq!(back.first(), Some(&0));
+        assert_eq!(back.last(), Some(&8));
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

@@ -17,7 +17,8 @@
 //! about once a second with the counters so far and `"outcome": "running"`, then once more at
 //! the end with the final outcome and the metrics. So a plant killed mid-run leaves a summary at
 //! most about a second old, and at least the rows it counts (the last line may be cut short).
-//! The histogram logs and the controller's summary are written at the end only.
+//! `controller-summary.json` is replaced the same way (counters so far, no metrics), from the
+//! controller's own writer thread. The histogram logs are written at the end only.
 //!
 //! Histogram values are nanoseconds of `CLOCK_MONOTONIC` (the log's max-value divisor is 1, so
 //! HdrHistogram tools report ns). Each histogram is one interval tagged with [`Metric::name`],
@@ -369,8 +370,8 @@ pub enum Outcome {
     Signal,
     /// The run failed (see `error`); everything recorded up to then was written.
     Error,
-    /// The run is still going: the periodic summary of a streaming plant. Left in the file
-    /// when the process died without writing its final summary (SIGKILL, a crash).
+    /// The run is still going: the periodic summary of a plant or controller. Left in the
+    /// file when the process died without writing its final summary (SIGKILL, a crash).
     Running,
 }
 

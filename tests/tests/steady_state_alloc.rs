@@ -2,7 +2,9 @@
 //!
 //! The plant and controller loops (the same library code the binaries run) each run in their
 //! own thread over a real iceoryx2 bus; a counting global allocator counts the allocations of
-//! each thread over a measured window of iterations.
+//! each thread over a measured window of iterations. Both stream their files as `--out-dir`
+//! does (the plant its rows and summary, the controller its periodic summary), through rings
+//! to writer threads whose allocations are their own.
 //!
 //! iceoryx2 0.10 itself allocates once per published sample: `Publisher::loan_uninit` boxes a
 //! small shared state (`ChunkMutSharedState`, an `Rc` for `ipc::Service`) that is freed when
@@ -18,7 +20,7 @@ use std::time::Duration;
 
 use bus_types::LoopName;
 use controller::Controller;
-use controller::runner::{ControllerLoop, Handled};
+use controller::runner::{ControllerLoop, Handled, Progress};
 use plant::bus::{BusArgs, ControllerEndpoint, PlantEndpoint, WaitMode};
 use plant::output::StreamFile;
 use plant::runner::{ClockMode, PlantConfig, PlantLoop, TickStatus};
@@ -165,14 +167,42 @@ fn run_plant(cfg: PlantConfig, args: BusArgs, out: PathBuf) -> (u64, plant::timi
     (measured, c)
 }
 
-/// Answers states; with `answer_limit`, stops answering after that many states (to starve the
-/// plant) and stays connected for 3 s. Returns the allocations over the measured states and
-/// their number.
+/// Streams `c`'s periodic summary to `out` as `controller run --out-dir` does (the writer
+/// thread may allocate; the loop's thread, which is the one counted, hands snapshots over a
+/// ring).
+fn controller_stream_to(c: &mut ControllerLoop, out: &Path) -> stream::Writer {
+    let info = timing::RunInfo {
+        loop_name: "alloc".to_owned(),
+        wait: "spin".to_owned(),
+        cpu: None,
+        rt_priority: None,
+        rt_priority_granted: false,
+        mlock: false,
+        mlock_granted: false,
+        pid: std::process::id(),
+        started_ns: 0,
+        ended_ns: 0,
+        outcome: timing::Outcome::Running,
+        error: None,
+    };
+    let template = c.summary("default", info);
+    let path = timing::summary_path(out, timing::Role::Controller);
+    let (tx, writer) =
+        stream::start_summary_writer("controller", path, template, |s, p: &Progress| p.update(s))
+            .unwrap();
+    c.attach_progress(tx);
+    writer
+}
+
+/// Answers states, streaming the periodic summary to `out`; with `answer_limit`, stops
+/// answering after that many states (to starve the plant) and stays connected for 3 s.
+/// Returns the allocations over the measured states and their number.
 fn run_controller(
     name: &str,
     args: BusArgs,
     wait: WaitMode,
     answer_limit: Option<u64>,
+    out: PathBuf,
 ) -> (u64, u64) {
     let loop_name = LoopName::new(name).unwrap();
     let bus = ControllerEndpoint::controller(&loop_name, &args, wait).unwrap();
@@ -187,6 +217,9 @@ fn run_controller(
     for _ in 0..warm {
         assert!(next(&mut c));
     }
+    // Attached only now: the first snapshot is due at once, so it is sent inside the measured
+    // window, however short the window is.
+    let writer = controller_stream_to(&mut c, &out);
     let before = allocations();
     let measured_n = MEASURED.min(limit - warm - 1);
     for _ in 0..measured_n {
@@ -199,6 +232,12 @@ fn run_controller(
         // connections, and iceoryx2 allocates when it updates them (not steady state).
         Some(_) => std::thread::sleep(Duration::from_secs(3)),
     }
+    c.close_progress();
+    assert!(writer.finish().is_empty());
+    let s: timing::ControllerSummary =
+        timing::read_json(&timing::summary_path(&out, timing::Role::Controller)).unwrap();
+    assert_eq!(s.run.outcome, timing::Outcome::Running);
+    assert!(s.counters.states_received > warm, "{:?}", s.counters);
     (measured, measured_n)
 }
 
@@ -229,7 +268,8 @@ fn lockstep_case(tag: &str, wait: WaitMode) {
     let out = fx.out_dir("p");
     let plant = std::thread::spawn(move || run_plant(cfg, pa, out));
     let ctl_name = name.clone();
-    let ctl = std::thread::spawn(move || run_controller(&ctl_name, ca, wait, None));
+    let ctl_out = fx.out_dir("c");
+    let ctl = std::thread::spawn(move || run_controller(&ctl_name, ca, wait, None, ctl_out));
     let (plant_allocs, counters) = plant.join().unwrap();
     let (ctl_allocs, ctl_measured) = ctl.join().unwrap();
     assert_eq!(ctl_measured, MEASURED);
@@ -271,7 +311,10 @@ fn realtime_plant_allocates_nothing_through_misses_and_the_safe_state() {
     let out = fx.out_dir("p");
     let plant = std::thread::spawn(move || run_plant(cfg, pa, out));
     let ctl_name = name.clone();
-    let ctl = std::thread::spawn(move || run_controller(&ctl_name, ca, WaitMode::Event, Some(300)));
+    let ctl_out = fx.out_dir("c");
+    let ctl = std::thread::spawn(move || {
+        run_controller(&ctl_name, ca, WaitMode::Event, Some(300), ctl_out)
+    });
     let (plant_allocs, counters) = plant.join().unwrap();
     let (ctl_allocs, ctl_measured) = ctl.join().unwrap();
     assert_eq!(counters.ticks, ticks);
@@ -343,7 +386,9 @@ fn lockstep_plant_allocates_nothing_while_injecting_faults() {
     let (pa, ca) = (bus_args(&fx), bus_args(&fx));
     let plant = std::thread::spawn(move || run_faulted_plant(cfg, pa, &faults));
     let ctl_name = name.clone();
-    let ctl = std::thread::spawn(move || run_controller(&ctl_name, ca, WaitMode::Spin, None));
+    let ctl_out = fx.out_dir("c");
+    let ctl =
+        std::thread::spawn(move || run_controller(&ctl_name, ca, WaitMode::Spin, None, ctl_out));
     let (plant_allocs, published, counters) = plant.join().unwrap();
     let (ctl_allocs, ctl_measured) = ctl.join().unwrap();
     assert_eq!(counters.fault_kicks, 1);

@@ -1,6 +1,7 @@
 //! The plant streams its records: a plant killed outright (SIGKILL, no chance to write
 //! anything at exit) leaves a parseable summary with the counters of about a second before, and
-//! CSV files holding at least the rows that summary counts, every complete row parseable.
+//! CSV files holding at least the rows that summary counts, every complete row parseable. A
+//! controller killed outright leaves its periodic summary likewise.
 //!
 //! The test waits on the files themselves (the periodic summary's plant time), never on
 //! sleeps, and asserts counts and invariants only.
@@ -9,7 +10,7 @@ use std::fs;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use plant::timing::{self, Outcome, PlantSummary, Role};
+use plant::timing::{self, ControllerSummary, Outcome, PlantSummary, Role};
 use tests::{Fixture, TIMEOUT};
 
 /// Plant time recorded before the kill, s.
@@ -124,4 +125,77 @@ fn a_killed_plant_leaves_its_summary_and_rows_so_far() {
     // The controller outlives its plant and ends cleanly when asked.
     ctl.signal(libc::SIGTERM);
     ctl.wait_success(TIMEOUT);
+}
+
+/// States the controller has answered in its periodic summary before the kill.
+const RECEIVED: u64 = 1000;
+
+#[test]
+fn a_killed_controller_leaves_its_summary_so_far() {
+    let fx = Fixture::new("kill9c");
+    let name = fx.loop_name("a");
+    let mut plant = fx.spawn(
+        "plant",
+        fx.plant(
+            &name,
+            "p",
+            &[
+                "--clock",
+                "realtime",
+                "--rate",
+                "1000",
+                "--duration",
+                "600",
+                "--wait",
+                "event",
+            ],
+        ),
+    );
+    let mut ctl = fx.spawn(
+        "controller",
+        fx.controller(&name, "c", &["--wait", "event"]),
+    );
+    let dir = fx.out_dir("c");
+    let path = timing::summary_path(&dir, Role::Controller);
+    let started = Instant::now();
+    let before = loop {
+        // Replaced by rename: the file is absent or whole, never torn.
+        if let Ok(s) = timing::read_json::<ControllerSummary>(&path)
+            && s.run.outcome == Outcome::Running
+            && s.counters.states_received > RECEIVED
+        {
+            break s;
+        }
+        assert!(ctl.running(), "controller ended early:\n{}", ctl.stderr());
+        assert!(plant.running(), "plant ended early:\n{}", plant.stderr());
+        assert!(
+            started.elapsed() < TIMEOUT,
+            "no periodic summary with {RECEIVED} states:\n{}",
+            ctl.stderr()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let pid = ctl.pid();
+    ctl.signal(libc::SIGKILL);
+    let status = ctl.wait(TIMEOUT);
+    assert!(!status.success(), "the controller was killed: {status}");
+
+    // The last periodic summary stands: whole, still "running", with counters that add up.
+    let s: ControllerSummary = timing::read_json(&path).unwrap();
+    assert_eq!(s.run.outcome, Outcome::Running);
+    assert_eq!(s.run.pid, pid);
+    let c = &s.counters;
+    assert!(c.states_received >= before.counters.states_received);
+    assert!(c.states_received > 0 && c.commands_published > 0 && c.states_answered > 0);
+    assert!(c.commands_published <= c.states_received, "{c:?}");
+    assert_eq!(c.states_answered + c.hold_commands, c.commands_published);
+    assert!(!c.end_of_run);
+    assert!(matches!((s.first_seq, s.last_seq), (Some(f), Some(l)) if f <= l));
+    assert!(s.metrics.is_empty());
+    // The histograms are written at the end only, and the end never came.
+    assert!(!timing::histograms_path(&dir, Role::Controller).exists());
+
+    // The plant outlives its controller (braking in its safe state) and ends cleanly when asked.
+    plant.signal(libc::SIGTERM);
+    plant.wait_success(TIMEOUT);
 }
