@@ -102,7 +102,7 @@ fn simulate_files(args: &SimulateArgs) -> Result<ExitCode, String> {
     if substeps == 0 {
         return Err("--substeps must be at least 1".to_owned());
     }
-    let init = parse_init(&args.init).map_err(|e| format!("--init: {e}"))?;
+    let init = parse_init(&args.init)?;
     let params = match &args.params {
         Some(path) => Params::from_file(path).map_err(|e| e.to_string())?,
         None => Params::TABLE_1,
@@ -152,25 +152,11 @@ fn write_rows(out: OutputFile, rows: Result<Vec<Row>, Diverged>) -> ExitCode {
     }
 }
 
-/// Parses the six comma-separated numbers of `--init`.
+/// Parses `--init` exactly as `plant run` does (numbers, `pi`, `-pi`, `pi/N`).
 pub fn parse_init(text: &str) -> Result<StateVector, String> {
-    let values: Vec<f64> = text
-        .split(',')
-        .map(|v| {
-            let v = v.trim();
-            v.parse::<f64>()
-                .ok()
-                .filter(|x| x.is_finite())
-                .ok_or_else(|| format!("{v:?} is not a finite number"))
-        })
-        .collect::<Result<_, _>>()?;
-    if values.len() != 6 {
-        return Err(format!(
-            "expected 6 values x,x_dot,theta1,theta1_dot,theta2,theta2_dot, got {}",
-            values.len()
-        ));
-    }
-    Ok(StateVector::from_column_slice(&values))
+    crate::runner::parse_init(text)
+        .map(|v| StateVector::from_row_slice(&v))
+        .map_err(|e| e.to_string())
 }
 
 /// Largest cart acceleration an input may ask for, m/s^2 (about 1000 g, far beyond any drive).
