@@ -50,7 +50,8 @@ pub struct RunArgs {
     #[arg(long, default_value = "default")]
     pub preset: String,
     /// The rig as the controller believes it: a parameter file (the plant's keys, friction and
-    /// drive included) that replaces the preset's model.
+    /// drive included) that replaces the preset's model whole: a key it leaves out means what
+    /// it means for the plant (Table 1, no friction, an ideal drive), not the preset's belief.
     #[arg(long, value_name = "FILE")]
     pub model: Option<PathBuf>,
     /// How to wait for states: busy-poll, or block on the plant's event.

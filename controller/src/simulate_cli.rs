@@ -24,7 +24,8 @@ pub struct Args {
     #[arg(long, default_value = "default")]
     pub preset: String,
     /// The rig as the controller believes it: a parameter file (the plant's keys, friction and
-    /// drive included) that replaces the preset's model.
+    /// drive included) that replaces the preset's model whole: a key it leaves out means what
+    /// it means for the plant (Table 1, no friction, an ideal drive), not the preset's belief.
     #[arg(long, value_name = "FILE")]
     pub model: Option<PathBuf>,
     /// The plant's true parameters: TOML with any of m0, m1, l1, m2, l2, m3, g (kg, m, m/s^2),
