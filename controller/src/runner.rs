@@ -14,10 +14,12 @@
 //! takes no lock.
 //!
 //! With `--out-dir`, a writer thread replaces `controller-summary.json` about once a second
-//! with the counters so far and `"outcome": "running"` (no metrics: the histograms stay in the
-//! loop until the end), so a controller killed outright leaves them. The loop hands it a
-//! [`Progress`] snapshot over a small pre-allocated ring ([`plant::stream::NoteTx`]) and does
-//! no I/O itself; the final summary replaces the periodic one at the end.
+//! with the counters so far and `"outcome": "running"` (no metrics: the whole-run histograms
+//! stay in the loop until the end), and appends the loop's histogram intervals to
+//! `controller-histograms.hlog` about once a second ([`plant::intervals`]), so a controller
+//! killed outright leaves both. The loop hands it a [`Progress`] snapshot over a small
+//! pre-allocated ring ([`plant::stream::NoteTx`]) and its filled histograms over another, and
+//! does no I/O itself; the final summary replaces the periodic one at the end.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -29,7 +31,8 @@ use bus_types::{
 };
 use plant::bus::{BusArgs, ControllerEndpoint, WaitMode, shutdown};
 use plant::flags::within;
-use plant::output::{self, OutputError, OutputFile};
+use plant::intervals::{self, IntervalTx};
+use plant::output::{self, OutputError, OutputFile, StreamFile};
 use plant::runner::{LOCKSTEP_YIELD_AFTER_NS, setup_process};
 use plant::stream::{self, NoteTx, Writer};
 use plant::timing::{
@@ -206,9 +209,18 @@ impl ControllerLoop {
         self.progress = Some(tx);
     }
 
-    /// Closes the ring to the periodic summary's writer: it writes what it was sent and ends.
+    /// Streams the histograms' intervals to the log behind `tx` from now on (the log's time
+    /// counts from the loop's start).
+    pub fn attach_intervals(&mut self, tx: IntervalTx) {
+        self.rec.attach_intervals(tx);
+        self.rec.begin_intervals(self.started_ns);
+    }
+
+    /// Closes the rings to the writer (the histogram log gets its last interval): it writes
+    /// what it was sent and ends.
     pub fn close_progress(&mut self) {
         self.progress = None;
+        self.rec.finish_intervals(monotonic_ns());
     }
 
     /// Sends the counters so far, once per interval. Allocation-free.
@@ -334,6 +346,8 @@ impl ControllerLoop {
         if end_of_run {
             self.counters.end_of_run = true;
         }
+        // Before the progress note: a summary on disk then promises the intervals before it.
+        self.rec.rotate_due(command.t_published_ns);
         self.send_progress(command.t_published_ns);
         Ok(Handled::Answered {
             seq: state.seq,
@@ -431,7 +445,9 @@ impl ControllerLoop {
     /// No state for `--state-timeout`: count the outage once, and (at most once per
     /// `--state-timeout`) ask iceoryx2 whether the plant is alive. Off the steady-state path.
     fn on_quiet_bus(&mut self, now: u64) {
-        // The periodic summary goes on while no state comes (outages, a lost plant).
+        // The periodic summary and the histogram log go on while no state comes (outages, a
+        // lost plant).
+        self.rec.rotate_due(now);
         self.send_progress(now);
         if !self.quiet {
             self.quiet = true;
@@ -503,8 +519,9 @@ impl ControllerLoop {
         }
     }
 
-    /// Writes the histograms, then the summary, which says the run failed when the histograms
-    /// were lost; each whole or not at all, both tried. Returns the failures.
+    /// Waits for the writer to finish the histogram log (its last interval included), then
+    /// writes the summary (whole or not at all), which says the run failed when the log was
+    /// lost. Returns the failures.
     pub fn write_outputs(
         &mut self,
         files: ControllerOutputs,
@@ -512,16 +529,7 @@ impl ControllerLoop {
     ) -> Vec<OutputError> {
         // The periodic writer ends before the final summary, which must be the last one written.
         self.close_progress();
-        if let Some(writer) = files.writer {
-            writer.finish();
-        }
-        let run = Duration::from_nanos(summary.run.ended_ns.saturating_sub(summary.run.started_ns));
-        let mut failures: Vec<OutputError> = files
-            .histograms
-            .write(|w| self.rec.write_interval_log_to(w, Role::Controller, run))
-            .err()
-            .into_iter()
-            .collect();
+        let mut failures = files.writer.map(Writer::finish).unwrap_or_default();
         summary.run.add_failures(&failures);
         if let Err(e) = files.summary.write(|w| timing::write_json_to(w, &*summary)) {
             summary.run.add_failures(std::slice::from_ref(&e));
@@ -537,7 +545,9 @@ impl ControllerLoop {
 pub struct ControllerOutputs {
     /// The final summary (the writer replaces the file with periodic ones meanwhile).
     pub summary: OutputFile,
-    pub histograms: OutputFile,
+    /// `controller-histograms.hlog`, until [`ControllerOutputs::start_stream`] hands it to the
+    /// writer.
+    pub histograms: Option<StreamFile>,
     writer: Option<Writer>,
 }
 
@@ -548,7 +558,10 @@ impl ControllerOutputs {
             output::create_dir(dir)?;
             Ok(Self {
                 summary: OutputFile::create(&timing::summary_path(dir, Role::Controller))?,
-                histograms: OutputFile::create(&timing::histograms_path(dir, Role::Controller))?,
+                histograms: Some(StreamFile::create(&timing::histograms_path(
+                    dir,
+                    Role::Controller,
+                ))?),
                 writer: None,
             })
         };
@@ -556,7 +569,7 @@ impl ControllerOutputs {
     }
 
     /// Starts the writer of the periodic summary (`template`: the summary before the run) and
-    /// attaches it to `ctl`.
+    /// of the histogram log, and attaches it to `ctl`.
     pub fn start_stream(
         &mut self,
         ctl: &mut ControllerLoop,
@@ -564,8 +577,13 @@ impl ControllerOutputs {
     ) -> anyhow::Result<()> {
         template.metrics.clear();
         let path = self.summary.path().to_owned();
+        let log = self.histograms.take().map(|file| {
+            let (tx, log) = intervals::channel(file, Role::Controller);
+            ctl.attach_intervals(tx);
+            log
+        });
         let (tx, writer) =
-            stream::start_summary_writer("controller", path, template, |s, p: &Progress| {
+            stream::start_summary_writer("controller", path, template, log, |s, p: &Progress| {
                 p.update(s)
             })
             .context("cannot start the controller's file writer")?;

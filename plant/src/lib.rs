@@ -8,6 +8,7 @@
 //! * [`runner`]: the `plant run` process loop: clock, bus I/O, watchdog, safe state.
 //! * [`output`]: output files opened before the run and written whole or not at all.
 //! * [`timing`]: metric names, histograms and the file layout of a run (shared with the bench).
+//! * [`intervals`]: the histogram interval logs, streamed about once a second.
 //! * [`faults`]: the fault specification and its injector on the sensor and actuator paths.
 //! * [`fault_cli`]: the fault flags of `plant run`.
 //! * [`recording`]: recordings of every bus sample, for replay.
@@ -30,6 +31,7 @@ pub use model::{Model, Params, ParamsError, StateVector};
 pub use simulator::{Limits, Simulator};
 pub mod backend;
 pub mod bus;
+pub mod intervals;
 pub mod offline;
 pub mod output;
 pub mod rt;

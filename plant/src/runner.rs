@@ -21,8 +21,8 @@
 //! Either may start first (each waits `--peer-timeout` for the other). The plant ends the run:
 //! its last state carries END_OF_RUN, the controller answers it and exits. SIGINT/SIGTERM end
 //! either process cleanly (the plant still sends END_OF_RUN); both write what they recorded.
-//! A plant killed outright leaves what it streamed: the CSV rows and a summary about a second
-//! old with `"outcome": "running"`.
+//! A plant killed outright leaves what it streamed: the CSV rows, a summary about a second
+//! old with `"outcome": "running"`, and the histogram intervals up to about a second before.
 //! Outputs and their layout: [`crate::timing`]. Exit codes: 0 completed or stopped by a signal,
 //! 1 the run failed (lockstep timeout, bus error, an output lost; the other outputs still
 //! written), 2 bad flags, an output path that cannot be written (refused before the run, see
@@ -605,7 +605,10 @@ impl<B: Backend> PlantLoop<B> {
     }
 
     /// Streams every finished record from now on to the writer behind `tx`.
-    pub fn attach_stream(&mut self, tx: StreamTx) {
+    pub fn attach_stream(&mut self, mut tx: StreamTx) {
+        if let Some(intervals) = tx.take_intervals() {
+            self.rec.attach_intervals(intervals);
+        }
         self.stream = Some(tx);
     }
 
@@ -640,11 +643,18 @@ impl<B: Backend> PlantLoop<B> {
     }
 
     /// After the loop: hands over the newest record (waiting a little for room, the loop is
-    /// over) and closes the ring, so the writer drains it and ends.
+    /// over) and the last histogram interval, and closes the rings, so the writer drains them
+    /// and ends.
     fn close_records(&mut self) {
         if std::mem::replace(&mut self.records_closed, true) {
             return;
         }
+        let end_ns = if self.ended_ns > 0 {
+            self.ended_ns
+        } else {
+            monotonic_ns()
+        };
+        self.rec.finish_intervals(end_ns);
         let record = self.cur;
         if let Some(kept) = &mut self.kept
             && kept.len() < kept.capacity()
@@ -827,6 +837,7 @@ impl<B: Backend> PlantLoop<B> {
             ClockMode::Realtime => (now / self.period_ns + 2) * self.period_ns,
             ClockMode::Lockstep => now,
         };
+        self.rec.begin_intervals(self.t0_ns);
         // No commands are taken before state 0 exists: any waiting now would be stale.
         let wake = if self.cfg.clock == ClockMode::Realtime {
             match self.cfg.wait {
@@ -1269,6 +1280,8 @@ impl<B: Backend> PlantLoop<B> {
         }
         self.rec
             .record_span(Metric::PlantStep, wake_ns, self.cur.published_ns);
+        // Before the progress note: a summary on disk then promises the intervals before it.
+        self.rec.rotate_due(wake_ns);
         self.send_progress(wake_ns);
         if last {
             self.ended = true;
@@ -1389,10 +1402,10 @@ impl<B: Backend> PlantLoop<B> {
         }
     }
 
-    /// Writes every output: waits for the writer to finish the streamed CSV files, writes the
-    /// recording and histograms (each whole or not at all and each tried whatever happened to
-    /// the others), then the final summary, which says the run failed when any of them was
-    /// lost. Returns the failures (the summary's own included).
+    /// Writes every output: waits for the writer to finish the streamed CSV files and the
+    /// histogram log (its last interval included), writes the recording (whole or not at all,
+    /// tried whatever happened to the others), then the final summary, which says the run
+    /// failed when any of them was lost. Returns the failures (the summary's own included).
     pub fn write_outputs(
         &mut self,
         outputs: PlantOutputs,
@@ -1400,7 +1413,6 @@ impl<B: Backend> PlantLoop<B> {
     ) -> Vec<OutputError> {
         // The ring closes here if the run did not (the writer ends once it is closed).
         self.close_records();
-        let run = Duration::from_nanos(summary.run.ended_ns.saturating_sub(summary.run.started_ns));
         let mut failures = Vec::new();
         let mut keep = |r: Result<(), OutputError>| failures.extend(r.err());
         if let (Some(file), Some(recording)) = (outputs.record, self.recording()) {
@@ -1410,11 +1422,6 @@ impl<B: Backend> PlantLoop<B> {
             summary.run.add_failures(&failures);
             return failures;
         };
-        keep(
-            files
-                .histograms
-                .write(|w| self.rec.write_interval_log_to(w, Role::Plant, run)),
-        );
         if let Some(writer) = files.writer {
             failures.extend(writer.finish());
         }
@@ -1434,8 +1441,7 @@ impl<B: Backend> PlantLoop<B> {
 pub struct OutDirFiles {
     /// The final summary (the writer replaces the file with periodic ones meanwhile).
     pub summary: OutputFile,
-    pub histograms: OutputFile,
-    /// The streamed files, until [`PlantOutputs::start_stream`] hands them to the writer.
+    /// The streamed files (CSV rows and the histogram log), until [`PlantOutputs::start_stream`] hands them to the writer.
     pub stream: Option<StreamFiles>,
     writer: Option<Writer>,
 }
@@ -1493,10 +1499,10 @@ fn open_out_dir(dir: &Path) -> Result<OutDirFiles, OutputError> {
     let summary_path = timing::summary_path(dir, Role::Plant);
     Ok(OutDirFiles {
         summary: OutputFile::create(&summary_path)?,
-        histograms: OutputFile::create(&timing::histograms_path(dir, Role::Plant))?,
         stream: Some(StreamFiles {
             trajectory: StreamFile::create(&timing::trajectory_path(dir))?,
             ticks: StreamFile::create(&timing::ticks_path(dir))?,
+            histograms: StreamFile::create(&timing::histograms_path(dir, Role::Plant))?,
             summary: summary_path,
         }),
         writer: None,

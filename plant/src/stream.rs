@@ -6,16 +6,18 @@
 //! `plant-trajectory.csv` and `plant-ticks.csv` ([`crate::output::StreamFile`]), and replaces
 //! `plant-summary.json` (whole, by rename) with each progress note the loop sends about once a
 //! second ([`PROGRESS_INTERVAL_NS`]): counters so far, `"outcome": "running"`, no metrics (the
-//! histograms stay in the loop until the end). Before a summary is written, every row the loop
-//! handed over before its note is on disk, so a summary with `last_seq = S` promises rows
-//! `0..S` (row `S` is complete only once its answer is applied, with the next tick).
+//! whole-run histograms stay in the loop until the end). It also appends the histogram
+//! intervals the loop hands over to `plant-histograms.hlog` ([`crate::intervals`]). Before a
+//! summary is written, every row and interval the loop handed over before its note is on disk,
+//! so a summary with `last_seq = S` promises rows `0..S` (row `S` is complete only once its
+//! answer is applied, with the next tick).
 //!
 //! A full ring never stalls a real-time loop: the row is counted in `records_lost` instead.
 //! The writer may allocate; it runs on its own thread.
 //!
-//! The periodic summary's pieces are generic, for a process that streams nothing but its
-//! summary (the controller): [`NoteTx`] paces the loop's snapshots, [`PeriodicSummary`]
-//! replaces the file, and [`start_summary_writer`] runs a writer thread around both.
+//! The periodic summary's pieces are generic, for a process that streams only its summary and
+//! histogram log (the controller): [`NoteTx`] paces the loop's snapshots, [`PeriodicSummary`]
+//! replaces the file, and [`start_summary_writer`] runs a writer thread around both and the log.
 
 use std::io::Write as _;
 use std::path::PathBuf;
@@ -25,9 +27,10 @@ use std::time::Duration;
 use rtrb::{Consumer, Producer, RingBuffer};
 use serde::Serialize;
 
+use crate::intervals::{self, IntervalLog, IntervalTx};
 use crate::output::{OutputError, OutputFile, StreamFile};
 use crate::runner::TickRecord;
-use crate::timing::{self, Outcome, PlantCounters, PlantEvent, PlantSummary};
+use crate::timing::{self, Outcome, PlantCounters, PlantEvent, PlantSummary, Role};
 
 /// Rows the ring holds: 16 s at 1 kHz (about 2 MB) of room for a writer held up by the disk.
 pub const RING_SLOTS: usize = 1 << 14;
@@ -127,6 +130,8 @@ impl<N> NoteTx<N> {
 pub struct StreamTx {
     rows: Producer<Row>,
     notes: NoteTx<Note>,
+    /// The loop's end of `plant-histograms.hlog`, until the loop's recorder takes it.
+    intervals: Option<IntervalTx>,
 }
 
 impl std::fmt::Debug for StreamTx {
@@ -138,6 +143,12 @@ impl std::fmt::Debug for StreamTx {
 }
 
 impl StreamTx {
+    /// The loop's end of the histogram interval log (for [`timing::Recorder::attach_intervals`]);
+    /// `None` once taken.
+    pub fn take_intervals(&mut self) -> Option<IntervalTx> {
+        self.intervals.take()
+    }
+
     /// Hands a row over; false when the ring is full (the row is not taken).
     #[inline]
     pub fn push_row(&mut self, row: Row) -> bool {
@@ -204,14 +215,16 @@ impl<S: Serialize> PeriodicSummary<S> {
     }
 }
 
-/// Starts a writer thread that keeps the summary at `path` current and nothing else: each
-/// snapshot `P` the loop sends through the returned [`NoteTx`] is folded into `template` by
-/// `update`, and the result replaces the file. Dropping the [`NoteTx`] ends the thread (after
-/// the snapshots already sent); `who` names its thread and messages.
+/// Starts a writer thread that keeps the summary at `path` current and, with `log`, appends
+/// the loop's histogram intervals to that log: each snapshot `P` the loop sends through the returned
+/// [`NoteTx`] is folded into `template` by `update`, and the result replaces the file. Dropping
+/// the [`NoteTx`] (and finishing the log's [`IntervalTx`]) ends the thread, after what was
+/// already sent; `who` names its thread and messages.
 pub fn start_summary_writer<S, P>(
     who: &'static str,
     path: PathBuf,
     template: S,
+    mut log: Option<IntervalLog>,
     mut update: impl FnMut(&mut S, &P) + Send + 'static,
 ) -> std::io::Result<(NoteTx<P>, Writer)>
 where
@@ -225,17 +238,21 @@ where
         .spawn(move || {
             loop {
                 // Checked before draining: whatever was pushed before the drop is drained below.
-                let done = rx.is_abandoned();
+                let done = rx.is_abandoned() && log.as_ref().is_none_or(IntervalLog::closed);
                 let mut newest = None;
                 while let Ok(p) = rx.pop() {
                     newest = Some(p);
+                }
+                // The intervals sent before the snapshot go to disk before its summary.
+                if let Some(log) = &mut log {
+                    log.drain();
                 }
                 if let Some(p) = newest {
                     update(&mut out.summary, &p);
                     out.write();
                 }
                 if done {
-                    return Vec::new();
+                    return log.and_then(IntervalLog::finish).into_iter().collect();
                 }
                 std::thread::sleep(SUMMARY_IDLE);
             }
@@ -248,6 +265,8 @@ where
 pub struct StreamFiles {
     pub trajectory: StreamFile,
     pub ticks: StreamFile,
+    /// `plant-histograms.hlog`, one interval per metric appended about once a second.
+    pub histograms: StreamFile,
     /// `plant-summary.json`, replaced by each periodic summary.
     pub summary: PathBuf,
 }
@@ -261,7 +280,7 @@ pub struct Writer {
 
 impl Writer {
     /// Waits until the writer has drained the rings (the loop's end must be gone) and synced
-    /// the files; returns the failures of the CSV files (none for a summary-only writer).
+    /// the files; returns the failures of the streamed files (CSV rows, the histogram log).
     pub fn finish(self) -> Vec<OutputError> {
         self.thread.join().unwrap_or_default()
     }
@@ -280,14 +299,28 @@ pub fn start(
     while rows_tx.push(Row::default()).is_ok() {}
     while rows_rx.pop().is_ok() {}
     let (notes_tx, notes_rx) = RingBuffer::<Note>::new(NOTE_SLOTS);
+    let (intervals_tx, log) = intervals::channel(files.histograms, Role::Plant);
+    let csv = CsvFiles {
+        trajectory: files.trajectory,
+        ticks: files.ticks,
+        summary: files.summary,
+    };
     let thread = std::thread::Builder::new()
         .name("plant-writer".to_owned())
-        .spawn(move || write_all(rows_rx, notes_rx, files, template, dt))?;
+        .spawn(move || write_all(rows_rx, notes_rx, log, csv, template, dt))?;
     let tx = StreamTx {
         rows: rows_tx,
         notes: NoteTx::new(notes_tx),
+        intervals: Some(intervals_tx),
     };
     Ok((tx, Writer { thread }))
+}
+
+/// What the writer thread of [`start`] writes besides the interval log.
+struct CsvFiles {
+    trajectory: StreamFile,
+    ticks: StreamFile,
+    summary: PathBuf,
 }
 
 /// One CSV file and the block of rows not yet appended to it.
@@ -332,11 +365,12 @@ impl Sink {
 }
 
 /// The writer thread's whole life: drain, format, append, summarise, until the loop's end of
-/// both rings is gone.
+/// every ring is gone.
 fn write_all(
     mut rows: Consumer<Row>,
     mut notes: Consumer<Note>,
-    files: StreamFiles,
+    mut log: IntervalLog,
+    files: CsvFiles,
     mut template: PlantSummary,
     dt: f64,
 ) -> Vec<OutputError> {
@@ -349,17 +383,20 @@ fn write_all(
     let mut summary = PeriodicSummary::new(files.summary, template, "plant");
     loop {
         // Checked before draining: whatever was pushed before the drop is drained below.
-        let done = rows.is_abandoned() && notes.is_abandoned();
+        let done = rows.is_abandoned() && notes.is_abandoned() && log.closed();
         let mut busy = drain(&mut rows, &mut traj, &mut ticks, dt);
+        busy |= log.drain();
         while let Ok(note) = notes.pop() {
             busy = true;
             match note {
                 Note::Event(e) => summary.summary.events.push(e),
                 Note::Progress(p) => {
-                    // Every row handed over before the note goes to disk before the summary.
+                    // Every row and interval handed over before the note goes to disk before
+                    // the summary.
                     drain(&mut rows, &mut traj, &mut ticks, dt);
                     traj.flush();
                     ticks.flush();
+                    log.drain();
                     update(&mut summary.summary, &p, dt);
                     summary.write();
                 }
@@ -372,7 +409,7 @@ fn write_all(
             std::thread::sleep(IDLE);
         }
     }
-    [traj.finish(), ticks.finish()]
+    [traj.finish(), ticks.finish(), log.finish()]
         .into_iter()
         .flatten()
         .collect()
@@ -449,11 +486,14 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("stream-summary-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         let path = dir.join("s.json");
-        let (mut tx, writer) =
-            start_summary_writer("test", path.clone(), vec![0u64], |s: &mut Vec<u64>, p| {
-                s.push(*p)
-            })
-            .unwrap();
+        let (mut tx, writer) = start_summary_writer(
+            "test",
+            path.clone(),
+            vec![0u64],
+            None,
+            |s: &mut Vec<u64>, p| s.push(*p),
+        )
+        .unwrap();
         assert!(tx.due(0));
         tx.push_due(5, 7u64);
         assert!(!tx.due(5) && tx.due(5 + PROGRESS_INTERVAL_NS));

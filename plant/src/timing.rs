@@ -3,14 +3,14 @@
 //!
 //! Defined once here so every reader and writer agrees. A run with `--out-dir DIR` writes:
 //!
-//! | file                         | writer     | content                                            |
-//! |------------------------------|------------|----------------------------------------------------|
-//! | `plant-summary.json`         | plant      | [`PlantSummary`]                                   |
-//! | `plant-histograms.hlog`      | plant      | HdrHistogram interval log, one interval per metric |
-//! | `plant-trajectory.csv`       | plant      | [`TRAJECTORY_HEADER`], one row per published state |
-//! | `plant-ticks.csv`            | plant      | [`TICKS_HEADER`], raw timestamps per tick          |
-//! | `controller-summary.json`    | controller | [`ControllerSummary`]                              |
-//! | `controller-histograms.hlog` | controller | HdrHistogram interval log, one interval per metric |
+//! | file                         | writer     | content                                             |
+//! |------------------------------|------------|-----------------------------------------------------|
+//! | `plant-summary.json`         | plant      | [`PlantSummary`]                                    |
+//! | `plant-histograms.hlog`      | plant      | HdrHistogram interval log, per second and metric    |
+//! | `plant-trajectory.csv`       | plant      | [`TRAJECTORY_HEADER`], one row per published state  |
+//! | `plant-ticks.csv`            | plant      | [`TICKS_HEADER`], raw timestamps per tick           |
+//! | `controller-summary.json`    | controller | [`ControllerSummary`]                               |
+//! | `controller-histograms.hlog` | controller | HdrHistogram interval log, per second and metric    |
 //!
 //! The plant's CSV files are streamed while the run goes: a writer thread appends blocks of
 //! whole rows (see [`crate::stream`]), and `plant-summary.json` is replaced (whole, by rename)
@@ -18,25 +18,30 @@
 //! the end with the final outcome and the metrics. So a plant killed mid-run leaves a summary at
 //! most about a second old, and at least the rows it counts (the last line may be cut short).
 //! `controller-summary.json` is replaced the same way (counters so far, no metrics), from the
-//! controller's own writer thread. The histogram logs are written at the end only.
+//! controller's own writer thread. Both histogram logs are streamed by the same writer threads
+//! (see [`crate::intervals`]): about once a second, one interval per metric, appended as whole
+//! lines, the last one at the end; a killed process keeps the intervals up to about a second
+//! before, and the file parses at every moment.
 //!
 //! Histogram values are nanoseconds of `CLOCK_MONOTONIC` (the log's max-value divisor is 1, so
-//! HdrHistogram tools report ns). Each histogram is one interval tagged with [`Metric::name`],
-//! spanning the whole run. Values come only from the samples' timestamps and the tick schedule.
+//! HdrHistogram tools report ns), compressed as the standard log's V2 deflate encoding. Each
+//! line is one interval of one metric, tagged with [`Metric::name`]; its start timestamp is in
+//! seconds since the loop started (the summary's `run.started_ns`), its length in seconds. The
+//! intervals tile the run; there is no whole-run entry: the intervals of one tag add up to the
+//! whole run (see [`read_interval_log`]), exactly the histograms of the final summary's
+//! `metrics`. Values come only from the samples' timestamps and the tick schedule.
 
 use std::collections::BTreeMap;
 use std::fs;
 use std::io::{self, Write};
 use std::path::{Path, PathBuf};
-use std::time::Duration;
 
 use hdrhistogram::Histogram;
-use hdrhistogram::serialization::interval_log::{
-    IntervalLogIterator, IntervalLogWriterBuilder, IntervalLogWriterError, LogEntry, Tag,
-};
-use hdrhistogram::serialization::{Deserializer, V2Serializer};
+use hdrhistogram::serialization::Deserializer;
+use hdrhistogram::serialization::interval_log::{IntervalLogIterator, LogEntry};
 use serde::{Deserialize, Serialize};
 
+use crate::intervals::IntervalTx;
 use crate::output::OutputError;
 
 /// Now on `CLOCK_MONOTONIC`, ns: the one clock domain of every timestamp on the bus.
@@ -184,10 +189,12 @@ pub const HISTOGRAM_MAX_NS: u64 = 60 * bus_types::NANOS_PER_SECOND;
 /// Significant figures of every histogram.
 pub const HISTOGRAM_SIGFIG: u8 = 3;
 
-/// Pre-allocated histograms, one per [`Metric`]. Recording never allocates.
-#[derive(Debug, Clone)]
+/// Pre-allocated histograms, one per [`Metric`], over the whole run; with an interval log
+/// attached, every value also goes into its current interval. Recording never allocates.
+#[derive(Debug)]
 pub struct Recorder {
     histograms: Vec<Histogram<u64>>,
+    intervals: Option<IntervalTx>,
 }
 
 impl Default for Recorder {
@@ -211,13 +218,50 @@ impl Recorder {
                 h
             })
             .collect();
-        Self { histograms }
+        Self {
+            histograms,
+            intervals: None,
+        }
     }
 
     /// Records one value, ns. Values outside `[1, HISTOGRAM_MAX_NS]` are clamped.
     #[inline]
     pub fn record(&mut self, metric: Metric, value_ns: u64) {
-        self.histograms[metric.index()].saturating_record(value_ns.max(1));
+        let value_ns = value_ns.max(1);
+        self.histograms[metric.index()].saturating_record(value_ns);
+        if let Some(i) = &mut self.intervals {
+            i.record(metric, value_ns);
+        }
+    }
+
+    /// Streams every value from now on to the interval log behind `tx` as well.
+    pub fn attach_intervals(&mut self, tx: IntervalTx) {
+        self.intervals = Some(tx);
+    }
+
+    /// The loop starts at `origin_ns`: the interval log counts its time from there.
+    pub fn begin_intervals(&mut self, origin_ns: u64) {
+        if let Some(i) = &mut self.intervals {
+            i.begin(origin_ns);
+        }
+    }
+
+    /// Sends the current interval to the log's writer when one is due; true when it was sent
+    /// (see [`IntervalTx::rotate`]). Allocation-free.
+    #[inline]
+    pub fn rotate_due(&mut self, now_ns: u64) -> bool {
+        match &mut self.intervals {
+            Some(i) if i.due(now_ns) => i.rotate(now_ns),
+            _ => false,
+        }
+    }
+
+    /// Sends the last interval (ending at `now_ns`) and closes the ring to the log's writer.
+    /// The whole-run histograms stay.
+    pub fn finish_intervals(&mut self, now_ns: u64) {
+        if let Some(i) = self.intervals.take() {
+            i.finish(now_ns);
+        }
     }
 
     /// Records `later - earlier` (0 if the clock order is reversed, which one clock forbids).
@@ -238,65 +282,21 @@ impl Recorder {
             .map(|m| (m.name().to_owned(), Stats::of(self.histogram(*m))))
             .collect()
     }
-
-    /// Writes every histogram as one tagged interval of length `run` to `path`, whole or not at
-    /// all (see [`crate::output`]).
-    pub fn write_interval_log(
-        &self,
-        path: &Path,
-        role: Role,
-        run: Duration,
-    ) -> Result<(), OutputError> {
-        crate::output::write_file(path, |out| self.write_interval_log_to(out, role, run))
-    }
-
-    /// Writes every histogram as one tagged interval of length `run` to `out`.
-    pub fn write_interval_log_to<W: Write>(
-        &self,
-        mut out: W,
-        role: Role,
-        run: Duration,
-    ) -> io::Result<()> {
-        let mut serializer = V2Serializer::new();
-        let comment = format!(
-            "{} timing histograms, values in ns (CLOCK_MONOTONIC); one interval per metric",
-            role.as_str()
-        );
-        {
-            let mut writer = IntervalLogWriterBuilder::new()
-                .add_comment(&comment)
-                .with_base_time(std::time::UNIX_EPOCH)
-                .with_max_value_divisor(1.0)
-                .begin_log_with(&mut out, &mut serializer)?;
-            for metric in Metric::ALL {
-                writer
-                    .write_histogram(
-                        self.histogram(metric),
-                        Duration::ZERO,
-                        run,
-                        Tag::new(metric.name()),
-                    )
-                    .map_err(|e| match e {
-                        // The writer's own error unchanged, so a full disk reads as one.
-                        IntervalLogWriterError::IoError(e) => e,
-                        IntervalLogWriterError::SerializeError(e) => {
-                            io::Error::other(format!("{e:?}"))
-                        }
-                    })?;
-            }
-        }
-        out.flush()
-    }
 }
 
-/// Reads an interval log written by [`Recorder::write_interval_log`] (or any tagged log):
-/// the histograms by tag, intervals with one tag added together.
+/// Reads an interval log written by [`crate::intervals`] (or any tagged log): the histograms
+/// by tag, every interval of one tag added together (for our logs, the whole run so far). A
+/// last line without its newline (a write cut short) is left out.
 pub fn read_interval_log(path: &Path) -> io::Result<BTreeMap<String, Histogram<u64>>> {
     use base64::Engine as _;
     let bytes = fs::read(path)?;
+    let complete = bytes
+        .iter()
+        .rposition(|&b| b == b'\n')
+        .map_or(&bytes[..0], |i| &bytes[..=i]);
     let mut out: BTreeMap<String, Histogram<u64>> = BTreeMap::new();
     let mut deserializer = Deserializer::new();
-    for entry in IntervalLogIterator::new(&bytes) {
+    for entry in IntervalLogIterator::new(complete) {
         let entry = entry.map_err(|e| {
             io::Error::new(
                 io::ErrorKind::InvalidData,
@@ -670,19 +670,29 @@ mod tests {
     }
 
     #[test]
-    fn interval_log_round_trips_through_the_file() {
+    fn the_streamed_log_adds_up_to_the_whole_run_recorder() {
+        let dir = std::env::temp_dir().join(format!("timing-test-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&dir);
+        let path = histograms_path(&dir, Role::Plant);
+        let (tx, mut log) = crate::intervals::open(&path, Role::Plant).unwrap();
         let mut rec = Recorder::new();
+        rec.attach_intervals(tx);
+        rec.begin_intervals(0);
         for v in 1..=1000u64 {
             rec.record(Metric::RoundTrip, v * 1000);
+            // Three intervals: two rotations on the way, the last at the end.
+            if v % 400 == 0 {
+                rec.rotate_due(v * crate::intervals::INTERVAL_NS);
+                log.drain();
+            }
         }
         rec.record(Metric::TickLateness, u64::MAX);
-        let dir = std::env::temp_dir().join(format!("timing-test-{}", std::process::id()));
-        fs::create_dir_all(&dir).unwrap();
-        let path = histograms_path(&dir, Role::Plant);
-        rec.write_interval_log(&path, Role::Plant, Duration::from_secs(2))
-            .unwrap();
+        rec.finish_intervals(2_000 * crate::intervals::INTERVAL_NS);
+        assert!(log.finish().is_none());
         let back = read_interval_log(&path).unwrap();
+        let text = fs::read_to_string(&path).unwrap();
         fs::remove_dir_all(&dir).unwrap();
+        assert_eq!(text.matches("Tag=round_trip,").count(), 3);
         assert_eq!(back.len(), Metric::ALL.len());
         let rt = &back["round_trip"];
         assert_eq!(rt.len(), 1000);

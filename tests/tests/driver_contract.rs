@@ -17,7 +17,8 @@
 //!    driver reports it applied (and the measured rates too, where the driver measures them);
 //!    the applied command is echoed in `u_applied`; a command beyond the actuator is clamped,
 //!    reported as applied clamped, and flagged `ACTUATOR_SATURATED`;
-//! 3. a HOLD, a NaN command and another contract's command are misses, never applied;
+//! 3. a HOLD, a NaN command and another contract's command are misses, never applied; late
+//!    answers are misses too (applying one late is allowed);
 //! 4. on command loss the driver enters the safe state within the watchdog limit
 //!    (`DRIVER_WATCHDOG_PERIODS`, default 20, counted from the last command the driver says it
 //!    applied, one period of slack) and brings the cart to rest
@@ -437,6 +438,21 @@ fn run_suite(tag: &str, words: &[String]) {
         }
         answer_with(&mut ck, &mut s, 30, |st| good_command(st, 0.0));
     }
+    // Late answers, each sent only once the next state came: none is fresh, so every tick is
+    // a miss (applying a late one is allowed; the echo check on every state holds either way).
+    let mut late = 0;
+    let mut previous = s;
+    for _ in 0..5 {
+        s = ck.next();
+        ck.answer(&previous, 1.0);
+        late += u64::from(s.flags & StateFlags::COMMAND_MISSED != 0);
+        previous = s;
+    }
+    assert!(
+        late >= 4,
+        "only {late} of 5 ticks without a fresh answer flagged COMMAND_MISSED"
+    );
+    answer_with(&mut ck, &mut s, 30, |st| good_command(st, 0.0));
 
     // 4. Command loss: answer nothing. COMMAND_MISSED at once, SAFE_STATE within the limit,
     // then the cart at rest inside the rail.

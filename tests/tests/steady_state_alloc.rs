@@ -25,7 +25,7 @@ use plant::bus::{BusArgs, ControllerEndpoint, PlantEndpoint, WaitMode};
 use plant::output::StreamFile;
 use plant::runner::{ClockMode, PlantConfig, PlantLoop, TickStatus};
 use plant::{Limits, Params};
-use plant::{stream, timing};
+use plant::{intervals, stream, timing};
 use tests::Fixture;
 
 struct CountingAllocator;
@@ -110,6 +110,7 @@ fn stream_to(p: &mut PlantLoop<plant::backend::SimBackend>, out: &Path) -> strea
     let files = stream::StreamFiles {
         trajectory: StreamFile::create(&timing::trajectory_path(out)).unwrap(),
         ticks: StreamFile::create(&timing::ticks_path(out)).unwrap(),
+        histograms: StreamFile::create(&timing::histograms_path(out, timing::Role::Plant)).unwrap(),
         summary: timing::summary_path(out, timing::Role::Plant),
     };
     let info = timing::RunInfo {
@@ -155,10 +156,20 @@ fn run_plant(cfg: PlantConfig, args: BusArgs, out: PathBuf) -> (u64, plant::timi
     }
     let measured = allocations() - before;
     while tick(&mut p) {}
-    // Closes the ring: the writer drains it and ends.
+    // Closes the rings: the writer drains them and ends.
     p.collect_final_answer();
     assert!(writer.finish().is_empty());
     let c = *p.counters();
+    // The streamed intervals add up to the whole run's histograms.
+    let logged =
+        timing::read_interval_log(&timing::histograms_path(&out, timing::Role::Plant)).unwrap();
+    for m in timing::Metric::ALL {
+        assert_eq!(
+            logged[m.name()].len(),
+            p.recorder().histogram(m).len(),
+            "{m:?}"
+        );
+    }
     let text = std::fs::read_to_string(timing::trajectory_path(&out)).unwrap();
     assert_eq!(
         text.lines().count() as u64,
@@ -187,9 +198,17 @@ fn controller_stream_to(c: &mut ControllerLoop, out: &Path) -> stream::Writer {
     };
     let template = c.summary("default", info);
     let path = timing::summary_path(out, timing::Role::Controller);
-    let (tx, writer) =
-        stream::start_summary_writer("controller", path, template, |s, p: &Progress| p.update(s))
-            .unwrap();
+    let hlog = timing::histograms_path(out, timing::Role::Controller);
+    let (intervals, log) = intervals::open(&hlog, timing::Role::Controller).unwrap();
+    c.attach_intervals(intervals);
+    let (tx, writer) = stream::start_summary_writer(
+        "controller",
+        path,
+        template,
+        Some(log),
+        |s, p: &Progress| p.update(s),
+    )
+    .unwrap();
     c.attach_progress(tx);
     writer
 }
@@ -218,7 +237,11 @@ fn run_controller(
         assert!(next(&mut c));
     }
     // Attached only now: the first snapshot is due at once, so it is sent inside the measured
-    // window, however short the window is.
+    // window, however short the window is. The log holds what is recorded from here on.
+    let unlogged: Vec<u64> = timing::Metric::ALL
+        .iter()
+        .map(|&m| c.recorder().histogram(m).len())
+        .collect();
     let writer = controller_stream_to(&mut c, &out);
     let before = allocations();
     let measured_n = MEASURED.min(limit - warm - 1);
@@ -234,6 +257,13 @@ fn run_controller(
     }
     c.close_progress();
     assert!(writer.finish().is_empty());
+    let logged =
+        timing::read_interval_log(&timing::histograms_path(&out, timing::Role::Controller))
+            .unwrap();
+    for (m, before) in timing::Metric::ALL.into_iter().zip(unlogged) {
+        let whole = c.recorder().histogram(m).len();
+        assert_eq!(logged[m.name()].len(), whole - before, "{m:?}");
+    }
     let s: timing::ControllerSummary =
         timing::read_json(&timing::summary_path(&out, timing::Role::Controller)).unwrap();
     assert_eq!(s.run.outcome, timing::Outcome::Running);
@@ -399,4 +429,58 @@ fn lockstep_plant_allocates_nothing_while_injecting_faults() {
         "faulted plant allocated beyond its sends"
     );
     assert_eq!(ctl_allocs, ctl_measured * per_send);
+}
+
+/// Intervals handed to the log's writer in [`rotating_histogram_intervals_allocates_nothing`].
+const ROTATIONS: u64 = 5;
+
+#[test]
+fn rotating_histogram_intervals_allocates_nothing() {
+    // The loops above may finish within one interval; this drives the hand-over itself, with
+    // the writer on its own thread as in the processes.
+    let fx = Fixture::new("allocivl");
+    let out = fx.out_dir("i");
+    let hlog = timing::histograms_path(&out, timing::Role::Plant);
+    let (intervals, log) = intervals::open(&hlog, timing::Role::Plant).unwrap();
+    let mut rec = timing::Recorder::new();
+    rec.attach_intervals(intervals);
+    rec.begin_intervals(0);
+    let summary = timing::summary_path(&out, timing::Role::Plant);
+    let (tx, writer) =
+        stream::start_summary_writer("test", summary, 0u64, Some(log), |s, p: &u64| *s = *p)
+            .unwrap();
+    let (mut measured, mut rotations, mut tries) = (0, 0, 0);
+    while rotations < ROTATIONS {
+        tries += 1;
+        assert!(tries < 10_000, "the writer never handed a set back");
+        let now = (rotations + 1) * intervals::INTERVAL_NS;
+        let before = allocations();
+        for v in 1..=1000 {
+            rec.record(timing::Metric::TickLateness, v * 1000);
+        }
+        let rotated = rec.rotate_due(now);
+        measured += allocations() - before;
+        if rotated {
+            rotations += 1;
+        } else {
+            // The writer still holds the other set: try again once it is back.
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+    assert_eq!(measured, 0, "recording and rotating allocated");
+    rec.finish_intervals((ROTATIONS + 1) * intervals::INTERVAL_NS);
+    drop(tx);
+    assert!(writer.finish().is_empty());
+    let logged = timing::read_interval_log(&hlog).unwrap();
+    let whole = rec.histogram(timing::Metric::TickLateness);
+    assert_eq!(logged["tick_lateness"].len(), whole.len());
+    assert_eq!(
+        timing::Stats::of(&logged["tick_lateness"]),
+        timing::Stats::of(whole)
+    );
+    let text = std::fs::read_to_string(&hlog).unwrap();
+    assert_eq!(
+        text.matches("Tag=tick_lateness,").count() as u64,
+        ROTATIONS + 1
+    );
 }

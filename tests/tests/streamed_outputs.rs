@@ -1,7 +1,8 @@
 //! The plant streams its records: a plant killed outright (SIGKILL, no chance to write
-//! anything at exit) leaves a parseable summary with the counters of about a second before, and
-//! CSV files holding at least the rows that summary counts, every complete row parseable. A
-//! controller killed outright leaves its periodic summary likewise.
+//! anything at exit) leaves a parseable summary with the counters of about a second before, CSV
+//! files holding at least the rows that summary counts, every complete row parseable, and a
+//! histogram log holding the intervals up to about a second before. A controller killed
+//! outright leaves its periodic summary and histogram log likewise.
 //!
 //! The test waits on the files themselves (the periodic summary's plant time), never on
 //! sleeps, and asserts counts and invariants only.
@@ -10,7 +11,7 @@ use std::fs;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use plant::timing::{self, ControllerSummary, Outcome, PlantSummary, Role};
+use plant::timing::{self, ControllerSummary, Metric, Outcome, PlantSummary, Role};
 use tests::{Fixture, TIMEOUT};
 
 /// Plant time recorded before the kill, s.
@@ -36,6 +37,19 @@ fn wait_for_summary(dir: &Path, plant: &mut tests::Proc) -> PlantSummary {
         );
         std::thread::sleep(Duration::from_millis(20));
     }
+}
+
+/// n of every metric in the histogram log at `path`, which must parse.
+fn logged_counts(path: &Path) -> Vec<(Metric, u64)> {
+    let logged = timing::read_interval_log(path).expect("the histogram log parses");
+    Metric::ALL
+        .into_iter()
+        .map(|m| (m, logged.get(m.name()).map_or(0, |h| h.len())))
+        .collect()
+}
+
+fn count(counts: &[(Metric, u64)], metric: Metric) -> u64 {
+    counts.iter().find(|(m, _)| *m == metric).map_or(0, |c| c.1)
 }
 
 /// The complete rows of a streamed CSV after its header, each split into fields.
@@ -92,6 +106,15 @@ fn a_killed_plant_leaves_its_summary_and_rows_so_far() {
     assert_eq!(c.answered + c.missed, c.ticks);
     assert_eq!(s.last_seq, c.ticks);
     assert!(s.plant_time_s >= RECORDED_S);
+
+    // The histogram log parses and holds the intervals before that summary: it reports 2 s of
+    // plant time, so the interval ending 1 s into the run was handed over (and written) first.
+    // Each tick records its lateness, interval and step before an interval ends.
+    let logged = logged_counts(&timing::histograms_path(&dir, Role::Plant));
+    let lateness = count(&logged, Metric::TickLateness);
+    assert!(lateness > 0, "{logged:?}");
+    assert_eq!(count(&logged, Metric::TickInterval), lateness, "{logged:?}");
+    assert_eq!(count(&logged, Metric::PlantStep), lateness, "{logged:?}");
 
     // At least the rows the summary counts (0..last_seq) are on disk, each one parseable.
     let traj = rows(&timing::trajectory_path(&dir), timing::TRAJECTORY_HEADER, 9);
@@ -158,11 +181,15 @@ fn a_killed_controller_leaves_its_summary_so_far() {
     let dir = fx.out_dir("c");
     let path = timing::summary_path(&dir, Role::Controller);
     let started = Instant::now();
+    let hlog = timing::histograms_path(&dir, Role::Controller);
     let before = loop {
-        // Replaced by rename: the file is absent or whole, never torn.
+        // Replaced by rename: the file is absent or whole, never torn. The log's first interval
+        // ends a second after the controller found the plant, which no count of states bounds
+        // exactly (the plant may be late and catch up), so the log is waited on too.
         if let Ok(s) = timing::read_json::<ControllerSummary>(&path)
             && s.run.outcome == Outcome::Running
             && s.counters.states_received > RECEIVED
+            && count(&logged_counts(&hlog), Metric::ControlLaw) > 0
         {
             break s;
         }
@@ -192,8 +219,18 @@ fn a_killed_controller_leaves_its_summary_so_far() {
     assert!(!c.end_of_run);
     assert!(matches!((s.first_seq, s.last_seq), (Some(f), Some(l)) if f <= l));
     assert!(s.metrics.is_empty());
-    // The histograms are written at the end only, and the end never came.
-    assert!(!timing::histograms_path(&dir, Role::Controller).exists());
+    // The histogram log still parses and keeps its intervals. Every state handled before an
+    // interval ends is in it: each is received and answered once, the law runs at most once.
+    let logged = logged_counts(&hlog);
+    let received = count(&logged, Metric::StateToController);
+    let law = count(&logged, Metric::ControlLaw);
+    assert!(law > 0, "{logged:?}");
+    assert!(law <= received, "{logged:?}");
+    assert_eq!(
+        count(&logged, Metric::ControllerCycle),
+        received,
+        "{logged:?}"
+    );
 
     // The plant outlives its controller (braking in its safe state) and ends cleanly when asked.
     plant.signal(libc::SIGTERM);
