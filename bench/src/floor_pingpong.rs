@@ -280,8 +280,8 @@ pub struct PongArgs {
     pub mlock: bool,
 }
 
-/// The pong process: answer every State with a Command until END_OF_RUN (or no ping for
-/// [`PEER_TIMEOUT`]). Says on stderr what real-time settings it was granted.
+/// The pong process: answer every State with a Command until END_OF_RUN (or until no ping
+/// came for its peer timeout). Says on stderr what real-time settings it was granted.
 pub fn pong_main(args: PongArgs) -> anyhow::Result<()> {
     if let Some(cpu) = args.cpu {
         crate::rt::pin_to_cpu(cpu)?;

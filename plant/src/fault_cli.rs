@@ -45,7 +45,7 @@ pub struct FaultArgs {
     /// An impulse on a rod's rate: "T_S,ROD,RATE" (rod 1 or 2, rad/s); repeatable.
     #[arg(long, value_name = "T,ROD,RATE", allow_hyphen_values = true)]
     pub kick: Vec<String>,
-    /// A sensor channel frozen at its value: "CHANNEL,FROM_S[,UNTIL_S]".
+    /// A sensor channel frozen at its value: `CHANNEL,FROM_S[,UNTIL_S]`.
     #[arg(long, value_name = "CH,FROM[,UNTIL]")]
     pub stuck: Option<String>,
     /// Encoder counts: "ANGLE_RAD,CART_M", one count of the angle encoders and of the cart
