@@ -25,7 +25,7 @@ use hdrhistogram::serialization::interval_log::{
 use rtrb::{Consumer, Producer, RingBuffer};
 
 use crate::output::{OutputError, StreamFile};
-use crate::timing::{HISTOGRAM_MAX_NS, HISTOGRAM_SIGFIG, Metric, Role};
+use crate::timing::{Metric, Role};
 
 /// How long one interval of the log lasts, ns of CLOCK_MONOTONIC.
 pub const INTERVAL_NS: u64 = 1_000_000_000;
@@ -45,16 +45,7 @@ pub struct Interval {
 
 impl Interval {
     fn new() -> Self {
-        let histograms = Metric::ALL
-            .iter()
-            .map(|_| {
-                let mut h = Histogram::new_with_bounds(1, HISTOGRAM_MAX_NS, HISTOGRAM_SIGFIG)
-                    .expect("histogram bounds are valid");
-                // Every count written now, so the loop's first new extreme takes no page fault.
-                h.clear();
-                h
-            })
-            .collect();
+        let histograms = crate::timing::metric_histograms();
         Self {
             histograms,
             origin_ns: 0,

@@ -203,21 +203,27 @@ impl Default for Recorder {
     }
 }
 
+/// One histogram per [`Metric`], fixed bounds (recording never allocates), every count
+/// written already.
+pub fn metric_histograms() -> Vec<Histogram<u64>> {
+    Metric::ALL
+        .iter()
+        .map(|_| {
+            let mut h = Histogram::new_with_bounds(1, HISTOGRAM_MAX_NS, HISTOGRAM_SIGFIG)
+                .expect("histogram bounds are valid");
+            // Write every count now: the allocator hands out zero pages that are backed only
+            // on the first write, so the first new extreme in the loop would take a page fault
+            // (and show as RSS growth in a soak).
+            h.clear();
+            h
+        })
+        .collect()
+}
+
 impl Recorder {
     /// Allocates every histogram up front.
     pub fn new() -> Self {
-        let histograms = Metric::ALL
-            .iter()
-            .map(|_| {
-                let mut h = Histogram::new_with_bounds(1, HISTOGRAM_MAX_NS, HISTOGRAM_SIGFIG)
-                    .expect("histogram bounds are valid");
-                // Write every count now: the allocator hands out zero pages that are backed only
-                // on the first write, so the first new extreme in the loop would take a page
-                // fault (and show as RSS growth in a soak).
-                h.clear();
-                h
-            })
-            .collect();
+        let histograms = metric_histograms();
         Self {
             histograms,
             intervals: None,
