@@ -694,4 +694,10 @@ fn print_report(summary: &ControllerSummary) {
         c.state_outages,
         c.plant_losses,
     );
+    if c.bad_version_states > 0 {
+        eprintln!(
+            "controller: warning: {} states carried another contract version (this controller speaks {CONTRACT_VERSION}) and were answered with HOLD: build the plant against the same bus-types",
+            c.bad_version_states
+        );
+    }
 }

@@ -1667,6 +1667,12 @@ fn print_report(summary: &PlantSummary, faults: Option<&FaultSpec>) {
         c.safe_state_entries,
         summary.steps_per_s
     );
+    if c.bad_version_commands > 0 {
+        eprintln!(
+            "plant: warning: {} commands carried another contract version (this plant speaks {CONTRACT_VERSION}) and were not applied: build the controller against the same bus-types",
+            c.bad_version_commands
+        );
+    }
     for e in &summary.events {
         eprintln!(
             "plant: event at seq {} ({:.3} s): {:?}",

@@ -523,6 +523,11 @@ fn the_controller_holds_on_bad_states_and_counts_each_cause() {
     assert_eq!(cc.state_seq_gaps, 7);
     assert_eq!(cc.state_seq_regressions, 0);
     assert!(cc.end_of_run);
+    let err = ctl.stderr();
+    assert!(
+        err.contains("1 states carried another contract version"),
+        "{err}"
+    );
 }
 
 #[test]
