@@ -32,6 +32,25 @@ pub fn try_rt_priority(priority: i32) -> bool {
     unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) == 0 }
 }
 
+/// Makes the calling thread an ordinary one again: normal scheduling and every CPU. For the
+/// writer threads: they inherit the loop's pinning and SCHED_FIFO, and on the loop's own core at
+/// the loop's priority a spinning loop would never let them write until the run ended.
+pub fn demote_current_thread() {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: `param` and `set` are valid for the calls; 0 names the calling thread. Failing
+    // leaves the thread as it was, which is no worse than before.
+    unsafe {
+        libc::sched_setscheduler(0, libc::SCHED_OTHER, &param);
+        let mut set: libc::cpu_set_t = core::mem::zeroed();
+        // Every online CPU (available_parallelism would answer the pinned set).
+        let cpus = usize::try_from(libc::sysconf(libc::_SC_NPROCESSORS_ONLN)).unwrap_or(1);
+        for cpu in 0..cpus.min(libc::CPU_SETSIZE as usize) {
+            libc::CPU_SET(cpu, &mut set);
+        }
+        libc::sched_setaffinity(0, core::mem::size_of::<libc::cpu_set_t>(), &set);
+    }
+}
+
 /// Locks current and future memory (no page faults in the loop). Returns whether granted.
 pub fn try_mlock_all() -> bool {
     // SAFETY: plain syscall.

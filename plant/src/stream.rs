@@ -236,6 +236,7 @@ where
     let thread = std::thread::Builder::new()
         .name(format!("{who}-writer"))
         .spawn(move || {
+            crate::rt::demote_current_thread();
             loop {
                 // Checked before draining: whatever was pushed before the drop is drained below.
                 let done = rx.is_abandoned() && log.as_ref().is_none_or(IntervalLog::closed);
@@ -307,7 +308,10 @@ pub fn start(
     };
     let thread = std::thread::Builder::new()
         .name("plant-writer".to_owned())
-        .spawn(move || write_all(rows_rx, notes_rx, log, csv, template, dt))?;
+        .spawn(move || {
+            crate::rt::demote_current_thread();
+            write_all(rows_rx, notes_rx, log, csv, template, dt)
+        })?;
     let tx = StreamTx {
         rows: rows_tx,
         notes: NoteTx::new(notes_tx),
