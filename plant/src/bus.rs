@@ -278,20 +278,32 @@ fn create_within(
 
 /// The shared-memory files of iceoryx2's global management for `config`'s prefix.
 fn global_mgmt_files(config: &Config) -> String {
-    let prefix = config.global.prefix.to_string();
-    let files: Vec<String> = std::fs::read_dir("/dev/shm")
-        .into_iter()
-        .flatten()
-        .flatten()
-        .map(|e| e.file_name().to_string_lossy().into_owned())
-        .filter(|n| n.starts_with(&prefix) && n.ends_with("global_mgmt"))
-        .map(|n| format!("/dev/shm/{n}"))
+    let files: Vec<String> = global_mgmt_paths(config)
+        .iter()
+        .map(|p| p.display().to_string())
         .collect();
     if files.is_empty() {
-        format!("/dev/shm/{prefix}*global_mgmt")
+        format!("/dev/shm/{}*global_mgmt", config.global.prefix)
     } else {
         files.join(", ")
     }
+}
+
+/// The global management files in `/dev/shm` of `config`'s prefix (iceoryx2 names them
+/// `<prefix><hash>_node...global_mgmt`).
+fn global_mgmt_paths(config: &Config) -> Vec<PathBuf> {
+    let prefix = config.global.prefix.to_string();
+    std::fs::read_dir("/dev/shm")
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter(|e| {
+            let name = e.file_name();
+            let name = name.to_string_lossy();
+            name.starts_with(&prefix) && name.ends_with("global_mgmt")
+        })
+        .map(|e| e.path())
+        .collect()
 }
 
 /// iceoryx2 creates its global management file writable by everyone; whoever truncates it
@@ -299,23 +311,14 @@ fn global_mgmt_files(config: &Config) -> String {
 /// one user); a file of another user's is left alone.
 fn harden_global_mgmt(config: &Config) {
     use std::os::unix::fs::{MetadataExt, PermissionsExt};
-    let prefix = config.global.prefix.to_string();
     // SAFETY: geteuid has no preconditions and cannot fail.
     let me = unsafe { libc::geteuid() };
-    for entry in std::fs::read_dir("/dev/shm")
-        .into_iter()
-        .flatten()
-        .flatten()
-    {
-        let name = entry.file_name().to_string_lossy().into_owned();
-        if !(name.starts_with(&prefix) && name.ends_with("global_mgmt")) {
-            continue;
-        }
-        if let Ok(meta) = entry.metadata()
+    for path in global_mgmt_paths(config) {
+        if let Ok(meta) = std::fs::metadata(&path)
             && meta.uid() == me
             && meta.mode() & 0o077 != 0
         {
-            let _ = std::fs::set_permissions(entry.path(), std::fs::Permissions::from_mode(0o600));
+            let _ = std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o600));
         }
     }
 }

@@ -113,20 +113,7 @@ fn stream_to(p: &mut PlantLoop<plant::backend::SimBackend>, out: &Path) -> strea
         histograms: StreamFile::create(&timing::histograms_path(out, timing::Role::Plant)).unwrap(),
         summary: timing::summary_path(out, timing::Role::Plant),
     };
-    let info = timing::RunInfo {
-        loop_name: p.config().loop_name.as_str().to_owned(),
-        wait: p.config().wait.as_str().to_owned(),
-        cpu: None,
-        rt_priority: None,
-        rt_priority_granted: false,
-        mlock: false,
-        mlock_granted: false,
-        pid: std::process::id(),
-        started_ns: 0,
-        ended_ns: 0,
-        outcome: timing::Outcome::Running,
-        error: None,
-    };
+    let info = running_info(p.config().loop_name.as_str(), p.config().wait.as_str());
     let template = p.summary(timing::Outcome::Running, info);
     let (tx, writer) = stream::start(files, template, p.config().dt()).unwrap();
     p.attach_stream(tx);
@@ -182,20 +169,7 @@ fn run_plant(cfg: PlantConfig, args: BusArgs, out: PathBuf) -> (u64, plant::timi
 /// thread may allocate; the loop's thread, which is the one counted, hands snapshots over a
 /// ring).
 fn controller_stream_to(c: &mut ControllerLoop, out: &Path) -> stream::Writer {
-    let info = timing::RunInfo {
-        loop_name: "alloc".to_owned(),
-        wait: "spin".to_owned(),
-        cpu: None,
-        rt_priority: None,
-        rt_priority_granted: false,
-        mlock: false,
-        mlock_granted: false,
-        pid: std::process::id(),
-        started_ns: 0,
-        ended_ns: 0,
-        outcome: timing::Outcome::Running,
-        error: None,
-    };
+    let info = running_info("alloc", "spin");
     let template = c.summary("default", info);
     let path = timing::summary_path(out, timing::Role::Controller);
     let hlog = timing::histograms_path(out, timing::Role::Controller);
@@ -483,4 +457,22 @@ fn rotating_histogram_intervals_allocates_nothing() {
         text.matches("Tag=tick_lateness,").count() as u64,
         ROTATIONS + 1
     );
+}
+
+/// The run information a streamed summary starts from in these tests.
+fn running_info(loop_name: &str, wait: &str) -> timing::RunInfo {
+    timing::RunInfo {
+        loop_name: loop_name.to_owned(),
+        wait: wait.to_owned(),
+        cpu: None,
+        rt_priority: None,
+        rt_priority_granted: false,
+        mlock: false,
+        mlock_granted: false,
+        pid: std::process::id(),
+        started_ns: 0,
+        ended_ns: 0,
+        outcome: timing::Outcome::Running,
+        error: None,
+    }
 }
