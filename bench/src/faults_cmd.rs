@@ -24,6 +24,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail};
 use controller::campaign::{self, Case, KICK_T, RigRanges};
 use controller::closed_loop::{self, Kick};
+use controller::judge;
 use plant::timing::{self, PlantSummary, Role};
 use plant::{Limits, Params};
 use serde::Serialize;
@@ -427,11 +428,7 @@ pub struct FaultsReport {
 /// The recovery time: from `at` to the start of the final stretch in the upright band, if that
 /// stretch lasts to the end of the run.
 fn recovery_time(rows: &[crate::swingup::TrajRow], at: f64) -> Option<f64> {
-    use plant::model::wrap_angle;
-    let up = |r: &crate::swingup::TrajRow| {
-        wrap_angle(r.x[2]).abs() <= closed_loop::UPRIGHT_BAND
-            && wrap_angle(r.x[4]).abs() <= closed_loop::UPRIGHT_BAND
-    };
+    let up = |r: &crate::swingup::TrajRow| judge::upright(&r.x);
     let last_down = rows.iter().rposition(|r| !up(r));
     match last_down {
         None => Some(0.0),
@@ -643,11 +640,7 @@ fn as_closed_loop_summary(
     judged: &crate::swingup::SwingupSummary,
     rows: &[crate::swingup::TrajRow],
 ) -> closed_loop::Summary {
-    use plant::model::wrap_angle;
-    let up = |r: &crate::swingup::TrajRow| {
-        wrap_angle(r.x[2]).abs() <= closed_loop::UPRIGHT_BAND
-            && wrap_angle(r.x[4]).abs() <= closed_loop::UPRIGHT_BAND
-    };
+    let up = |r: &crate::swingup::TrajRow| judge::upright(&r.x);
     let held_from_upright = judged
         .upright_time_s
         .is_some_and(|t| rows.iter().filter(|r| r.t >= t).all(up));

@@ -13,8 +13,9 @@ use std::process::{Command as Process, ExitCode};
 use std::time::Duration;
 
 use anyhow::{Context, anyhow, bail};
-use bus_types::{Command, LoopName, Stage, State, StateFlags, StateIndex};
-use controller::closed_loop::{END_HOLD, UPRIGHT_BAND, UPRIGHT_HOLD, stage_name};
+use bus_types::{Command, LoopName, Stage, State, StateFlags};
+use controller::closed_loop::stage_name;
+use controller::judge::Judge;
 use iceoryx2::prelude::*;
 use plant::model::wrap_angle;
 use plant::timing::{self, ControllerSummary, Metric, PlantSummary, Role, Stats};
@@ -172,46 +173,33 @@ pub fn judge(
     rail_half_length: f64,
     end_stop_hits: u64,
 ) -> SwingupSummary {
-    let (mut max_x, mut max_u) = (0.0f64, 0.0f64);
-    let mut rail_touched = end_stop_hits > 0;
-    let mut upright_time = None;
-    let mut in_band_since: Option<f64> = None;
+    let mut max_u = 0.0f64;
+    let mut judge = Judge::new(rail_half_length);
     let mut stage_steps: BTreeMap<String, u64> = BTreeMap::new();
     // The last row is the END_OF_RUN state: its command was not applied.
     let applied = rows.len().saturating_sub(1);
     for (k, r) in rows.iter().enumerate() {
-        max_x = max_x.max(r.x[0].abs());
-        rail_touched |= r.x[0].abs() >= rail_half_length;
         if k < applied {
             max_u = max_u.max(r.u.abs());
             let name = Stage::from_wire(r.stage).map_or("unknown", stage_name);
             *stage_steps.entry(name.to_owned()).or_default() += 1;
         }
-        let up = wrap_angle(r.x[StateIndex::Theta1 as usize]).abs() <= UPRIGHT_BAND
-            && wrap_angle(r.x[StateIndex::Theta2 as usize]).abs() <= UPRIGHT_BAND;
-        if up {
-            let since = *in_band_since.get_or_insert(r.t);
-            if upright_time.is_none() && r.t - since >= UPRIGHT_HOLD {
-                upright_time = Some(since);
-            }
-        } else {
-            in_band_since = None;
-        }
+        judge.sample(r.t, &r.x);
     }
     let end_t = rows.last().map_or(0.0, |r| r.t);
-    let held_at_end = in_band_since.is_some_and(|since| end_t - since >= END_HOLD);
+    let verdict = judge.verdict(end_t, end_stop_hits);
     SwingupSummary {
-        success: upright_time.is_some() && held_at_end && !rail_touched,
-        upright_time_s: upright_time,
-        max_abs_x_m: max_x,
+        success: verdict.success,
+        upright_time_s: verdict.upright_time_s,
+        max_abs_x_m: verdict.max_abs_x_m,
         max_abs_u: max_u,
         stage_times_s: stage_steps
             .into_iter()
             .map(|(k, n)| (k, n as f64 * dt))
             .collect(),
-        rail_touched,
+        rail_touched: verdict.rail_touched,
         end_stop_hits,
-        held_at_end,
+        held_at_end: verdict.held_at_end,
         duration_s: end_t,
         final_state: rows.last().map_or([0.0; 6], |r| r.x),
         steps_per_s: 0.0,

@@ -95,15 +95,13 @@ impl Case {
 
 /// Robust success: upright before the deadline, upright at the end, rail never touched.
 pub fn robust_success(s: &Summary) -> bool {
-    s.success && s.upright_time_s.is_some_and(|t| t <= DEADLINE_S)
+    s.verdict().by(DEADLINE_S, false)
 }
 
 impl Case {
     /// Whether the run of this case succeeded by its own deadline and hold.
     pub fn judge(&self, s: &Summary) -> bool {
-        s.success
-            && s.upright_time_s.is_some_and(|t| t <= self.deadline_s)
-            && (!self.hold_to_end || s.held_from_upright)
+        s.verdict().by(self.deadline_s, self.hold_to_end)
     }
 }
 

@@ -11,21 +11,14 @@ use std::collections::{BTreeMap, VecDeque};
 
 use bus_types::Stage;
 use plant::faults::Encoders;
-use plant::model::wrap_angle;
 use plant::simulator::DEFAULT_SUBSTEPS;
 use plant::{Limits, Model, Params, Simulator, StateVector};
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
 use serde::Serialize;
 
+use crate::judge::{Judge, Verdict};
 use crate::{Config, Controller, Measurement};
-
-/// Both angles within this of upright count as "upright", rad.
-pub const UPRIGHT_BAND: f64 = 0.05;
-/// How long the rods must stay upright for `upright_time_s`, s.
-pub const UPRIGHT_HOLD: f64 = 5.0;
-/// How long the rods must have been upright at the end of the run for success, s.
-pub const END_HOLD: f64 = 2.0;
 
 /// An impulse on a rod's rate.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -152,6 +145,20 @@ pub struct Summary {
     pub transitions_total: usize,
 }
 
+impl Summary {
+    /// The judge's verdict this summary carries.
+    pub fn verdict(&self) -> Verdict {
+        Verdict {
+            success: self.success,
+            upright_time_s: self.upright_time_s,
+            held_from_upright: self.held_from_upright,
+            held_at_end: self.held_at_end,
+            rail_touched: self.rail_touched,
+            max_abs_x_m: self.max_abs_x_m,
+        }
+    }
+}
+
 /// A run's summary and (when recorded) its trajectory.
 #[derive(Debug, Clone)]
 pub struct RunResult {
@@ -201,11 +208,9 @@ pub fn run(cfg: &RunConfig) -> anyhow::Result<RunResult> {
     let mut sign_changes = [0usize; 5];
     let mut du_sum = [0.0f64; 5];
     let mut du_max = [0.0f64; 5];
-    let (mut max_x, mut max_u) = (0.0f64, 0.0f64);
-    let mut in_band_since: Option<f64> = None;
-    let mut upright_time = None;
+    let mut max_u = 0.0f64;
+    let mut judge = Judge::new(cfg.limits.rail_half_length);
     let mut prev_u = 0.0;
-    let mut rail_touched = false;
 
     for k in 0..steps {
         let t = k as f64 * dt;
@@ -257,18 +262,8 @@ pub fn run(cfg: &RunConfig) -> anyhow::Result<RunResult> {
             du_max[i] = du_max[i].max(du);
         }
         prev_u = u;
-        max_x = max_x.max(s[0].abs());
         max_u = max_u.max(u.abs());
-        rail_touched |= s[0].abs() >= cfg.limits.rail_half_length;
-        let up = wrap_angle(s[2]).abs() <= UPRIGHT_BAND && wrap_angle(s[4]).abs() <= UPRIGHT_BAND;
-        if up {
-            let since = *in_band_since.get_or_insert(t);
-            if upright_time.is_none() && t - since >= UPRIGHT_HOLD {
-                upright_time = Some(since);
-            }
-        } else {
-            in_band_since = None;
-        }
+        judge.sample(t, &[s[0], s[1], s[2], s[3], s[4], s[5]]);
         if cfg.record {
             trajectory.push(Row {
                 t,
@@ -278,9 +273,8 @@ pub fn run(cfg: &RunConfig) -> anyhow::Result<RunResult> {
             });
         }
     }
-    rail_touched |= sim.end_stop_hits() > 0;
     let end_t = steps as f64 * dt;
-    let held_at_end = in_band_since.is_some_and(|since| end_t - since >= END_HOLD);
+    let verdict = judge.verdict(end_t, sim.end_stop_hits());
     let mut stage_times_s = BTreeMap::new();
     let mut chattering = BTreeMap::new();
     for stage in STAGES {
@@ -303,15 +297,15 @@ pub fn run(cfg: &RunConfig) -> anyhow::Result<RunResult> {
     let log = controller.supervisor().log();
     let fs = sim.state();
     let summary = Summary {
-        success: upright_time.is_some() && held_at_end && !rail_touched,
-        upright_time_s: upright_time,
-        held_from_upright: upright_time.is_some() && in_band_since == upright_time,
-        max_abs_x_m: max_x,
+        success: verdict.success,
+        upright_time_s: verdict.upright_time_s,
+        held_from_upright: verdict.held_from_upright,
+        max_abs_x_m: verdict.max_abs_x_m,
         max_abs_u: max_u,
         stage_times_s,
-        rail_touched,
+        rail_touched: verdict.rail_touched,
         end_stop_hits: sim.end_stop_hits(),
-        held_at_end,
+        held_at_end: verdict.held_at_end,
         duration_s: end_t,
         final_state: [fs[0], fs[1], fs[2], fs[3], fs[4], fs[5]],
         chattering,

@@ -610,7 +610,8 @@ mod tests {
             .map(|z| z.norm())
             .fold(0.0, f64::max);
         assert!(radius < 1.0, "spectral radius {radius}");
-        // The rod gains have opposite signs with th2's larger (NOTES-paper.md).
+        // The rod gains have opposite signs with th2's larger: rod 2 is balanced by moving rod 1
+        // under it, against rod 1's own correction.
         assert!(k[2] * k[4] < 0.0 && k[4].abs() > k[2].abs(), "K = {k:?}");
     }
 

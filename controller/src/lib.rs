@@ -1,6 +1,6 @@
 //! The three-stage sign-switching swing-up controller of Bu & Wang (2023), made to work.
 //!
-//! Pure logic (laws, operator, supervisor, estimator) has no I/O; the process loop in
+//! Pure logic (laws, supervisor, estimator) has no I/O; the process loop in
 //! `runner` is a thin shell around [`Controller`].
 
 use bus_types::Stage;
@@ -206,8 +206,8 @@ pub mod actuator;
 pub mod campaign;
 pub mod closed_loop;
 pub mod estimator;
+pub mod judge;
 pub mod laws;
-pub mod operator;
 pub mod preset;
 pub mod state_check;
 pub mod supervisor;

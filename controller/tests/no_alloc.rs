@@ -1,4 +1,5 @@
-//! `Controller::step` allocates nothing, in every stage and with the observer on.
+//! `Controller::step` allocates nothing, in every stage (the swing-up to balance, then the rail
+//! guard) and with the observer on.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -45,41 +46,68 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
+/// Runs the control periods `steps` on `sim`; returns the allocations made inside `step`.
+fn run(
+    controller: &mut Controller,
+    sim: &mut Simulator,
+    steps: std::ops::Range<u64>,
+    estimate: bool,
+    seen: &mut [bool; 5],
+) -> usize {
+    let mut during_step = 0;
+    for k in steps {
+        let s = *sim.state();
+        let m = Measurement {
+            t: k as f64 * 0.001,
+            x: [s[0], s[1], s[2], s[3], s[4], s[5]],
+            velocities_valid: !estimate,
+        };
+        let before = ALLOCATIONS.load(Ordering::Relaxed);
+        ARMED.with(|a| a.set(true));
+        let out = controller.step(&m);
+        ARMED.with(|a| a.set(false));
+        during_step += ALLOCATIONS.load(Ordering::Relaxed) - before;
+        seen[out.stage as usize] = true;
+        sim.step(out.u, 0.001);
+    }
+    during_step
+}
+
 #[test]
 fn step_never_allocates() {
     for estimate in [false, true] {
         let mut controller = Controller::new(Config::preset("default").unwrap()).unwrap();
-        let mut sim = Simulator::new(
-            Model::default(),
-            Limits::default(),
-            4,
-            StateVector::new(
-                0.0,
-                0.0,
-                std::f64::consts::PI,
-                0.0,
-                std::f64::consts::PI,
-                0.0,
-            ),
+        let hanging = StateVector::new(
+            0.0,
+            0.0,
+            std::f64::consts::PI,
+            0.0,
+            std::f64::consts::PI,
+            0.0,
         );
+        let mut sim = Simulator::new(Model::default(), Limits::default(), 4, hanging);
         let mut seen = [false; 5];
-        let mut during_step = 0;
-        for k in 0..15_000 {
-            let s = *sim.state();
-            let m = Measurement {
-                t: k as f64 * 0.001,
-                x: [s[0], s[1], s[2], s[3], s[4], s[5]],
-                velocities_valid: !estimate,
-            };
-            let before = ALLOCATIONS.load(Ordering::Relaxed);
-            ARMED.with(|a| a.set(true));
-            let out = controller.step(&m);
-            ARMED.with(|a| a.set(false));
-            during_step += ALLOCATIONS.load(Ordering::Relaxed) - before;
-            seen[out.stage as usize] = true;
-            sim.step(out.u, 0.001);
-        }
+        let mut during_step = run(&mut controller, &mut sim, 0..15_000, estimate, &mut seen);
+        // Then the balanced cart thrown towards the rail end: the guard takes over.
+        sim.reset(StateVector::new(0.4, 2.0, 0.0, 0.0, 0.0, 0.0));
+        during_step += run(
+            &mut controller,
+            &mut sim,
+            15_000..15_500,
+            estimate,
+            &mut seen,
+        );
         assert_eq!(during_step, 0, "estimate {estimate}");
-        assert!(seen[Stage::SwingRod1 as usize] && seen[Stage::SwingRod2 as usize]);
+        for stage in [
+            Stage::SwingRod1,
+            Stage::SwingRod2,
+            Stage::Balance,
+            Stage::RailGuard,
+        ] {
+            assert!(
+                seen[stage as usize],
+                "estimate {estimate}: never in {stage:?}"
+            );
+        }
     }
 }

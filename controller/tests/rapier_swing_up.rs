@@ -3,7 +3,7 @@
 //! swings up the RK4 simulator.
 
 use controller::{Config, Controller, Measurement};
-use plant::model::{Model, Params, StateVector, wrap_angle};
+use plant::model::{Model, Params, StateVector};
 use plant::rapier_plant::RapierPlant;
 use plant::simulator::{DEFAULT_SUBSTEPS, Limits, Simulator};
 
@@ -29,7 +29,7 @@ fn swing_up(
         });
         hits = step(out.u, dt);
         max_x = max_x.max(s[0].abs());
-        let up = wrap_angle(s[2]).abs() <= 0.05 && wrap_angle(s[4]).abs() <= 0.05;
+        let up = controller::judge::upright(&[s[0], s[1], s[2], s[3], s[4], s[5]]);
         upright_since = if up { upright_since.or(Some(t)) } else { None };
     }
     (upright_since, max_x, hits)

@@ -5,7 +5,6 @@ use bus_types::Stage;
 use controller::Config;
 use controller::campaign::{self, robust_success};
 use controller::closed_loop::{self, Kick, RunConfig};
-use plant::model::wrap_angle;
 
 fn default_run() -> RunConfig {
     RunConfig::new(Config::preset("default").unwrap())
@@ -21,9 +20,9 @@ fn nominal_swing_up_is_upright_before_10_s_and_keeps_the_rail() {
     assert!(t < 10.0, "upright only at {t} s");
     assert!(s.success && !s.rail_touched && s.held_at_end, "{s:?}");
     assert!(s.max_abs_x_m < 0.5 && s.max_abs_u <= 15.0);
-    // Held: from the upright time on, both rods stay within 0.05 rad to the end.
+    // Held: from the upright time on, both rods stay in the upright band to the end.
     for row in r.trajectory.iter().filter(|row| row.t >= t) {
-        assert!(wrap_angle(row.x[2]).abs() <= 0.05 && wrap_angle(row.x[4]).abs() <= 0.05);
+        assert!(controller::judge::upright(&row.x), "{row:?}");
     }
     // The three stages ran in the paper's order.
     let order: Vec<_> = s.transitions.iter().map(|tr| tr.to).collect();
@@ -109,8 +108,9 @@ fn monte_carlo_campaign_meets_its_measured_floor() {
     );
 }
 
-/// Measured 97/100 on seed 2024 (TUNING.md); the floor keeps a margin of 10.
-const FLOOR: usize = 87;
+/// Measured 98/100 on seed 2024 (`examples/sweep 100 2024`); the floor lets three cases move
+/// with a retuning before it fails.
+const FLOOR: usize = 95;
 
 fn balance_from(config: Config, initial: [f64; 6]) -> closed_loop::Summary {
     let mut rc = RunConfig::new(config);

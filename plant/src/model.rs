@@ -6,7 +6,8 @@
 //! cart acceleration tilts the rods towards positive angles, input `u = x_ddot` in m/s^2.
 //!
 //! Equations of motion, in the corrected form of the paper's eqs (7)-(8) (eq 8 has a sign typo
-//! in its `th1'^2` term, see `NOTES-paper.md`):
+//! in its `th1'^2` term: as printed it breaks the conservation of energy with `u = 0`, which
+//! the physics tests check):
 //!
 //! ```text
 //! a th1'' + b cos(th1-th2) th2'' = p1 (u cos th1 + g sin th1) - b th2'^2 sin(th1-th2)
