@@ -115,6 +115,7 @@ impl OutputFile {
             _ => Path::new("."),
         };
         create_dir(dir)?;
+        remove_stale_temporaries(dir, &name.to_string_lossy());
         // The process id keeps two writers of one directory apart.
         let temp = dir.join(format!(
             ".{}.{}{tag}.tmp",
@@ -160,6 +161,40 @@ impl OutputFile {
             Err(e) => Err(OutputError::new("write", &self.path, e)),
         }
     }
+}
+
+/// Removes the temporary files `.NAME.PID*.tmp` in `dir` that a killed writer left behind:
+/// those whose process no longer exists. A live writer's file (this process's, or another
+/// run's writing into the same directory) is left alone; errors only mean a file stays.
+fn remove_stale_temporaries(dir: &Path, name: &str) {
+    let prefix = format!(".{name}.");
+    let Ok(entries) = fs::read_dir(dir) else {
+        return;
+    };
+    for entry in entries.flatten() {
+        let file_name = entry.file_name();
+        let Some(rest) = file_name
+            .to_str()
+            .and_then(|f| f.strip_prefix(&prefix))
+            .and_then(|f| f.strip_suffix(".tmp"))
+        else {
+            continue;
+        };
+        let digits = rest.len() - rest.trim_start_matches(|c: char| c.is_ascii_digit()).len();
+        let Ok(pid) = rest[..digits].parse::<libc::pid_t>() else {
+            continue;
+        };
+        if pid > 0 && !process_exists(pid) {
+            let _ = fs::remove_file(entry.path());
+        }
+    }
+}
+
+/// Whether a process with id `pid` exists (signal 0 checks without sending anything).
+fn process_exists(pid: libc::pid_t) -> bool {
+    // SAFETY: kill with signal 0 only checks for the process; it has no memory effects.
+    let r = unsafe { libc::kill(pid, 0) };
+    r == 0 || io::Error::last_os_error().raw_os_error() != Some(libc::ESRCH)
 }
 
 /// An output written as it goes (the plant's CSV files), in place at its path: opened, and
@@ -243,6 +278,27 @@ mod tests {
             .collect();
         names.sort();
         names
+    }
+
+    #[test]
+    fn a_killed_writers_temporary_is_removed_and_a_live_ones_kept() {
+        let dir = scratch("stale");
+        // No process has an id above the kernel's limit (at most 2^22).
+        let dead = dir.join(".out.json.99999999.tmp");
+        let dead_tagged = dir.join(".out.json.99999998.running.tmp");
+        let live = dir.join(".out.json.1.tmp");
+        let other = dir.join(".other.json.99999999.tmp");
+        for f in [&dead, &dead_tagged, &live, &other] {
+            fs::write(f, "partial").unwrap();
+        }
+        OutputFile::create(&dir.join("out.json"))
+            .unwrap()
+            .write(|w| w.write_all(b"{}"))
+            .unwrap();
+        assert!(!dead.exists() && !dead_tagged.exists());
+        assert!(live.exists() && other.exists());
+        assert_eq!(fs::read_to_string(dir.join("out.json")).unwrap(), "{}");
+        fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
