@@ -206,6 +206,7 @@ pub mod actuator;
 pub mod campaign;
 pub mod closed_loop;
 pub mod estimator;
+pub mod excite;
 pub mod identify;
 pub mod judge;
 pub mod laws;
