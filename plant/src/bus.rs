@@ -229,9 +229,10 @@ fn event(
         .map_err(|e| anyhow!("cannot open or create event service {name:?}: {e:?}"))
 }
 
-fn create_node(side: Side, loop_name: &LoopName, args: &BusArgs) -> anyhow::Result<Node<Ipc>> {
+/// A node named `<role>/<loop>` on the bus of `args`.
+fn create_node(role: &str, loop_name: &LoopName, args: &BusArgs) -> anyhow::Result<Node<Ipc>> {
     let config = iox_config(args)?;
-    let node_name = format!("{}/{}", side.name(), loop_name.as_str());
+    let node_name = format!("{role}/{}", loop_name.as_str());
     let node_name = NodeName::new(&node_name)
         .map_err(|e| anyhow!("{node_name:?} is not a node name: {e:?}"))?;
     // Our own handler (see `shutdown`) turns SIGINT/SIGTERM into a flag the loops poll, so a
@@ -346,7 +347,7 @@ where
         };
         let (tx_name, rx_name) = (tx_name.as_str(), rx_name.as_str());
         let (tx_event_name, rx_event_name) = (tx_event_name.as_str(), rx_event_name.as_str());
-        let node = create_node(side, loop_name, args)?;
+        let node = create_node(side.name(), loop_name, args)?;
         let tx_service = pubsub::<Tx>(&node, tx_name)?;
         let rx_service = pubsub::<Rx>(&node, rx_name)?;
         // Subscriber and listener first: once our publisher is visible, the peer may send, and
@@ -544,6 +545,73 @@ impl ControllerEndpoint {
         wait: WaitMode,
     ) -> anyhow::Result<Self> {
         Self::open(Side::Controller, loop_name, args, wait)
+    }
+}
+
+/// An observer of one of a loop's sample streams (a live view, a test, a harness timing a
+/// fault in plant time): a subscriber of its own on the loop's service, opened or created with
+/// the loop's QoS, so it may come before or after the loop's processes. It never makes a peer
+/// look present: each side counts the other's publisher too, which an observer has none of.
+///
+/// Field order is drop order: the port goes before its service and the node.
+pub struct Observer<T: ZeroCopySend + std::fmt::Debug + Copy + 'static> {
+    subscriber: Subscriber<Ipc, T, ()>,
+    service: PubSubFactory<Ipc, T, ()>,
+    _node: Node<Ipc>,
+}
+
+impl<T: ZeroCopySend + std::fmt::Debug + Copy + 'static> std::fmt::Debug for Observer<T> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Observer").finish_non_exhaustive()
+    }
+}
+
+impl Observer<State> {
+    /// Observes the states of `loop_name`.
+    pub fn states(loop_name: &LoopName, args: &BusArgs) -> anyhow::Result<Self> {
+        Self::open(loop_name, args, &loop_name.services().state)
+    }
+}
+
+impl Observer<Command> {
+    /// Observes the commands of `loop_name`.
+    pub fn commands(loop_name: &LoopName, args: &BusArgs) -> anyhow::Result<Self> {
+        Self::open(loop_name, args, &loop_name.services().command)
+    }
+}
+
+impl<T: ZeroCopySend + std::fmt::Debug + Copy + 'static> Observer<T> {
+    fn open(loop_name: &LoopName, args: &BusArgs, service: &str) -> anyhow::Result<Self> {
+        let node = create_node("observer", loop_name, args)?;
+        let factory = pubsub::<T>(&node, service)?;
+        let subscriber = factory
+            .subscriber_builder()
+            .buffer_size(1)
+            .create()
+            .map_err(|e| anyhow!("cannot subscribe to {service:?}: {e:?}"))?;
+        Ok(Self {
+            subscriber,
+            service: factory,
+            _node: node,
+        })
+    }
+
+    /// How many publishers the service has: 1 once the loop's side that sends it is up.
+    pub fn publishers(&self) -> usize {
+        self.service.dynamic_config().number_of_publishers()
+    }
+
+    /// The newest sample that arrived since the last call, if any.
+    pub fn latest(&self) -> anyhow::Result<Option<T>> {
+        let mut newest = None;
+        while let Some(sample) = self
+            .subscriber
+            .receive()
+            .map_err(|e| anyhow!("cannot receive: {e:?}"))?
+        {
+            newest = Some(*sample.payload());
+        }
+        Ok(newest)
     }
 }
 
