@@ -17,20 +17,23 @@
 
 use plant::flags::within;
 use std::collections::BTreeMap;
+use std::ffi::OsStr;
 use std::path::{Path, PathBuf};
-use std::process::{Command as Process, ExitCode};
+use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
+use bus_types::LoopName;
 use controller::campaign::{self, Case, KICK_T, RigRanges};
 use controller::closed_loop::{self, Kick};
 use plant::timing::{self, PlantSummary, Role};
 use plant::{Limits, Params};
 use serde::Serialize;
 
-use crate::iox::IoxScope;
-use crate::procs::{self, Reaped};
-use crate::state_watch::StateWatch;
+use crate::harness::{
+    Binaries, Build, ControllerOptions, Launcher, LoopFlags, Namespace, Options, PlantOptions,
+    Reaped, StateWatch,
+};
 use crate::swingup::{judge, read_trajectory};
 
 /// The fault classes, in table order.
@@ -440,11 +443,6 @@ fn recovery_time(rows: &[crate::swingup::TrajRow], at: f64) -> Option<f64> {
     }
 }
 
-struct Binaries {
-    plant: PathBuf,
-    controller: PathBuf,
-}
-
 fn run_case(
     bins: &Binaries,
     args: &FaultsArgs,
@@ -453,8 +451,8 @@ fn run_case(
     out_root: &Path,
 ) -> anyhow::Result<CaseResult> {
     let started = Instant::now();
-    let scope = IoxScope::new("fa");
-    let loop_name = format!("faults-{}-{index}", std::process::id());
+    let ns = Namespace::new("fa")?;
+    let loop_name = LoopName::new(&format!("faults-{}-{index}", std::process::id()))?;
     let dir = out_root.join(format!("{index:03}-{}-{}", case.class, case.seed));
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let wait = if args.clock == "lockstep" {
@@ -462,24 +460,22 @@ fn run_case(
     } else {
         crate::WaitMode::Event
     };
-    let flags = procs::LoopFlags {
-        loop_name: &loop_name,
+    let flags = LoopFlags {
         wait,
-        out_dir: &dir,
-        scope: &scope,
         peer_timeout_s: 20.0,
         rt_priority: None,
         mlock: false,
     };
-    let spawn_controller = || -> anyhow::Result<Reaped> {
-        let mut cmd = Process::new(&bins.controller);
-        cmd.arg("run").arg("--preset").arg(&args.preset);
-        if case.estimate_velocities {
-            cmd.arg("--estimate-velocities");
-        }
-        flags.apply(&mut cmd, None);
-        procs::spawn(&mut cmd, "controller")
+    let launcher = Launcher {
+        binaries: bins,
+        ns: &ns,
+        loop_name: loop_name.clone(),
     };
+    let mut controller_opts = flags.apply(ControllerOptions::new(&dir).preset(&args.preset), None);
+    if case.estimate_velocities {
+        controller_opts = controller_opts.args(["--estimate-velocities"]);
+    }
+    let spawn_controller = || launcher.spawn_controller("controller", &controller_opts);
     let plant_params = match &case.plant_params {
         Some(params) => {
             let path = dir.join("plant-params.toml");
@@ -490,18 +486,14 @@ fn run_case(
         None => None,
     };
     let spawn_plant = |duration_s: f64| -> anyhow::Result<Reaped> {
-        let mut cmd = Process::new(&bins.plant);
-        cmd.arg("run")
-            .arg("--clock")
-            .arg(&args.clock)
-            .arg("--duration")
-            .arg(duration_s.to_string())
+        let mut options = PlantOptions::new(&dir)
+            .duration(duration_s)
+            .args(["--clock", args.clock.as_str()])
             .args(&case.plant_flags);
         if let Some(path) = &plant_params {
-            cmd.arg("--params").arg(path);
+            options = options.args([OsStr::new("--params"), path.as_os_str()]);
         }
-        flags.apply(&mut cmd, None);
-        procs::spawn(&mut cmd, "plant")
+        launcher.spawn_plant("plant", &flags.apply(options, None))
     };
     let mut controller = spawn_controller()?;
     let mut plant = spawn_plant(case.duration_s)?;
@@ -509,13 +501,12 @@ fn run_case(
     let mut kill_seq = None;
     let mut plant_outage_s = None;
     if let Some(kill) = case.kill {
-        let loop_id = bus_types::LoopName::new(&loop_name)?;
-        let mut watch = StateWatch::open(&scope, &loop_id, Duration::from_secs(60))?;
+        let mut watch = StateWatch::open(&ns, &loop_name)?;
         // The default rate: 1 kHz (the campaign runs the plant at its default).
         let target = (kill.at_s * 1000.0).round() as u64;
         let mut plant_ended = || plant.try_wait().ok().flatten().is_some();
         if watch
-            .wait_for_seq(target, limit, &mut plant_ended)
+            .wait_until(limit, &mut plant_ended, |s| s.seq >= target)?
             .is_none()
         {
             bail!(
@@ -530,8 +521,8 @@ fn run_case(
             KillTarget::Plant => &mut plant,
         };
         // The newest state before the kill: the loss lands at or just after it.
-        kill_seq = watch.poll();
-        sigkill(victim);
+        kill_seq = watch.poll()?.map(|s| s.seq);
+        victim.signal(libc::SIGKILL);
         let _ = victim.wait_timeout(Duration::from_secs(20))?;
         let killed_at = Instant::now();
         std::thread::sleep(Duration::from_secs_f64(kill.restart_after_s));
@@ -768,16 +759,6 @@ fn judge_kill(
     }
 }
 
-/// SIGKILL: no handler runs, nothing is flushed, the iceoryx2 node is left behind.
-fn sigkill(victim: &Reaped) {
-    if let Some(pid) = victim.id() {
-        // SAFETY: a plain syscall on our own child's pid (not yet reaped, so not reused).
-        unsafe {
-            libc::kill(pid as libc::pid_t, libc::SIGKILL);
-        }
-    }
-}
-
 fn opt(v: Option<f64>, unit: &str) -> String {
     v.map_or_else(|| "-".into(), |v| format!("{v:.2}{unit}"))
 }
@@ -869,8 +850,7 @@ pub fn run(args: FaultsArgs) -> anyhow::Result<ExitCode> {
         .clone()
         .unwrap_or_else(|| crate::loop_cmd::default_out_dir("faults"));
     crate::loop_cmd::prepare_outputs(&out_root, args.json.as_deref())?;
-    let (plant, controller) = procs::locate_binaries()?;
-    let bins = Binaries { plant, controller };
+    let bins = Binaries::locate(Build::WhenStale)?;
     if !args.quiet {
         eprintln!(
             "bench faults: {} cases ({} classes x {} seeds), {} clock, {DURATION_S} s each (kill cases longer, rig cases {} s), outputs in {}",

@@ -19,12 +19,12 @@ use anyhow::{Context, bail};
 use bus_types::{Command, LoopName, State, StateFlags};
 use hdrhistogram::Histogram;
 use iceoryx2::prelude::ZeroCopySend;
-use plant::bus::{BusArgs, ControllerEndpoint, Endpoint, PlantEndpoint};
+use plant::bus::{ControllerEndpoint, Endpoint, PlantEndpoint};
 use serde::{Deserialize, Serialize};
 
 use crate::WaitMode;
 use crate::floor_periodic::{self, MonotonicClock, PeriodicSummary, SleepMethod};
-use crate::iox::IoxScope;
+use crate::harness::{Namespace, Reaped};
 use crate::stats::{self, Stats};
 use plant::timing::monotonic_ns;
 
@@ -34,15 +34,6 @@ const FLOOR_LOOP: &str = "bench-floor";
 
 /// How long either side waits for its peer to appear, or the pong for a ping, before giving up.
 const PEER_TIMEOUT: Duration = Duration::from_secs(10);
-
-/// The loop's own endpoints (same QoS, same wake-up), on the floor's loop name.
-fn bus_args(scope: &IoxScope) -> BusArgs {
-    BusArgs {
-        iox_prefix: Some(scope.prefix.clone()),
-        iox_root: Some(scope.root.clone()),
-        ..Default::default()
-    }
-}
 
 /// Waits for the next sample until `deadline_ns` as the loop does (spin: busy-poll; event:
 /// block on the peer's event, then poll). `None` when the deadline passed first.
@@ -138,14 +129,11 @@ impl PingPongRecord {
     }
 }
 
-fn spawn_pong(scope: &IoxScope, cfg: &PingPongConfig) -> anyhow::Result<Child> {
+fn spawn_pong(scope: &Namespace, cfg: &PingPongConfig) -> anyhow::Result<Child> {
     let exe = std::env::current_exe().context("cannot find the bench binary")?;
     let mut cmd = Process::new(exe);
     cmd.arg("__pong")
-        .arg("--iox-prefix")
-        .arg(&scope.prefix)
-        .arg("--iox-root")
-        .arg(&scope.root)
+        .args(scope.args())
         .arg("--wait")
         .arg(cfg.wait.as_str());
     if let Some(cpu) = cfg.pong_cpu {
@@ -165,9 +153,9 @@ fn spawn_pong(scope: &IoxScope, cfg: &PingPongConfig) -> anyhow::Result<Child> {
 
 /// Runs the ping-pong floor: spawns the pong, pings from this thread, reaps the pong.
 pub fn measure(cfg: &PingPongConfig) -> anyhow::Result<PingPongRecord> {
-    let scope = IoxScope::new("pp");
-    let ping = PlantEndpoint::plant(&LoopName::new(FLOOR_LOOP)?, &bus_args(&scope), cfg.wait)?;
-    let mut child = crate::procs::Reaped::new(spawn_pong(&scope, cfg)?, "pong");
+    let scope = Namespace::new("pp")?;
+    let ping = PlantEndpoint::plant(&LoopName::new(FLOOR_LOOP)?, &scope.bus_args(), cfg.wait)?;
+    let mut child = Reaped::new(spawn_pong(&scope, cfg)?, "pong");
     let started = Instant::now();
     while !ping.peer_present() {
         if let Some(status) = child.try_wait()? {
@@ -289,9 +277,9 @@ pub fn pong_main(args: PongArgs) -> anyhow::Result<()> {
     let rt = args.rt_priority.map(crate::rt::try_rt_priority);
     let ml = args.mlock.then(crate::rt::try_mlock_all);
     eprintln!("pong: rt_priority_granted={rt:?} mlock_granted={ml:?}");
-    let scope = IoxScope::borrowed(args.iox_prefix, args.iox_root);
+    let scope = Namespace::borrowed(args.iox_prefix, args.iox_root);
     let pong =
-        ControllerEndpoint::controller(&LoopName::new(FLOOR_LOOP)?, &bus_args(&scope), args.wait)?;
+        ControllerEndpoint::controller(&LoopName::new(FLOOR_LOOP)?, &scope.bus_args(), args.wait)?;
     let mut last_ping = Instant::now();
     loop {
         let deadline = monotonic_ns() + 100_000_000;

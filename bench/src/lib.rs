@@ -4,7 +4,8 @@
 //! * [`environment`]: what the figures were measured on.
 //! * [`stats`]: percentile summaries; [`report`]: the JSON report and the terminal table;
 //!   [`plot`]: PNG plots.
-//! * [`procs`], [`iox`]: spawning and reaping processes, private iceoryx2 namespaces.
+//! * [`harness`]: the binaries, private iceoryx2 namespaces, reaped processes, the launcher
+//!   of a loop's two processes and the watch on its states; the process tests use it too.
 //! * [`soak`]: the long real-time run: memory over time, every count, the accounting invariants.
 
 pub mod environment;
@@ -12,14 +13,12 @@ pub mod faults_cmd;
 pub mod floor_periodic;
 pub mod floor_pingpong;
 pub mod floors_cmd;
-pub mod iox;
+pub mod harness;
 pub mod loop_cmd;
 pub mod plot;
-pub mod procs;
 pub mod report;
 pub mod rt;
 pub mod soak;
-pub mod state_watch;
 pub mod stats;
 pub mod sweep;
 pub mod swingup;

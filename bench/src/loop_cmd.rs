@@ -4,19 +4,22 @@
 use plant::flags::within;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::{Command as Process, ExitCode};
+use std::process::ExitCode;
 use std::time::Duration;
 
 use anyhow::{Context, bail};
+use bus_types::LoopName;
 use hdrhistogram::Histogram;
+use plant::runner::ClockMode;
 use plant::timing::{self, ControllerSummary, PlantSummary, Role, Stats};
 
 use crate::WaitMode;
 use crate::environment::{self, DmaLatencyGuard, Granted};
 use crate::floor_periodic::{self, SleepMethod};
 use crate::floor_pingpong::{self, PingPongConfig};
-use crate::iox::IoxScope;
-use crate::procs::{self, Reaped};
+use crate::harness::{
+    Binaries, Build, ControllerOptions, Launcher, Loop, LoopFlags, Namespace, PlantOptions,
+};
 use crate::report::{
     self, Budget, FloorRatios, Floors, LoopFigures, LoopReport, Settings, Targets, Warmup,
 };
@@ -104,7 +107,7 @@ pub fn run_once(
     }
     std::fs::create_dir_all(out_dir)
         .with_context(|| format!("cannot create {}", out_dir.display()))?;
-    let (plant_bin, controller_bin) = procs::locate_binaries()?;
+    let binaries = Binaries::locate(Build::WhenStale)?;
     let period_ns = (1e9 / rate).round() as u64;
     let deadline_ns = opts
         .deadline_us
@@ -170,35 +173,34 @@ pub fn run_once(
         "loop: plant on cpu {}, controller on cpu {}, {} s + {} s warm-up",
         opts.plant_cpu, opts.controller_cpu, opts.seconds, opts.warmup
     ));
-    let scope = IoxScope::new("lp");
-    let loop_name = format!("bench-{}", std::process::id());
+    let ns = Namespace::new("lp")?;
+    let loop_name = LoopName::new(&format!("bench-{}", std::process::id()))?;
     let duration = opts.seconds + opts.warmup;
-    let flags = procs::LoopFlags {
-        loop_name: &loop_name,
+    let launcher = Launcher {
+        binaries: &binaries,
+        ns: &ns,
+        loop_name: loop_name.clone(),
+    };
+    let flags = LoopFlags {
         wait,
-        out_dir,
-        scope: &scope,
         peer_timeout_s: 10.0,
         rt_priority: opts.rt_priority,
         mlock: opts.mlock,
     };
-    let mut controller_cmd = Process::new(&controller_bin);
-    controller_cmd.arg("run").arg("--preset").arg(&opts.preset);
-    flags.apply(&mut controller_cmd, Some(opts.controller_cpu));
-    let mut controller = procs::spawn(&mut controller_cmd, "controller")?;
-    let mut plant_cmd = Process::new(&plant_bin);
-    plant_cmd
-        .arg("run")
-        .arg("--clock")
-        .arg("realtime")
-        .arg("--rate")
-        .arg(rate.to_string())
-        .arg("--duration")
-        .arg(duration.to_string());
-    flags.apply(&mut plant_cmd, Some(opts.plant_cpu));
-    let mut plant = procs::spawn(&mut plant_cmd, "plant")?;
-    wait_for_loop(&mut plant, &mut controller, duration, progress)?;
-    drop(scope);
+    let plant_opts = PlantOptions::new(out_dir)
+        .clock(ClockMode::Realtime)
+        .rate(rate)
+        .duration(duration);
+    let mut lp = launcher.launch(
+        &flags.apply(plant_opts, Some(opts.plant_cpu)),
+        &flags.apply(
+            ControllerOptions::new(out_dir).preset(&opts.preset),
+            Some(opts.controller_cpu),
+        ),
+    )?;
+    wait_for_loop(&mut lp, duration, progress)?;
+    drop(launcher);
+    drop(ns);
 
     // Read what they wrote.
     let plant_summary: PlantSummary =
@@ -343,7 +345,7 @@ pub fn run_once(
             controller_cpu: Some(opts.controller_cpu),
             rt_priority: opts.rt_priority,
             mlock: opts.mlock,
-            loop_name,
+            loop_name: loop_name.as_str().to_owned(),
         },
         environment,
         warmup: Warmup {
@@ -387,12 +389,7 @@ pub fn run_once(
 }
 
 /// Waits for the plant to finish (with a progress bar), then for the controller.
-fn wait_for_loop(
-    plant: &mut Reaped,
-    controller: &mut Reaped,
-    duration: f64,
-    progress: bool,
-) -> anyhow::Result<()> {
+fn wait_for_loop(lp: &mut Loop, duration: f64, progress: bool) -> anyhow::Result<()> {
     let bar = if progress && duration >= 3.0 {
         let bar = indicatif::ProgressBar::new((duration * 10.0).ceil() as u64);
         bar.set_style(
@@ -407,34 +404,15 @@ fn wait_for_loop(
     };
     // Peer discovery, start-up and the run itself, with room for a loaded machine.
     let limit = Duration::from_secs_f64(duration + 30.0);
-    let plant_status = procs::wait_for_plant(
-        plant,
-        controller,
-        limit,
-        Duration::from_millis(50),
-        |elapsed| {
-            if let Some(bar) = &bar {
-                bar.set_position((elapsed.as_secs_f64() * 10.0) as u64);
-            }
-        },
-    )?;
+    let plant_status = lp.wait_for_plant(limit, Duration::from_millis(50), |elapsed| {
+        if let Some(bar) = &bar {
+            bar.set_position((elapsed.as_secs_f64() * 10.0) as u64);
+        }
+    })?;
     if let Some(bar) = bar {
         bar.finish_and_clear();
     }
-    let controller_status = controller.wait_or_terminate(Duration::from_secs(10))?;
-    if !plant_status.is_some_and(|s| s.success()) {
-        bail!(
-            "the plant failed ({plant_status:?}):\n{}",
-            plant.stderr_text()
-        );
-    }
-    if !controller_status.is_some_and(|s| s.success()) {
-        bail!(
-            "the controller failed ({controller_status:?}):\n{}",
-            controller.stderr_text()
-        );
-    }
-    Ok(())
+    lp.check_exits(plant_status)
 }
 
 /// What the per-tick file says, warm-up excluded.

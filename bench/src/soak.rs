@@ -27,12 +27,12 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Command as Process, ExitCode, ExitStatus};
+use std::process::{ExitCode, ExitStatus};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use bus_types::LoopName;
-use plant::runner::{MAX_TICKS, TickRecord};
+use plant::runner::{ClockMode, MAX_TICKS, TickRecord};
 use plant::timing::{
     self, ControllerCounters, ControllerSummary, Outcome, PlantCounters, PlantSummary, Role, Stats,
 };
@@ -40,8 +40,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::WaitMode;
 use crate::environment::{self, Environment, Granted};
-use crate::iox::IoxScope;
-use crate::procs::{self, LoopFlags};
+use crate::harness::{
+    Binaries, Build, ControllerOptions, Launcher, Loop, LoopFlags, Namespace, PlantOptions,
+};
 use crate::report;
 use crate::stats::fmt_us;
 
@@ -577,9 +578,9 @@ pub fn run(args: SoakArgs) -> anyhow::Result<ExitCode> {
         .clone()
         .unwrap_or_else(|| crate::loop_cmd::default_out_dir("soak"));
     crate::loop_cmd::prepare_outputs(&out_dir, args.json.as_deref())?;
-    let (plant_bin, controller_bin) = procs::locate_binaries()?;
+    let binaries = Binaries::locate(Build::WhenStale)?;
     let started_utc = report::utc_now();
-    let scope = IoxScope::new("sk");
+    let ns = Namespace::new("sk")?;
     let loop_name = LoopName::new(&format!("soak-{}", std::process::id()))?;
     let settings = SoakSettings {
         duration_s,
@@ -592,7 +593,7 @@ pub fn run(args: SoakArgs) -> anyhow::Result<ExitCode> {
         mlock: args.mlock,
         preset: args.preset.clone(),
         loop_name: loop_name.as_str().to_owned(),
-        iox_prefix: scope.prefix.clone(),
+        iox_prefix: ns.prefix.clone(),
     };
     let cpu_name =
         |c: Option<usize>| c.map_or_else(|| "unpinned".to_owned(), |c| format!("cpu {c}"));
@@ -626,29 +627,30 @@ pub fn run(args: SoakArgs) -> anyhow::Result<ExitCode> {
         None
     };
     let flags = LoopFlags {
-        loop_name: loop_name.as_str(),
         wait: args.wait,
-        out_dir: &out_dir,
-        scope: &scope,
         peer_timeout_s: 10.0,
         rt_priority: args.rt_priority,
         mlock: args.mlock,
     };
-    let mut controller_cmd = Process::new(&controller_bin);
-    controller_cmd.arg("run").arg("--preset").arg(&args.preset);
-    flags.apply(&mut controller_cmd, controller_cpu);
-    let mut controller = procs::spawn(&mut controller_cmd, "controller")?;
-    let mut plant_cmd = Process::new(&plant_bin);
-    plant_cmd
-        .arg("run")
-        .arg("--clock")
-        .arg("realtime")
-        .arg("--rate")
-        .arg(args.rate.to_string())
-        .arg("--duration")
-        .arg(duration_s.to_string());
-    flags.apply(&mut plant_cmd, plant_cpu);
-    let mut plant = procs::spawn(&mut plant_cmd, "plant")?;
+    let launcher = Launcher {
+        binaries: &binaries,
+        ns: &ns,
+        loop_name,
+    };
+    let plant_opts = PlantOptions::new(&out_dir)
+        .clock(ClockMode::Realtime)
+        .rate(args.rate)
+        .duration(duration_s);
+    let Loop {
+        mut plant,
+        mut controller,
+    } = launcher.launch(
+        &flags.apply(plant_opts, plant_cpu),
+        &flags.apply(
+            ControllerOptions::new(&out_dir).preset(&args.preset),
+            controller_cpu,
+        ),
+    )?;
 
     // Sample both processes once a second until the plant exits.
     let started = Instant::now();
@@ -731,7 +733,7 @@ pub fn run(args: SoakArgs) -> anyhow::Result<ExitCode> {
     }
     drop(controller);
     drop(plant);
-    drop(scope);
+    drop(ns);
 
     // What the processes wrote.
     let ps: Option<PlantSummary> =

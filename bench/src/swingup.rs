@@ -8,21 +8,24 @@
 
 use plant::flags::within;
 use std::collections::BTreeMap;
+use std::ffi::OsStr;
 use std::path::{Path, PathBuf};
-use std::process::{Command as Process, ExitCode};
+use std::process::ExitCode;
 use std::time::Duration;
 
 use anyhow::{Context, anyhow, bail};
 use bus_types::{Command, LoopName, Stage, State, StateFlags, StateIndex};
 use controller::closed_loop::{END_HOLD, UPRIGHT_BAND, UPRIGHT_HOLD, stage_name};
-use iceoryx2::prelude::*;
+use plant::bus::Observer;
 use plant::model::wrap_angle;
+use plant::runner::ClockMode;
 use plant::timing::{self, ControllerSummary, Metric, PlantSummary, Role, Stats};
 use serde::{Deserialize, Serialize};
 
 use crate::WaitMode;
-use crate::iox::IoxScope;
-use crate::procs::{self, Reaped};
+use crate::harness::{
+    Binaries, Build, ControllerOptions, Launcher, LoopFlags, Namespace, Options, PlantOptions,
+};
 use crate::stats::fmt_us;
 
 /// The plant's clock.
@@ -33,6 +36,16 @@ pub enum Clock {
     Realtime,
     /// The plant waits for each answer: deterministic, as fast as possible.
     Lockstep,
+}
+
+impl Clock {
+    /// The plant's clock mode.
+    pub const fn mode(self) -> ClockMode {
+        match self {
+            Clock::Realtime => ClockMode::Realtime,
+            Clock::Lockstep => ClockMode::Lockstep,
+        }
+    }
 }
 
 /// Arguments of `bench swingup`.
@@ -232,57 +245,26 @@ pub fn judge(
     }
 }
 
-/// The live view: extra subscribers on the loop's state and command services.
+/// The live view: observers of the loop's state and command services.
 struct Monitor {
-    state: iceoryx2::port::subscriber::Subscriber<ipc::Service, State, ()>,
-    command: iceoryx2::port::subscriber::Subscriber<ipc::Service, Command, ()>,
-    _node: Node<ipc::Service>,
+    states: Observer<State>,
+    commands: Observer<Command>,
 }
 
 impl Monitor {
-    fn open(scope: &IoxScope, loop_name: &LoopName) -> anyhow::Result<Self> {
-        let names = loop_name.services();
-        let node = NodeBuilder::new()
-            .config(&scope.config()?)
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<ipc::Service>()
-            .map_err(|e| anyhow!("monitor node: {e:?}"))?;
-        let open = |name: &str| ServiceName::new(name).map_err(|e| anyhow!("{name}: {e:?}"));
-        let state = node
-            .service_builder(&open(&names.state)?)
-            .publish_subscribe::<State>()
-            .open()
-            .map_err(|e| anyhow!("{e:?}"))?
-            .subscriber_builder()
-            .buffer_size(1)
-            .create()
-            .map_err(|e| anyhow!("{e:?}"))?;
-        let command = node
-            .service_builder(&open(&names.command)?)
-            .publish_subscribe::<Command>()
-            .open()
-            .map_err(|e| anyhow!("{e:?}"))?
-            .subscriber_builder()
-            .buffer_size(1)
-            .create()
-            .map_err(|e| anyhow!("{e:?}"))?;
+    fn open(ns: &Namespace, loop_name: &LoopName) -> anyhow::Result<Self> {
+        let args = ns.bus_args();
         Ok(Self {
-            state,
-            command,
-            _node: node,
+            states: Observer::states(loop_name, &args)?,
+            commands: Observer::commands(loop_name, &args)?,
         })
     }
 
     fn latest(&self) -> (Option<State>, Option<Command>) {
-        let mut s = None;
-        while let Ok(Some(sample)) = self.state.receive() {
-            s = Some(*sample.payload());
-        }
-        let mut c = None;
-        while let Ok(Some(sample)) = self.command.receive() {
-            c = Some(*sample.payload());
-        }
-        (s, c)
+        (
+            self.states.latest().ok().flatten(),
+            self.commands.latest().ok().flatten(),
+        )
     }
 }
 
@@ -301,13 +283,10 @@ pub fn run(args: SwingupArgs) -> anyhow::Result<ExitCode> {
         .clone()
         .unwrap_or_else(|| crate::loop_cmd::default_out_dir("swingup"));
     crate::loop_cmd::prepare_outputs(&out_dir, args.json.as_deref())?;
-    let (plant_bin, controller_bin) = procs::locate_binaries()?;
-    let scope = IoxScope::new("su");
+    let binaries = Binaries::locate(Build::WhenStale)?;
+    let ns = Namespace::new("su")?;
     let loop_name = LoopName::new(&format!("swingup-{}", std::process::id()))?;
-    let clock_name = match args.clock {
-        Clock::Realtime => "realtime",
-        Clock::Lockstep => "lockstep",
-    };
+    let clock_name = args.clock.mode().as_str();
     eprintln!(
         "bench swingup: {clock_name} at {:.0} Hz for {:.1} s of plant time, wait {}, plant on cpu {}, controller on cpu {}",
         args.rate,
@@ -336,51 +315,34 @@ pub fn run(args: SwingupArgs) -> anyhow::Result<ExitCode> {
     } else {
         None
     };
-    let flags = procs::LoopFlags {
-        loop_name: loop_name.as_str(),
+    let launcher = Launcher {
+        binaries: &binaries,
+        ns: &ns,
+        loop_name: loop_name.clone(),
+    };
+    let mut controller_opts = ControllerOptions::new(&out_dir).preset(&args.preset);
+    if let Some(model) = &args.model {
+        controller_opts = controller_opts.args([OsStr::new("--model"), model.as_os_str()]);
+    }
+    let backend = match args.backend {
+        plant::backend::BackendKind::Sim => "sim",
+        plant::backend::BackendKind::Rapier => "rapier",
+    };
+    let flags = LoopFlags {
         wait,
-        out_dir: &out_dir,
-        scope: &scope,
         peer_timeout_s: 10.0,
         rt_priority: args.rt_priority,
         mlock: args.mlock,
     };
-    let common = |cmd: &mut Process, cpu: usize| flags.apply(cmd, Some(cpu));
-    let mut controller_cmd = Process::new(&controller_bin);
-    controller_cmd.arg("run").arg("--preset").arg(&args.preset);
-    if let Some(model) = &args.model {
-        controller_cmd.arg("--model").arg(model);
-    }
-    common(&mut controller_cmd, args.controller_cpu);
-    let mut controller = Reaped::new(
-        controller_cmd
-            .spawn()
-            .with_context(|| format!("cannot start {}", controller_bin.display()))?,
-        "controller",
-    );
-    let mut plant_cmd = Process::new(&plant_bin);
-    plant_cmd
-        .arg("run")
-        .arg("--clock")
-        .arg(clock_name)
-        .arg("--rate")
-        .arg(args.rate.to_string())
-        .arg("--duration")
-        .arg(args.duration.to_string())
-        .arg("--init")
-        .arg(&args.init)
-        .arg("--backend")
-        .arg(match args.backend {
-            plant::backend::BackendKind::Sim => "sim",
-            plant::backend::BackendKind::Rapier => "rapier",
-        });
-    common(&mut plant_cmd, args.plant_cpu);
-    let mut plant = Reaped::new(
-        plant_cmd
-            .spawn()
-            .with_context(|| format!("cannot start {}", plant_bin.display()))?,
-        "plant",
-    );
+    let plant_opts = PlantOptions::new(&out_dir)
+        .clock(args.clock.mode())
+        .rate(args.rate)
+        .duration(args.duration)
+        .args(["--init", args.init.as_str(), "--backend", backend]);
+    let mut lp = launcher.launch(
+        &flags.apply(plant_opts, Some(args.plant_cpu)),
+        &flags.apply(controller_opts, Some(args.controller_cpu)),
+    )?;
 
     // Live progress until the plant exits.
     let total_ticks = (args.duration * args.rate).round() as u64;
@@ -396,15 +358,13 @@ pub fn run(args: SwingupArgs) -> anyhow::Result<ExitCode> {
     let mut monitor: Option<Monitor> = None;
     let mut sampled_misses = 0u64;
     let limit = Duration::from_secs_f64(args.duration * 3.0 + 60.0);
-    let plant_status = procs::wait_for_plant(
-        &mut plant,
-        &mut controller,
+    let plant_status = lp.wait_for_plant(
         limit,
         Duration::from_millis(100),
         |_| {
             if let Some(bar) = &bar {
                 if monitor.is_none() {
-                    monitor = Monitor::open(&scope, &loop_name).ok();
+                    monitor = Monitor::open(&ns, &loop_name).ok();
                 }
                 if let Some(m) = &monitor {
                     let (state, command) = m.latest();
@@ -439,20 +399,8 @@ pub fn run(args: SwingupArgs) -> anyhow::Result<ExitCode> {
     if let Some(bar) = bar {
         bar.finish_and_clear();
     }
-    let controller_status = controller.wait_or_terminate(Duration::from_secs(10))?;
-    if !plant_status.is_some_and(|s| s.success()) {
-        bail!(
-            "the plant failed ({plant_status:?}):\n{}",
-            plant.stderr_text()
-        );
-    }
-    if !controller_status.is_some_and(|s| s.success()) {
-        bail!(
-            "the controller failed ({controller_status:?}):\n{}",
-            controller.stderr_text()
-        );
-    }
-    drop(scope);
+    lp.check_exits(plant_status)?;
+    drop(ns);
 
     // The report.
     let ps: PlantSummary = timing::read_json(&timing::summary_path(&out_dir, Role::Plant))?;
