@@ -127,9 +127,7 @@ fn file_cases(fx: &Fixture) -> Vec<Case> {
         for (label, path) in broken_files(dir, stem, ext, bad_value) {
             let mut cmd = command(dir, &path);
             if stem == "faults" {
-                cmd.args(["--iox-prefix", &fx.prefix])
-                    .arg("--iox-root")
-                    .arg(&fx.iox_root);
+                cmd.args(fx.ns.args());
             }
             let names = if label == "an unknown key" {
                 "no_such_key".to_owned()
@@ -201,9 +199,8 @@ fn output_cases(fx: &Fixture) -> Vec<Case> {
         if *label != "a directory" {
             for binary in ["plant", "controller"] {
                 let mut cmd = Command::new(bin(binary));
-                cmd.args(["run", "--peer-timeout", "0.2", "--iox-prefix", &fx.prefix])
-                    .arg("--iox-root")
-                    .arg(&fx.iox_root)
+                cmd.args(["run", "--peer-timeout", "0.2"])
+                    .args(fx.ns.args())
                     .arg("--out-dir")
                     .arg(path);
                 cases.push(Case {
@@ -238,7 +235,7 @@ fn bus_cases(fx: &Fixture) -> Vec<Case> {
                 os("--iox-root"),
                 shared.as_os_str(),
                 os("--iox-prefix"),
-                os(&fx.prefix),
+                os(&fx.ns.prefix),
             ]),
             names: "iceoryx2 root".into(),
         },
@@ -248,7 +245,7 @@ fn bus_cases(fx: &Fixture) -> Vec<Case> {
                 os("--iox-root"),
                 a_file.as_os_str(),
                 os("--iox-prefix"),
-                os(&fx.prefix),
+                os(&fx.ns.prefix),
             ]),
             names: "--iox-root".into(),
         },

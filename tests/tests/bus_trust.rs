@@ -24,13 +24,19 @@ fn a_root_others_may_write_is_refused_unless_trusted() {
     std::fs::set_permissions(&shared, std::fs::Permissions::from_mode(0o777)).unwrap();
     let run = |extra: &[&str]| {
         let mut cmd = std::process::Command::new(tests::bin("plant"));
-        cmd.args(["run", "--peer-timeout", "0.2", "--iox-prefix", &fx.prefix])
-            .arg("--iox-root")
-            .arg(&shared)
-            .args(extra);
+        cmd.args([
+            "run",
+            "--peer-timeout",
+            "0.2",
+            "--iox-prefix",
+            &fx.ns.prefix,
+        ])
+        .arg("--iox-root")
+        .arg(&shared)
+        .args(extra);
         let mut p = fx.spawn("plant", cmd);
-        let status = p.wait(TIMEOUT);
-        (status.code(), p.stderr())
+        let status = p.wait_within(TIMEOUT).unwrap();
+        (status.code(), p.stderr_text())
     };
     let (code, err) = run(&[]);
     assert_eq!(code, Some(2), "{err}");
@@ -51,11 +57,22 @@ fn a_root_created_for_the_loop_is_owner_only_and_the_global_file_is_made_private
     let fx = Fixture::new("private");
     let root = fx.dir.join("fresh/root");
     let mut cmd = std::process::Command::new(tests::bin("plant"));
-    cmd.args(["run", "--peer-timeout", "0.2", "--iox-prefix", &fx.prefix])
-        .arg("--iox-root")
-        .arg(&root);
+    cmd.args([
+        "run",
+        "--peer-timeout",
+        "0.2",
+        "--iox-prefix",
+        &fx.ns.prefix,
+    ])
+    .arg("--iox-root")
+    .arg(&root);
     let mut p = fx.spawn("plant", cmd);
-    assert_eq!(p.wait(TIMEOUT).code(), Some(2), "{}", p.stderr());
+    assert_eq!(
+        p.wait_within(TIMEOUT).unwrap().code(),
+        Some(2),
+        "{}",
+        p.stderr_text()
+    );
     let mode = std::fs::metadata(&root).unwrap().mode() & 0o777;
     assert_eq!(mode, 0o700, "root mode {mode:o}");
     let files = global_mgmt_files(&fx);
@@ -70,7 +87,7 @@ fn a_root_created_for_the_loop_is_owner_only_and_the_global_file_is_made_private
 fn a_truncated_global_management_file_ends_node_creation_with_its_name() {
     let fx = Fixture::new("trunc");
     let mut first = fx.spawn("first", fx.plant("trunc", "p1", &["--peer-timeout", "0.2"]));
-    first.wait(TIMEOUT);
+    first.wait_within(TIMEOUT).unwrap();
     let files = global_mgmt_files(&fx);
     assert_eq!(files.len(), 1, "{files:?}");
     std::fs::File::create(&files[0]).unwrap();
@@ -78,8 +95,8 @@ fn a_truncated_global_management_file_ends_node_creation_with_its_name() {
         "second",
         fx.plant("trunc", "p2", &["--peer-timeout", "0.2"]),
     );
-    let status = second.wait(TIMEOUT);
-    let err = second.stderr();
+    let status = second.wait_within(TIMEOUT).unwrap();
+    let err = second.stderr_text();
     assert_eq!(status.code(), Some(2), "{err}");
     assert!(
         err.contains("node creation did not finish") && err.contains(&*files[0].to_string_lossy()),

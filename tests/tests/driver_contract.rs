@@ -32,7 +32,7 @@ use std::f64::consts::PI;
 use std::process::Command as Process;
 
 use bus_types::{CONTRACT_VERSION, Command, LoopName, State, StateFlags};
-use plant::bus::{BusArgs, ControllerEndpoint, WaitMode};
+use plant::bus::{ControllerEndpoint, WaitMode};
 use plant::model::Model;
 use plant::simulator::{DEFAULT_SUBSTEPS, Limits, Simulator};
 use plant::timing::monotonic_ns;
@@ -70,10 +70,7 @@ fn driver_command(fx: &Fixture, loop_name: &str, words: &[String]) -> Process {
     let mut cmd = Process::new(&words[0]);
     cmd.args(&words[1..])
         .args(["--loop", loop_name])
-        .arg("--iox-prefix")
-        .arg(&fx.prefix)
-        .arg("--iox-root")
-        .arg(&fx.iox_root);
+        .args(fx.ns.args());
     cmd
 }
 
@@ -295,11 +292,7 @@ fn run_suite(tag: &str, words: &[String]) {
     let fx = Fixture::new(tag);
     let name = fx.loop_name("d");
     let loop_name = LoopName::new(&name).unwrap();
-    let bus_args = BusArgs {
-        iox_prefix: Some(fx.prefix.clone()),
-        iox_root: Some(fx.iox_root.clone()),
-        ..Default::default()
-    };
+    let bus_args = fx.bus_args();
     let bus = ControllerEndpoint::controller(&loop_name, &bus_args, WaitMode::Event).unwrap();
     let mut driver = fx.spawn("driver", driver_command(&fx, &name, words));
     let mut ck = Checker {
@@ -530,11 +523,11 @@ fn run_suite(tag: &str, words: &[String]) {
 
     // 5. Clean shutdown.
     driver.signal(libc::SIGTERM);
-    let status = driver.wait(TIMEOUT);
+    let status = driver.wait_within(TIMEOUT).unwrap();
     assert!(
         status.success(),
         "exit after SIGTERM: {status}; stderr:\n{}",
-        driver.stderr()
+        driver.stderr_text()
     );
     // Every seq between the first and the last is accounted for: seen, or a gap.
     assert_eq!(ck.states + ck.gaps, s.seq - first.seq + 1);

@@ -6,9 +6,11 @@ use std::time::{Duration, Instant};
 
 use bus_types::{CONTRACT_VERSION, CommandFlags, HoldReason, LoopName, State, StateFlags};
 use controller::closed_loop::{self, Kick, RunConfig};
-use plant::bus::{BusArgs, PlantEndpoint, WaitMode};
+use plant::bus::{PlantEndpoint, WaitMode};
 use plant::model::wrap_angle;
-use tests::{Fixture, TIMEOUT, TrajectoryRow, controller_summary, plant_summary, trajectory};
+use tests::{
+    Fixture, Options, TIMEOUT, TrajectoryRow, controller_summary, plant_summary, trajectory,
+};
 
 /// Long enough for the default preset to swing up and hold (it balances after about 16 s).
 const SWING_UP_S: f64 = 30.0;
@@ -23,21 +25,14 @@ fn in_process(f: impl FnOnce(&mut RunConfig)) -> closed_loop::RunResult {
 
 /// Runs a lockstep loop with `plant_extra` flags; returns the plant's trajectory.
 fn lockstep(fx: &Fixture, duration_s: f64, plant_extra: &[&str]) -> Vec<TrajectoryRow> {
-    let name = fx.loop_name("a");
-    let duration = duration_s.to_string();
-    let mut ctl = fx.spawn("controller", fx.controller(&name, "c", &["--wait", "spin"]));
-    let mut args = vec![
-        "--clock",
-        "lockstep",
-        "--wait",
-        "spin",
-        "--duration",
-        &duration,
-    ];
-    args.extend_from_slice(plant_extra);
-    let mut plant = fx.spawn("plant", fx.plant(&name, "p", &args));
-    plant.wait_success(TIMEOUT);
-    ctl.wait_success(TIMEOUT);
+    fx.run(
+        &fx.loop_name("a"),
+        fx.plant_opts("p")
+            .lockstep(duration_s)
+            .spin()
+            .args(plant_extra),
+        fx.controller_opts("c").spin(),
+    );
     trajectory(&fx.out_dir("p"))
 }
 
@@ -395,13 +390,12 @@ struct FakePlant {
 
 impl FakePlant {
     fn new(fx: &Fixture, name: &str) -> Self {
-        let args = BusArgs {
-            iox_prefix: Some(fx.prefix.clone()),
-            iox_root: Some(fx.iox_root.clone()),
-            ..Default::default()
-        };
-        let bus = PlantEndpoint::plant(&LoopName::new(name).unwrap(), &args, WaitMode::Spin)
-            .expect("fake plant endpoint");
+        let bus = PlantEndpoint::plant(
+            &LoopName::new(name).unwrap(),
+            &fx.bus_args(),
+            WaitMode::Spin,
+        )
+        .expect("fake plant endpoint");
         bus.wait_for_peer(
             Duration::from_secs(60),
             &std::sync::atomic::AtomicBool::new(false),
@@ -451,7 +445,7 @@ impl FakePlant {
 fn the_controller_holds_on_bad_states_and_counts_each_cause() {
     let fx = Fixture::new("fbadst");
     let name = fx.loop_name("a");
-    let mut ctl = fx.spawn("controller", fx.controller(&name, "c", &["--wait", "spin"]));
+    let mut ctl = fx.spawn_controller(&name, "controller", fx.controller_opts("c").spin());
     let plant = FakePlant::new(&fx, &name);
     let good = |c: &bus_types::Command| c.flags & CommandFlags::HOLD == 0 && c.u.is_finite();
     let hold_for = |c: &bus_types::Command, reason: HoldReason| {
@@ -507,7 +501,7 @@ fn the_controller_holds_on_bad_states_and_counts_each_cause() {
     let mut last = FakePlant::state(16);
     last.flags |= StateFlags::END_OF_RUN;
     assert!(good(&plant.exchange(last)), "good again at the end");
-    ctl.wait_success(TIMEOUT);
+    ctl.wait_success(TIMEOUT).unwrap();
 
     let cc = controller_summary(&fx.out_dir("c")).counters;
     assert_eq!(cc.states_received, 11);
@@ -523,7 +517,7 @@ fn the_controller_holds_on_bad_states_and_counts_each_cause() {
     assert_eq!(cc.state_seq_gaps, 7);
     assert_eq!(cc.state_seq_regressions, 0);
     assert!(cc.end_of_run);
-    let err = ctl.stderr();
+    let err = ctl.stderr_text();
     assert!(
         err.contains("1 states carried another contract version"),
         "{err}"
@@ -534,9 +528,12 @@ fn the_controller_holds_on_bad_states_and_counts_each_cause() {
 fn a_pause_in_real_time_states_is_an_outage_and_a_live_plant_is_not_lost() {
     let fx = Fixture::new("fpause");
     let name = fx.loop_name("a");
-    let mut ctl = fx.spawn(
+    let mut ctl = fx.spawn_controller(
+        &name,
         "controller",
-        fx.controller(&name, "c", &["--wait", "event", "--state-timeout", "0.2"]),
+        fx.controller_opts("c")
+            .event()
+            .args(["--state-timeout", "0.2"]),
     );
     let plant = FakePlant::new(&fx, &name);
     // Real-time states (no LOCKSTEP flag), stamped as they are sent.
@@ -549,15 +546,20 @@ fn a_pause_in_real_time_states_is_an_outage_and_a_live_plant_is_not_lost() {
     for seq in 0..10 {
         plant.exchange(realtime(seq));
     }
-    // Five times the state timeout without a state, the plant's node alive all along.
-    std::thread::sleep(Duration::from_secs(1));
+    // No state until the controller has counted the pause as an outage (its periodic summary
+    // says so), the plant's node alive all along.
+    let summary = plant::timing::summary_path(&fx.out_dir("c"), plant::timing::Role::Controller);
+    tests::wait_until("an outage in the controller's periodic summary", || {
+        plant::timing::read_json::<plant::timing::ControllerSummary>(&summary)
+            .is_ok_and(|s| s.counters.state_outages >= 1)
+    });
     for seq in 10..20 {
         plant.exchange(realtime(seq));
     }
     let mut last = realtime(20);
     last.flags |= StateFlags::END_OF_RUN;
     plant.exchange(last);
-    ctl.wait_success(TIMEOUT);
+    ctl.wait_success(TIMEOUT).unwrap();
 
     let cc = controller_summary(&fx.out_dir("c")).counters;
     assert!(cc.state_outages >= 1, "{cc:?}");

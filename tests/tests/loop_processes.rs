@@ -1,13 +1,13 @@
 //! The real `plant` and `controller` processes closing the loop over iceoryx2.
 //!
 //! Timing is never asserted: lockstep runs check exact counts, real-time runs check the
-//! invariants between the counters of both sides.
-
-use std::time::Duration;
+//! invariants between the counters of both sides. A test that acts mid-run (a kill, a signal)
+//! waits for the plant time it needs, seen on the bus, not for wall time.
 
 use bus_types::StateFlags;
+use plant::runner::ClockMode;
 use plant::timing::PlantEventKind;
-use tests::{Fixture, TIMEOUT, controller_summary, plant_summary, trajectory};
+use tests::{Fixture, Options, StateWatch, TIMEOUT, controller_summary, plant_summary, trajectory};
 
 fn assert_exact_lockstep(fx: &Fixture, out_p: &str, out_c: &str, ticks: u64) {
     let p = plant_summary(&fx.out_dir(out_p));
@@ -52,21 +52,30 @@ fn assert_exact_lockstep(fx: &Fixture, out_p: &str, out_c: &str, ticks: u64) {
     }
 }
 
+/// The seq of the newest state seen, once it is at least `seq`.
+fn wait_for_seq(watch: &mut StateWatch, seq: u64) -> u64 {
+    watch
+        .expect(&format!("seq >= {seq}"), TIMEOUT, |s| s.seq >= seq)
+        .expect("the loop runs")
+        .seq
+}
+
+/// The last tick's flags in the plant's per-tick file.
+fn last_tick_flags(fx: &Fixture, out: &str) -> u32 {
+    let ticks = std::fs::read_to_string(plant::timing::ticks_path(&fx.out_dir(out))).unwrap();
+    let last = ticks.lines().last().unwrap();
+    last.rsplit(',').next().unwrap().parse().unwrap()
+}
+
 #[test]
 fn lockstep_loop_closes_with_exact_counts() {
     let fx = Fixture::new("lockstep");
     let name = fx.loop_name("a");
-    let mut ctl = fx.spawn("controller", fx.controller(&name, "c", &["--wait", "spin"]));
-    let mut plant = fx.spawn(
-        "plant",
-        fx.plant(
-            &name,
-            "p",
-            &["--clock", "lockstep", "--duration", "1", "--wait", "spin"],
-        ),
+    fx.run(
+        &name,
+        fx.plant_opts("p").lockstep(1.0).spin(),
+        fx.controller_opts("c").spin(),
     );
-    plant.wait_success(TIMEOUT);
-    ctl.wait_success(TIMEOUT);
     assert_exact_lockstep(&fx, "p", "c", 1000);
     let p = plant_summary(&fx.out_dir("p"));
     assert_eq!(p.clock, "lockstep");
@@ -77,30 +86,20 @@ fn lockstep_loop_closes_with_exact_counts() {
 fn plant_may_start_first() {
     let fx = Fixture::new("order");
     let name = fx.loop_name("a");
-    let mut plant = fx.spawn(
-        "plant",
-        fx.plant(
-            &name,
-            "p",
-            &[
-                "--clock",
-                "lockstep",
-                "--duration",
-                "0.5",
-                "--wait",
-                "event",
-            ],
-        ),
+    let watch = fx.watch(&name);
+    let mut plant = fx.spawn_plant(&name, "plant", fx.plant_opts("p").lockstep(0.5).event());
+    // The plant is up and waiting for its peer; the controller comes later.
+    watch
+        .wait_for_publisher(TIMEOUT)
+        .expect("the plant's ports");
+    assert!(
+        plant.running(),
+        "plant gave up early:\n{}",
+        plant.stderr_text()
     );
-    // The plant is waiting for its peer; the controller comes later.
-    std::thread::sleep(Duration::from_millis(300));
-    assert!(plant.running(), "plant gave up early:\n{}", plant.stderr());
-    let mut ctl = fx.spawn(
-        "controller",
-        fx.controller(&name, "c", &["--wait", "event"]),
-    );
-    plant.wait_success(TIMEOUT);
-    ctl.wait_success(TIMEOUT);
+    let mut ctl = fx.spawn_controller(&name, "controller", fx.controller_opts("c").event());
+    plant.wait_success(TIMEOUT).unwrap();
+    ctl.wait_success(TIMEOUT).unwrap();
     assert_exact_lockstep(&fx, "p", "c", 500);
 }
 
@@ -109,43 +108,21 @@ fn two_loops_side_by_side_do_not_cross_talk() {
     // Same iceoryx2 namespace, different loop names, different lengths and initial states.
     let fx = Fixture::new("twoloops");
     let (a, b) = (fx.loop_name("a"), fx.loop_name("b"));
-    let mut ca = fx.spawn("ctl-a", fx.controller(&a, "ca", &["--wait", "event"]));
-    let mut cb = fx.spawn("ctl-b", fx.controller(&b, "cb", &["--wait", "event"]));
-    let mut pa = fx.spawn(
-        "plant-a",
-        fx.plant(
-            &a,
-            "pa",
-            &[
-                "--clock",
-                "lockstep",
-                "--duration",
-                "0.4",
-                "--wait",
-                "event",
-            ],
-        ),
+    let mut la = fx.launch(
+        &a,
+        fx.plant_opts("pa").lockstep(0.4).event(),
+        fx.controller_opts("ca").event(),
     );
-    let mut pb = fx.spawn(
-        "plant-b",
-        fx.plant(
-            &b,
-            "pb",
-            &[
-                "--clock",
-                "lockstep",
-                "--duration",
-                "0.7",
-                "--wait",
-                "event",
-                "--init",
-                "0.1,0,pi,0,pi,0",
-            ],
-        ),
+    let mut lb = fx.launch(
+        &b,
+        fx.plant_opts("pb")
+            .lockstep(0.7)
+            .event()
+            .args(["--init", "0.1,0,pi,0,pi,0"]),
+        fx.controller_opts("cb").event(),
     );
-    for p in [&mut pa, &mut pb, &mut ca, &mut cb] {
-        p.wait_success(TIMEOUT);
-    }
+    la.wait_success(TIMEOUT).unwrap();
+    lb.wait_success(TIMEOUT).unwrap();
     assert_exact_lockstep(&fx, "pa", "ca", 400);
     assert_exact_lockstep(&fx, "pb", "cb", 700);
     let (ra, rb) = (trajectory(&fx.out_dir("pa")), trajectory(&fx.out_dir("pb")));
@@ -155,40 +132,25 @@ fn two_loops_side_by_side_do_not_cross_talk() {
 
 #[test]
 fn realtime_run_counts_its_misses_honestly() {
-    realtime_counts("realtime", "event", "event");
+    realtime_counts("realtime", bench::WaitMode::Event);
 }
 
 #[test]
 fn realtime_run_with_a_spinning_plant_counts_its_misses_honestly() {
-    realtime_counts("rtspin", "spin", "event");
+    realtime_counts("rtspin", bench::WaitMode::Spin);
 }
 
-fn realtime_counts(tag: &str, plant_wait: &str, controller_wait: &str) {
+fn realtime_counts(tag: &str, plant_wait: bench::WaitMode) {
     let fx = Fixture::new(tag);
     let name = fx.loop_name("a");
-    let mut ctl = fx.spawn(
-        "controller",
-        fx.controller(&name, "c", &["--wait", controller_wait]),
+    fx.run(
+        &name,
+        fx.plant_opts("p")
+            .realtime(1.0)
+            .rate(1000.0)
+            .wait(plant_wait),
+        fx.controller_opts("c").event(),
     );
-    let mut plant = fx.spawn(
-        "plant",
-        fx.plant(
-            &name,
-            "p",
-            &[
-                "--clock",
-                "realtime",
-                "--rate",
-                "1000",
-                "--duration",
-                "1",
-                "--wait",
-                plant_wait,
-            ],
-        ),
-    );
-    plant.wait_success(TIMEOUT);
-    ctl.wait_success(TIMEOUT);
     let p = plant_summary(&fx.out_dir("p"));
     let c = controller_summary(&fx.out_dir("c"));
     let pc = p.counters;
@@ -237,37 +199,23 @@ fn realtime_counts(tag: &str, plant_wait: &str, controller_wait: &str) {
 fn killed_controller_sends_the_plant_to_its_safe_state() {
     let fx = Fixture::new("watchdog");
     let name = fx.loop_name("a");
-    let mut ctl = fx.spawn(
-        "controller",
-        fx.controller(&name, "c", &["--wait", "event"]),
-    );
+    let mut watch = fx.watch(&name);
     // Start with the cart moving: the safe state must bring it to rest inside the rail.
-    let mut plant = fx.spawn(
-        "plant",
-        fx.plant(
-            &name,
-            "p",
-            &[
-                "--clock",
-                "realtime",
-                "--duration",
-                "2.5",
-                "--wait",
-                "event",
-                "--watchdog-periods",
-                "20",
-                "--init",
-                "0,0.8,pi,0,pi,0",
-            ],
-        ),
+    let mut lp = fx.launch(
+        &name,
+        fx.plant_opts("p").realtime(2.5).event().args([
+            "--watchdog-periods",
+            "20",
+            "--init",
+            "0,0.8,pi,0,pi,0",
+        ]),
+        fx.controller_opts("c").event(),
     );
-    // Kill the controller while the loop runs.
-    plant.wait_for_stderr("running", TIMEOUT);
-    std::thread::sleep(Duration::from_millis(500));
-    assert!(plant.running(), "plant ended early:\n{}", plant.stderr());
-    ctl.signal(libc::SIGKILL);
-    let _ = ctl.wait(TIMEOUT);
-    plant.wait_success(TIMEOUT);
+    // Kill the controller half a second into the run (plant time), the cart still moving.
+    wait_for_seq(&mut watch, 500);
+    lp.controller.signal(libc::SIGKILL);
+    let _ = lp.controller.wait_within(TIMEOUT);
+    lp.plant.wait_success(TIMEOUT).unwrap();
     let p = plant_summary(&fx.out_dir("p"));
     let pc = p.counters;
     assert_eq!(pc.answered + pc.missed, pc.ticks);
@@ -286,29 +234,19 @@ fn killed_controller_sends_the_plant_to_its_safe_state() {
 fn sigint_ends_both_processes_cleanly_with_everything_written() {
     let fx = Fixture::new("sigint");
     let name = fx.loop_name("a");
-    let mut ctl = fx.spawn(
-        "controller",
-        fx.controller(&name, "c", &["--wait", "event"]),
+    let mut watch = fx.watch(&name);
+    let mut lp = fx.launch(
+        &name,
+        fx.plant_opts("p").realtime(60.0).event(),
+        fx.controller_opts("c").event(),
     );
-    let mut plant = fx.spawn(
-        "plant",
-        fx.plant(
-            &name,
-            "p",
-            &["--clock", "realtime", "--duration", "60", "--wait", "event"],
-        ),
-    );
-    plant.wait_for_stderr("running", TIMEOUT);
-    ctl.wait_for_stderr("running", TIMEOUT);
-    std::thread::sleep(Duration::from_millis(300));
-    assert!(plant.running(), "plant ended early:\n{}", plant.stderr());
-    plant.signal(libc::SIGINT);
-    plant.wait_success(Duration::from_secs(10));
+    wait_for_seq(&mut watch, 300);
+    lp.plant.signal(libc::SIGINT);
     // The plant's last state carried END_OF_RUN, so the controller ends on its own.
-    ctl.wait_success(Duration::from_secs(10));
+    lp.wait_success(TIMEOUT).unwrap();
     let p = plant_summary(&fx.out_dir("p"));
     assert_eq!(p.run.outcome, plant::timing::Outcome::Signal);
-    assert!(p.counters.ticks > 0 && p.counters.ticks < 60_000);
+    assert!(p.counters.ticks >= 300 && p.counters.ticks < 60_000);
     assert_eq!(p.counters.answered + p.counters.missed, p.counters.ticks);
     assert_eq!(trajectory(&fx.out_dir("p")).len() as u64, p.last_seq + 1);
     let c = controller_summary(&fx.out_dir("c"));
@@ -326,29 +264,21 @@ fn sigint_ends_both_processes_cleanly_with_everything_written() {
 fn sigterm_ends_the_controller_cleanly() {
     let fx = Fixture::new("sigterm");
     let name = fx.loop_name("a");
-    let mut ctl = fx.spawn(
-        "controller",
-        fx.controller(&name, "c", &["--wait", "event"]),
+    let mut watch = fx.watch(&name);
+    let mut lp = fx.launch(
+        &name,
+        fx.plant_opts("p").realtime(60.0).event(),
+        fx.controller_opts("c").event(),
     );
-    let mut plant = fx.spawn(
-        "plant",
-        fx.plant(
-            &name,
-            "p",
-            &["--clock", "realtime", "--duration", "60", "--wait", "event"],
-        ),
-    );
-    plant.wait_for_stderr("running", TIMEOUT);
-    ctl.wait_for_stderr("running", TIMEOUT);
-    std::thread::sleep(Duration::from_millis(300));
-    ctl.signal(libc::SIGTERM);
-    ctl.wait_success(Duration::from_secs(10));
+    wait_for_seq(&mut watch, 300);
+    lp.controller.signal(libc::SIGTERM);
+    lp.controller.wait_success(TIMEOUT).unwrap();
     let c = controller_summary(&fx.out_dir("c"));
     assert_eq!(c.run.outcome, plant::timing::Outcome::Signal);
     assert!(c.counters.states_received > 0);
     assert_eq!(c.metrics["control_law"].n, c.counters.states_answered);
-    plant.signal(libc::SIGTERM);
-    plant.wait_success(Duration::from_secs(10));
+    lp.plant.signal(libc::SIGTERM);
+    lp.plant.wait_success(TIMEOUT).unwrap();
     assert_eq!(
         plant_summary(&fx.out_dir("p")).run.outcome,
         plant::timing::Outcome::Signal
@@ -360,35 +290,35 @@ fn missing_controller_is_a_clear_error_within_the_timeout() {
     let fx = Fixture::new("nopeer");
     let name = fx.loop_name("a");
     let started = std::time::Instant::now();
-    let mut plant = fx.spawn(
+    let mut plant = fx.spawn_plant(
+        &name,
         "plant",
-        fx.plant(
-            &name,
-            "p",
-            &["--clock", "lockstep", "--peer-timeout", "0.5"],
-        ),
+        fx.plant_opts("p")
+            .clock(ClockMode::Lockstep)
+            .peer_timeout(0.5),
     );
-    let status = plant.wait(Duration::from_secs(30));
+    let status = plant.wait_within(TIMEOUT).unwrap();
     assert!(!status.success());
-    let err = plant.stderr();
+    let err = plant.stderr_text();
     assert!(err.contains("no controller appeared"), "{err}");
     assert!(err.contains("--peer-timeout"), "{err}");
     assert_eq!(err.lines().count(), 1, "one line, no panic: {err}");
     // Generous bound: the timeout plus process start on a loaded machine.
-    assert!(started.elapsed() < Duration::from_secs(20));
+    assert!(started.elapsed() < std::time::Duration::from_secs(20));
 }
 
 #[test]
 fn missing_plant_is_a_clear_error_within_the_timeout() {
     let fx = Fixture::new("noplant");
     let name = fx.loop_name("a");
-    let mut ctl = fx.spawn(
+    let mut ctl = fx.spawn_controller(
+        &name,
         "controller",
-        fx.controller(&name, "c", &["--peer-timeout", "0.5"]),
+        fx.controller_opts("c").peer_timeout(0.5),
     );
-    let status = ctl.wait(Duration::from_secs(30));
+    let status = ctl.wait_within(TIMEOUT).unwrap();
     assert!(!status.success());
-    let err = ctl.stderr();
+    let err = ctl.stderr_text();
     assert!(err.contains("no plant appeared"), "{err}");
     assert_eq!(err.lines().count(), 1, "one line, no panic: {err}");
 }
@@ -397,34 +327,18 @@ fn missing_plant_is_a_clear_error_within_the_timeout() {
 fn lockstep_plant_whose_controller_dies_brakes_then_fails_clearly() {
     let fx = Fixture::new("lockdead");
     let name = fx.loop_name("a");
-    let mut ctl = fx.spawn(
-        "controller",
-        fx.controller(&name, "c", &["--wait", "event"]),
+    let mut watch = fx.watch(&name);
+    let mut lp = fx.launch(
+        &name,
+        fx.plant_opts("p").lockstep(200.0).event().peer_timeout(0.5),
+        fx.controller_opts("c").event(),
     );
-    let mut plant = fx.spawn(
-        "plant",
-        fx.plant(
-            &name,
-            "p",
-            &[
-                "--clock",
-                "lockstep",
-                "--duration",
-                "200",
-                "--wait",
-                "event",
-                "--peer-timeout",
-                "0.5",
-            ],
-        ),
-    );
-    plant.wait_for_stderr("running", TIMEOUT);
-    std::thread::sleep(Duration::from_millis(300));
-    ctl.signal(libc::SIGKILL);
-    let _ = ctl.wait(TIMEOUT);
-    let status = plant.wait(TIMEOUT);
-    assert_eq!(status.code(), Some(1), "{}", plant.stderr());
-    let err = plant.stderr();
+    wait_for_seq(&mut watch, 300);
+    lp.controller.signal(libc::SIGKILL);
+    let _ = lp.controller.wait_within(TIMEOUT);
+    let status = lp.plant.wait_within(TIMEOUT).unwrap();
+    let err = lp.plant.stderr_text();
+    assert_eq!(status.code(), Some(1), "{err}");
     assert!(err.contains("lockstep: the controller is gone"), "{err}");
     let p = plant_summary(&fx.out_dir("p"));
     assert_eq!(p.run.outcome, plant::timing::Outcome::Error);
@@ -451,40 +365,48 @@ fn lockstep_plant_whose_controller_dies_brakes_then_fails_clearly() {
 fn a_controller_killed_mid_swing_is_braked_out_and_a_restarted_one_swings_up_again() {
     let fx = Fixture::new("ctlkill");
     let name = fx.loop_name("a");
-    let mut first = fx.spawn("ctl-1", fx.controller(&name, "c1", &["--wait", "event"]));
-    let mut plant = fx.spawn(
-        "plant",
-        fx.plant(
-            &name,
-            "p",
-            &[
-                "--clock",
-                "lockstep",
-                "--duration",
-                "25",
-                "--wait",
-                "event",
-                "--peer-timeout",
-                "60",
-            ],
-        ),
+    let mut watch = fx.watch(&name);
+    // Long enough in plant time for any kill seq; the run is ended once the new controller has
+    // caught the rods, so nothing depends on how fast the machine is.
+    let mut lp = fx.launch(
+        &name,
+        fx.plant_opts("p")
+            .lockstep(600.0)
+            .event()
+            .peer_timeout(60.0),
+        fx.controller_opts("c1").event(),
     );
-    let monitor = fx.state_monitor(&name);
     // Mid swing-up (stage 1 or 2, the cart moving): the hardest moment to lose the controller.
-    monitor.wait_for("seq >= 3000", |s| s.seq >= 3000);
-    first.signal(libc::SIGKILL);
-    let _ = first.wait(TIMEOUT);
+    wait_for_seq(&mut watch, 3000);
+    lp.controller.signal(libc::SIGKILL);
+    let _ = lp.controller.wait_within(TIMEOUT);
     // Restart only once the plant has braked the cart to rest.
-    let parked = monitor.wait_for("the cart at rest in the safe state", |s| {
-        s.flags & StateFlags::SAFE_STATE != 0 && s.x[1].abs() < 1e-9
-    });
+    let parked = watch
+        .expect("the cart at rest in the safe state", TIMEOUT, |s| {
+            s.flags & StateFlags::SAFE_STATE != 0 && s.x[1].abs() < 1e-9
+        })
+        .unwrap();
     assert!(
         parked.x[0].abs() < 0.5,
         "cart stopped outside the rail: {parked:?}"
     );
-    let mut second = fx.spawn("ctl-2", fx.controller(&name, "c2", &["--wait", "event"]));
-    plant.wait_success(TIMEOUT);
-    second.wait_success(TIMEOUT);
+    let mut second = fx.spawn_controller(&name, "ctl-2", fx.controller_opts("c2").event());
+    // Caught: both rods near upright and nearly still (a rod swinging through upright is
+    // fast), then three more seconds of plant time to show that it holds.
+    let wrap = plant::model::wrap_angle;
+    let caught = watch
+        .expect("both rods caught upright", TIMEOUT, |s| {
+            s.seq > parked.seq
+                && wrap(s.x[2]).abs() < 0.2
+                && wrap(s.x[4]).abs() < 0.2
+                && s.x[3].abs() < 1.0
+                && s.x[5].abs() < 1.0
+        })
+        .unwrap();
+    wait_for_seq(&mut watch, caught.seq + 3000);
+    lp.plant.signal(libc::SIGINT);
+    lp.plant.wait_success(TIMEOUT).unwrap();
+    second.wait_success(TIMEOUT).unwrap();
     let p = plant_summary(&fx.out_dir("p"));
     let c = p.counters;
     assert_eq!(c.controller_losses, 1);
@@ -504,7 +426,6 @@ fn a_controller_killed_mid_swing_is_braked_out_and_a_restarted_one_swings_up_aga
     assert_eq!(p.events[1].seq - p.events[0].seq + 1, p.watchdog_periods);
     // The new controller swung the rods up again: upright for the last second.
     let rows = trajectory(&fx.out_dir("p"));
-    let wrap = plant::model::wrap_angle;
     let tail = &rows[rows.len() - 1000..];
     assert!(
         tail.iter()
@@ -523,29 +444,11 @@ fn a_controller_killed_mid_swing_is_braked_out_and_a_restarted_one_swings_up_aga
 fn pinned_processes_close_the_loop_and_a_bad_cpu_is_refused() {
     let fx = Fixture::new("pinned");
     let name = fx.loop_name("a");
-    let mut ctl = fx.spawn(
-        "controller",
-        fx.controller(&name, "c", &["--wait", "event", "--cpu", "0"]),
+    fx.run(
+        &name,
+        fx.plant_opts("p").lockstep(0.2).event().cpu(Some(0)),
+        fx.controller_opts("c").event().cpu(Some(0)),
     );
-    let mut plant = fx.spawn(
-        "plant",
-        fx.plant(
-            &name,
-            "p",
-            &[
-                "--clock",
-                "lockstep",
-                "--duration",
-                "0.2",
-                "--wait",
-                "event",
-                "--cpu",
-                "0",
-            ],
-        ),
-    );
-    plant.wait_success(TIMEOUT);
-    ctl.wait_success(TIMEOUT);
     assert_eq!(plant_summary(&fx.out_dir("p")).run.cpu, Some(0));
     assert_exact_lockstep(&fx, "p", "c", 200);
     let out = fx
@@ -560,14 +463,11 @@ fn pinned_processes_close_the_loop_and_a_bad_cpu_is_refused() {
 
 #[test]
 fn bad_loop_name_is_refused_with_the_reason() {
-    let fx = Fixture::new("badname");
     for binary in ["plant", "controller"] {
-        let mut cmd = if binary == "plant" {
-            fx.plant("a/b", "p", &[])
-        } else {
-            fx.controller("a/b", "c", &[])
-        };
-        let out = cmd.output().expect("run");
+        let out = std::process::Command::new(tests::bin(binary))
+            .args(["run", "--loop", "a/b"])
+            .output()
+            .expect("run");
         assert!(!out.status.success());
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(err.contains("--loop \"a/b\""), "{binary}: {err}");
@@ -580,21 +480,19 @@ fn bad_loop_name_is_refused_with_the_reason() {
 fn second_plant_on_the_same_loop_is_refused() {
     let fx = Fixture::new("twoplants");
     let name = fx.loop_name("a");
-    let mut first = fx.spawn(
-        "plant-1",
-        fx.plant(
-            &name,
-            "p1",
-            &["--clock", "lockstep", "--peer-timeout", "20"],
-        ),
-    );
-    std::thread::sleep(Duration::from_millis(300));
+    let watch = fx.watch(&name);
+    let waiting = |out: &str| {
+        fx.plant_opts(out)
+            .clock(ClockMode::Lockstep)
+            .peer_timeout(20.0)
+    };
+    let mut first = fx.spawn_plant(&name, "plant-1", waiting("p1"));
+    watch
+        .wait_for_publisher(TIMEOUT)
+        .expect("the first plant's ports");
     let out = fx
-        .plant(
-            &name,
-            "p2",
-            &["--clock", "lockstep", "--peer-timeout", "20"],
-        )
+        .launcher(&name)
+        .plant_command(&waiting("p2"))
         .output()
         .expect("run");
     assert!(!out.status.success());
@@ -607,42 +505,22 @@ fn second_plant_on_the_same_loop_is_refused() {
 fn a_killed_plant_is_replaced_and_the_controller_starts_over() {
     let fx = Fixture::new("restart");
     let name = fx.loop_name("a");
-    let mut ctl = fx.spawn(
-        "controller",
-        fx.controller(&name, "c", &["--wait", "event", "--peer-timeout", "30"]),
+    let mut watch = fx.watch(&name);
+    let mut lp = fx.launch(
+        &name,
+        fx.plant_opts("p1").realtime(60.0).event(),
+        fx.controller_opts("c").event().peer_timeout(30.0),
     );
-    let mut first = fx.spawn(
-        "plant-1",
-        fx.plant(
-            &name,
-            "p1",
-            &["--clock", "realtime", "--duration", "60", "--wait", "event"],
-        ),
-    );
-    first.wait_for_stderr("running", TIMEOUT);
-    std::thread::sleep(Duration::from_millis(300));
-    first.signal(libc::SIGKILL);
-    let _ = first.wait(TIMEOUT);
+    wait_for_seq(&mut watch, 300);
+    lp.plant.signal(libc::SIGKILL);
+    let _ = lp.plant.wait_within(TIMEOUT);
     // The controller finds the plant dead (iceoryx2 liveness) and waits for another one.
-    ctl.wait_for_stderr("the plant is gone", TIMEOUT);
+    lp.controller
+        .wait_for_stderr("the plant is gone", TIMEOUT)
+        .unwrap();
     // The dead plant's ports are cleaned when the new one creates its node: no manual step.
-    let mut second = fx.spawn(
-        "plant-2",
-        fx.plant(
-            &name,
-            "p2",
-            &[
-                "--clock",
-                "lockstep",
-                "--duration",
-                "0.5",
-                "--wait",
-                "event",
-            ],
-        ),
-    );
-    second.wait_success(TIMEOUT);
-    ctl.wait_success(TIMEOUT);
+    lp.plant = fx.spawn_plant(&name, "plant-2", fx.plant_opts("p2").lockstep(0.5).event());
+    lp.wait_success(TIMEOUT).unwrap();
     let c = controller_summary(&fx.out_dir("c"));
     assert_eq!(c.counters.plant_losses, 1);
     // Forgotten at the loss, so the new plant's seq 0 is a fresh start, not a regression.
@@ -669,52 +547,45 @@ fn a_killed_plant_is_replaced_and_the_controller_starts_over() {
 fn plant_leaves_the_safe_state_when_a_new_controller_answers() {
     let fx = Fixture::new("resume");
     let name = fx.loop_name("a");
-    let mut plant = fx.spawn(
+    let mut watch = fx.watch(&name);
+    // A long run, ended by a signal once the plant has left the safe state: how long the
+    // second controller takes to start does not matter.
+    let mut plant = fx.spawn_plant(
+        &name,
         "plant",
-        fx.plant(
-            &name,
-            "p",
-            &[
-                "--clock",
-                "realtime",
-                "--duration",
-                "4",
-                "--wait",
-                "event",
-                "--watchdog-periods",
-                "20",
-                "--peer-timeout",
-                "30",
-            ],
-        ),
+        fx.plant_opts("p")
+            .realtime(600.0)
+            .event()
+            .peer_timeout(30.0)
+            .args(["--watchdog-periods", "20"]),
     );
-    let mut first = fx.spawn("ctl-1", fx.controller(&name, "c1", &["--wait", "event"]));
-    plant.wait_for_stderr("running", TIMEOUT);
-    std::thread::sleep(Duration::from_millis(300));
+    let mut first = fx.spawn_controller(&name, "ctl-1", fx.controller_opts("c1").event());
+    wait_for_seq(&mut watch, 300);
     first.signal(libc::SIGKILL);
-    let _ = first.wait(TIMEOUT);
-    std::thread::sleep(Duration::from_millis(300));
-    let mut second = fx.spawn("ctl-2", fx.controller(&name, "c2", &["--wait", "event"]));
-    plant.wait_success(TIMEOUT);
-    second.wait_success(TIMEOUT);
+    let _ = first.wait_within(TIMEOUT);
+    let safe = watch
+        .expect("the safe state", TIMEOUT, |s| {
+            s.flags & StateFlags::SAFE_STATE != 0
+        })
+        .unwrap();
+    let mut second = fx.spawn_controller(&name, "ctl-2", fx.controller_opts("c2").event());
+    let left = watch
+        .expect("the safe state left", TIMEOUT, |s| {
+            s.seq > safe.seq && s.flags & StateFlags::SAFE_STATE == 0
+        })
+        .unwrap();
+    wait_for_seq(&mut watch, left.seq + 100);
+    plant.signal(libc::SIGINT);
+    plant.wait_success(TIMEOUT).unwrap();
+    second.wait_success(TIMEOUT).unwrap();
     let p = plant_summary(&fx.out_dir("p"));
     let pc = p.counters;
     assert!(pc.safe_state_entries >= 1, "{pc:?}");
     assert_eq!(pc.answered + pc.missed, pc.ticks);
     // The new controller's answers took the plant out of the safe state: the last ticks ran
     // on its commands (stage not idle, SAFE_STATE clear).
-    let ticks = std::fs::read_to_string(plant::timing::ticks_path(&fx.out_dir("p"))).unwrap();
-    let last_flags: u32 = ticks
-        .lines()
-        .last()
-        .unwrap()
-        .rsplit(',')
-        .next()
-        .unwrap()
-        .parse()
-        .unwrap();
     assert_eq!(
-        last_flags & StateFlags::SAFE_STATE,
+        last_tick_flags(&fx, "p") & StateFlags::SAFE_STATE,
         0,
         "still in the safe state"
     );
@@ -724,67 +595,25 @@ fn plant_leaves_the_safe_state_when_a_new_controller_answers() {
 
 #[test]
 fn a_monitor_on_the_bus_does_not_disturb_the_loop() {
-    use iceoryx2::prelude::*;
     let fx = Fixture::new("monitor");
     let name = fx.loop_name("a");
-    let mut plant = fx.spawn(
-        "plant",
-        fx.plant(
-            &name,
-            "p",
-            &[
-                "--clock",
-                "lockstep",
-                "--duration",
-                "0.3",
-                "--wait",
-                "event",
-            ],
-        ),
-    );
     // An observer subscribes to the states before the controller exists (as `bench swingup`'s
     // live view does); the plant must still wait for the controller itself.
-    let config = plant::bus::iox_config(&plant::bus::BusArgs {
-        iox_prefix: Some(fx.prefix.clone()),
-        iox_root: Some(fx.iox_root.clone()),
-        ..Default::default()
-    })
-    .unwrap();
-    let node = NodeBuilder::new()
-        .config(&config)
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
-        .unwrap();
-    let services = bus_types::LoopName::new(&name).unwrap().services();
-    let started = std::time::Instant::now();
-    let state_service = loop {
-        match node
-            .service_builder(&ServiceName::new(&services.state).unwrap())
-            .publish_subscribe::<bus_types::State>()
-            .open()
-        {
-            Ok(s) => break s,
-            Err(_) if started.elapsed() < TIMEOUT => std::thread::sleep(Duration::from_millis(10)),
-            Err(e) => panic!("state service never appeared: {e:?}"),
-        }
-    };
-    let monitor = state_service
-        .subscriber_builder()
-        .buffer_size(1)
-        .create()
-        .unwrap();
-    std::thread::sleep(Duration::from_millis(200));
+    let mut watch = fx.watch(&name);
+    let mut plant = fx.spawn_plant(&name, "plant", fx.plant_opts("p").lockstep(0.3).event());
+    watch
+        .wait_for_publisher(TIMEOUT)
+        .expect("the plant's ports");
     assert!(plant.running());
     assert!(
-        !plant.stderr().contains("running"),
+        !plant.stderr_text().contains("running"),
         "plant started without a controller"
     );
-    let mut ctl = fx.spawn(
-        "controller",
-        fx.controller(&name, "c", &["--wait", "event"]),
-    );
-    plant.wait_success(TIMEOUT);
-    ctl.wait_success(TIMEOUT);
+    assert_eq!(watch.poll().unwrap(), None, "a state before the controller");
+    let mut ctl = fx.spawn_controller(&name, "controller", fx.controller_opts("c").event());
+    plant.wait_success(TIMEOUT).unwrap();
+    ctl.wait_success(TIMEOUT).unwrap();
+    // Exact counts from seq 0: the plant published nothing before the controller was there.
     assert_exact_lockstep(&fx, "p", "c", 300);
-    drop(monitor);
+    drop(watch);
 }

@@ -12,7 +12,10 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use plant::timing::{self, Outcome, Role};
-use tests::{Fixture, TIMEOUT, bin, controller_summary, plant_summary};
+use tests::{
+    ControllerOptions, Fixture, Loop, Options, PlantOptions, TIMEOUT, bin, controller_summary,
+    plant_summary,
+};
 
 const ENOSPC: &str = "No space left on device";
 
@@ -58,9 +61,8 @@ fn unwritable_dirs(fx: &Fixture) -> Vec<(&'static str, PathBuf)> {
 /// `<binary> run` on `fx`'s private bus, without `--out-dir` (the test gives its own).
 fn bare(fx: &Fixture, binary: &str, loop_name: &str, extra: &[&str]) -> Command {
     let mut cmd = Command::new(bin(binary));
-    cmd.args(["run", "--loop", loop_name, "--iox-prefix", &fx.prefix])
-        .arg("--iox-root")
-        .arg(&fx.iox_root)
+    cmd.args(["run", "--loop", loop_name])
+        .args(fx.ns.args())
         .args(extra);
     cmd
 }
@@ -73,15 +75,15 @@ fn assert_refused_up_front(fx: &Fixture, what: &str, cmd: Command, flag: &str, p
         .map(|c| if c.is_ascii_alphanumeric() { c } else { '-' })
         .collect();
     let mut proc = fx.spawn(&log, cmd);
-    let status = proc.wait(TIMEOUT);
-    let err = proc.stderr();
+    let status = proc.wait_within(TIMEOUT).unwrap();
+    let err = proc.stderr_text();
     assert_eq!(status.code(), Some(2), "{what}: {err}");
     assert_eq!(err.lines().count(), 1, "{what}: not one line: {err}");
     let named = format!("{flag} {}", path.display());
     assert!(err.contains(&named), "{what}: {named:?} not in {err}");
     assert!(!err.contains("running"), "{what}: {err}");
     assert!(
-        fx.shm_files().is_empty() && entries(&fx.iox_root).is_empty(),
+        fx.shm_files().is_empty() && entries(&fx.ns.root).is_empty(),
         "{what}: the bus was opened"
     );
 }
@@ -148,26 +150,14 @@ fn missing_parents_of_every_output_are_created() {
     let name = fx.loop_name("a");
     let (p, c) = (fx.dir.join("deep/p/q"), fx.dir.join("deep/c/d"));
     let rec = fx.dir.join("deep/r/run.diprec");
-    let mut ctl = fx.spawn("controller", {
-        let mut cmd = bare(&fx, "controller", &name, &["--wait", "event"]);
-        cmd.arg("--out-dir").arg(&c);
-        cmd
-    });
-    let mut plant = fx.spawn("plant", {
-        let lockstep = [
-            "--clock",
-            "lockstep",
-            "--duration",
-            "0.2",
-            "--wait",
-            "event",
-        ];
-        let mut cmd = bare(&fx, "plant", &name, &lockstep);
-        cmd.arg("--out-dir").arg(&p).arg("--record").arg(&rec);
-        cmd
-    });
-    plant.wait_success(TIMEOUT);
-    ctl.wait_success(TIMEOUT);
+    fx.run(
+        &name,
+        PlantOptions::new(&p)
+            .lockstep(0.2)
+            .event()
+            .args([std::ffi::OsStr::new("--record"), rec.as_os_str()]),
+        ControllerOptions::new(&c).event(),
+    );
     assert_eq!(
         entries(&p),
         [
@@ -213,31 +203,20 @@ fn a_full_disk_fails_the_run_naming_the_file_and_keeps_every_other_output() {
     let hlog = timing::histograms_path(&c, Role::Controller);
     std::os::unix::fs::symlink("/dev/full", &traj).unwrap();
     std::os::unix::fs::symlink("/dev/full", &hlog).unwrap();
-    let mut ctl = fx.spawn(
-        "controller",
-        fx.controller(&name, "c", &["--wait", "event"]),
+    let Loop {
+        mut plant,
+        controller: mut ctl,
+    } = fx.launch(
+        &name,
+        fx.plant_opts("p").lockstep(0.3).event(),
+        fx.controller_opts("c").event(),
     );
-    let mut plant = fx.spawn(
-        "plant",
-        fx.plant(
-            &name,
-            "p",
-            &[
-                "--clock",
-                "lockstep",
-                "--duration",
-                "0.3",
-                "--wait",
-                "event",
-            ],
-        ),
-    );
-    let plant_status = plant.wait(TIMEOUT);
-    let ctl_status = ctl.wait(TIMEOUT);
+    let plant_status = plant.wait_within(TIMEOUT).unwrap();
+    let ctl_status = ctl.wait_within(TIMEOUT).unwrap();
 
     for (who, status, stderr, file) in [
-        ("plant", plant_status, plant.stderr(), &traj),
-        ("controller", ctl_status, ctl.stderr(), &hlog),
+        ("plant", plant_status, plant.stderr_text(), &traj),
+        ("controller", ctl_status, ctl.stderr_text(), &hlog),
     ] {
         assert_eq!(status.code(), Some(1), "{who}: {stderr}");
         let named = format!("cannot write {}: {ENOSPC}", file.display());
@@ -281,18 +260,18 @@ fn a_full_disk_under_the_recording_keeps_the_out_dir_complete() {
     let name = fx.loop_name("a");
     let rec = fx.dir.join("run.diprec");
     std::os::unix::fs::symlink("/dev/full", &rec).unwrap();
-    let mut ctl = fx.spawn(
-        "controller",
-        fx.controller(&name, "c", &["--wait", "event"]),
+    let mut lp = fx.launch(
+        &name,
+        fx.plant_opts("p")
+            .lockstep(0.2)
+            .event()
+            .args([std::ffi::OsStr::new("--record"), rec.as_os_str()]),
+        fx.controller_opts("c").event(),
     );
-    let mut plant = fx.spawn("plant", {
-        let mut cmd = fx.plant(&name, "p", &["--clock", "lockstep", "--duration", "0.2"]);
-        cmd.args(["--wait", "event", "--record"]).arg(&rec);
-        cmd
-    });
-    let status = plant.wait(TIMEOUT);
-    ctl.wait_success(TIMEOUT);
-    let err = plant.stderr();
+    let status = lp.plant.wait_within(TIMEOUT).unwrap();
+    lp.controller.wait_success(TIMEOUT).unwrap();
+    let plant = &lp.plant;
+    let err = plant.stderr_text();
     assert_eq!(status.code(), Some(1), "{err}");
     assert!(
         err.contains(&format!("cannot write {}: {ENOSPC}", rec.display())),

@@ -6,7 +6,7 @@ use controller::{Config, Controller, Measurement};
 use plant::model::{Params, StateVector, wrap_angle};
 use plant::rapier_plant::RapierPlant;
 use plant::simulator::Limits;
-use tests::{Fixture, TIMEOUT, plant_summary, trajectory};
+use tests::{Fixture, Options, plant_summary, trajectory};
 
 const DURATION_S: f64 = 15.0;
 
@@ -48,30 +48,14 @@ fn lockstep_swing_up_of_the_rapier_plant_over_the_bus_matches_the_in_process_loo
 
     let fx = Fixture::new("rapier");
     let name = fx.loop_name("a");
-    let duration = DURATION_S.to_string();
-    let mut ctl = fx.spawn(
-        "controller",
-        fx.controller(&name, "c", &["--preset", "default", "--wait", "spin"]),
+    fx.run(
+        &name,
+        fx.plant_opts("p")
+            .lockstep(DURATION_S)
+            .spin()
+            .args(["--backend", "rapier"]),
+        fx.controller_opts("c").preset("default").spin(),
     );
-    let mut plant = fx.spawn(
-        "plant",
-        fx.plant(
-            &name,
-            "p",
-            &[
-                "--backend",
-                "rapier",
-                "--clock",
-                "lockstep",
-                "--duration",
-                &duration,
-                "--wait",
-                "spin",
-            ],
-        ),
-    );
-    plant.wait_success(TIMEOUT);
-    ctl.wait_success(TIMEOUT);
 
     let p = plant_summary(&fx.out_dir("p"));
     assert_eq!(p.backend, "rapier");
@@ -136,7 +120,7 @@ fn rig_parameters_are_refused_by_the_rapier_backend_before_any_work() {
     }
     // Refused before any work: the plant opened nothing on its bus.
     assert!(fx.shm_files().is_empty(), "{:?}", fx.shm_files());
-    assert_eq!(std::fs::read_dir(&fx.iox_root).unwrap().count(), 0);
+    assert_eq!(std::fs::read_dir(&fx.ns.root).unwrap().count(), 0);
     assert!(
         !fx.dir.join("traj.csv").exists(),
         "simulate wrote a trajectory"

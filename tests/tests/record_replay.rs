@@ -4,7 +4,7 @@
 use std::process::Command;
 
 use plant::recording::Recording;
-use tests::{Fixture, TIMEOUT, bin};
+use tests::{Fixture, Options, TIMEOUT, bin};
 
 /// `plant replay` with the fixture's bus flags.
 fn replay(fx: &Fixture, loop_name: &str, recording: &std::path::Path, extra: &[&str]) -> Command {
@@ -13,10 +13,7 @@ fn replay(fx: &Fixture, loop_name: &str, recording: &std::path::Path, extra: &[&
         .arg("--recording")
         .arg(recording)
         .args(["--loop", loop_name])
-        .arg("--iox-prefix")
-        .arg(&fx.prefix)
-        .arg("--iox-root")
-        .arg(&fx.iox_root)
+        .args(fx.ns.args())
         .args(extra);
     cmd
 }
@@ -29,26 +26,14 @@ fn a_replayed_lockstep_run_reproduces_every_command_and_catches_a_different_law(
     let rec_arg = rec_path.to_str().unwrap();
 
     // 1. The recorded run: 3 s of swing-up, measured velocities.
-    let mut ctl = fx.spawn("controller", fx.controller(&name, "c", &["--wait", "spin"]));
-    let mut plant = fx.spawn(
-        "plant",
-        fx.plant(
-            &name,
-            "p",
-            &[
-                "--clock",
-                "lockstep",
-                "--duration",
-                "3",
-                "--wait",
-                "spin",
-                "--record",
-                rec_arg,
-            ],
-        ),
+    fx.run(
+        &name,
+        fx.plant_opts("p")
+            .lockstep(3.0)
+            .spin()
+            .args(["--record", rec_arg]),
+        fx.controller_opts("c").spin(),
     );
-    plant.wait_success(TIMEOUT);
-    ctl.wait_success(TIMEOUT);
 
     let rec = Recording::read(&rec_path).expect("recording readable");
     assert_eq!(
@@ -71,30 +56,32 @@ fn a_replayed_lockstep_run_reproduces_every_command_and_catches_a_different_law(
     );
 
     // 2. Replay to a fresh controller with the same preset: identical.
-    let mut ctl = fx.spawn(
-        "controller2",
-        fx.controller(&name, "c2", &["--wait", "spin"]),
-    );
+    let mut ctl = fx.spawn_controller(&name, "controller2", fx.controller_opts("c2").spin());
     let mut rp = fx.spawn("replay", replay(&fx, &name, &rec_path, &[]));
-    rp.wait_success(TIMEOUT);
-    ctl.wait_success(TIMEOUT);
+    rp.wait_success(TIMEOUT).unwrap();
+    ctl.wait_success(TIMEOUT).unwrap();
     assert!(
-        rp.stderr()
+        rp.stderr_text()
             .contains("3001 commands compared, all identical"),
         "{}",
-        rp.stderr()
+        rp.stderr_text()
     );
 
     // 3. Replay to a controller running another law: the difference is found and named.
-    let mut ctl = fx.spawn(
+    let mut ctl = fx.spawn_controller(
+        &name,
         "controller3",
-        fx.controller(&name, "c3", &["--wait", "spin", "--preset", "paper"]),
+        fx.controller_opts("c3").spin().preset("paper"),
     );
     let mut rp = fx.spawn("replay2", replay(&fx, &name, &rec_path, &[]));
-    let status = rp.wait(TIMEOUT);
-    ctl.wait(TIMEOUT);
-    assert_eq!(status.code(), Some(1), "{}", rp.stderr());
-    assert!(rp.stderr().contains("differ from"), "{}", rp.stderr());
+    let status = rp.wait_within(TIMEOUT).unwrap();
+    ctl.wait_within(TIMEOUT).unwrap();
+    assert_eq!(status.code(), Some(1), "{}", rp.stderr_text());
+    assert!(
+        rp.stderr_text().contains("differ from"),
+        "{}",
+        rp.stderr_text()
+    );
 }
 
 #[test]
@@ -102,26 +89,14 @@ fn recordings_convert_to_csv_and_bad_files_are_named() {
     let fx = Fixture::new("reccsv");
     let name = fx.loop_name("a");
     let rec_path = fx.dir.join("run.diprec");
-    let mut ctl = fx.spawn("controller", fx.controller(&name, "c", &["--wait", "spin"]));
-    let mut plant = fx.spawn(
-        "plant",
-        fx.plant(
-            &name,
-            "p",
-            &[
-                "--clock",
-                "lockstep",
-                "--duration",
-                "0.1",
-                "--wait",
-                "spin",
-                "--record",
-                rec_path.to_str().unwrap(),
-            ],
-        ),
+    fx.run(
+        &name,
+        fx.plant_opts("p")
+            .lockstep(0.1)
+            .spin()
+            .args([std::ffi::OsStr::new("--record"), rec_path.as_os_str()]),
+        fx.controller_opts("c").spin(),
     );
-    plant.wait_success(TIMEOUT);
-    ctl.wait_success(TIMEOUT);
 
     let prefix = fx.dir.join("conv");
     let out = Command::new(bin("plant"))

@@ -16,6 +16,7 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::path::{Path, PathBuf};
+use std::sync::mpsc;
 use std::time::Duration;
 
 use bus_types::LoopName;
@@ -68,11 +69,7 @@ const WARMUP: u64 = 200;
 const MEASURED: u64 = 1500;
 
 fn bus_args(fx: &Fixture) -> BusArgs {
-    BusArgs {
-        iox_prefix: Some(fx.prefix.clone()),
-        iox_root: Some(fx.iox_root.clone()),
-        ..Default::default()
-    }
+    fx.bus_args()
 }
 
 fn plant_config(
@@ -188,13 +185,14 @@ fn controller_stream_to(c: &mut ControllerLoop, out: &Path) -> stream::Writer {
 }
 
 /// Answers states, streaming the periodic summary to `out`; with `answer_limit`, stops
-/// answering after that many states (to starve the plant) and stays connected for 3 s.
+/// answering after that many states (to starve the plant) and stays connected until the
+/// plant says it is done (or its thread is gone).
 /// Returns the allocations over the measured states and their number.
 fn run_controller(
     name: &str,
     args: BusArgs,
     wait: WaitMode,
-    answer_limit: Option<u64>,
+    answer_limit: Option<(u64, mpsc::Receiver<()>)>,
     out: PathBuf,
 ) -> (u64, u64) {
     let loop_name = LoopName::new(name).unwrap();
@@ -205,7 +203,7 @@ fn run_controller(
         Handled::Answered { end_of_run, .. } => !end_of_run,
         Handled::Nothing => panic!("signal"),
     };
-    let limit = answer_limit.unwrap_or(u64::MAX);
+    let limit = answer_limit.as_ref().map_or(u64::MAX, |(n, _)| *n);
     let warm = WARMUP.min(limit / 3);
     for _ in 0..warm {
         assert!(next(&mut c));
@@ -227,7 +225,9 @@ fn run_controller(
         None => while next(&mut c) {},
         // Stay connected but silent until the plant is done: a peer leaving changes the
         // connections, and iceoryx2 allocates when it updates them (not steady state).
-        Some(_) => std::thread::sleep(Duration::from_secs(3)),
+        Some((_, plant_done)) => {
+            let _ = plant_done.recv_timeout(tests::TIMEOUT);
+        }
     }
     c.close_progress();
     assert!(writer.finish().is_empty());
@@ -313,11 +313,22 @@ fn realtime_plant_allocates_nothing_through_misses_and_the_safe_state() {
     let cfg = plant_config(&name, ClockMode::Realtime, WaitMode::Event, ticks, 2000.0);
     let (pa, ca) = (bus_args(&fx), bus_args(&fx));
     let out = fx.out_dir("p");
-    let plant = std::thread::spawn(move || run_plant(cfg, pa, out));
+    let (done, plant_done) = mpsc::channel();
+    let plant = std::thread::spawn(move || {
+        let result = run_plant(cfg, pa, out);
+        let _ = done.send(());
+        result
+    });
     let ctl_name = name.clone();
     let ctl_out = fx.out_dir("c");
     let ctl = std::thread::spawn(move || {
-        run_controller(&ctl_name, ca, WaitMode::Event, Some(300), ctl_out)
+        run_controller(
+            &ctl_name,
+            ca,
+            WaitMode::Event,
+            Some((300, plant_done)),
+            ctl_out,
+        )
     });
     let (plant_allocs, counters) = plant.join().unwrap();
     let (ctl_allocs, ctl_measured) = ctl.join().unwrap();

@@ -12,13 +12,13 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use plant::timing::{self, ControllerSummary, Metric, Outcome, PlantSummary, Role};
-use tests::{Fixture, TIMEOUT};
+use tests::{Fixture, Options, TIMEOUT};
 
 /// Plant time recorded before the kill, s.
 const RECORDED_S: f64 = 2.0;
 
 /// The periodic summary once it reports `RECORDED_S` of plant time.
-fn wait_for_summary(dir: &Path, plant: &mut tests::Proc) -> PlantSummary {
+fn wait_for_summary(dir: &Path, plant: &mut tests::Reaped) -> PlantSummary {
     let path = timing::summary_path(dir, Role::Plant);
     let started = Instant::now();
     loop {
@@ -29,11 +29,15 @@ fn wait_for_summary(dir: &Path, plant: &mut tests::Proc) -> PlantSummary {
         {
             return s;
         }
-        assert!(plant.running(), "plant ended early:\n{}", plant.stderr());
+        assert!(
+            plant.running(),
+            "plant ended early:\n{}",
+            plant.stderr_text()
+        );
         assert!(
             started.elapsed() < TIMEOUT,
             "no periodic summary with {RECORDED_S} s of plant time:\n{}",
-            plant.stderr()
+            plant.stderr_text()
         );
         std::thread::sleep(Duration::from_millis(20));
     }
@@ -70,31 +74,16 @@ fn rows(path: &Path, header: &str, fields: usize) -> Vec<Vec<String>> {
 fn a_killed_plant_leaves_its_summary_and_rows_so_far() {
     let fx = Fixture::new("kill9");
     let name = fx.loop_name("a");
-    let mut ctl = fx.spawn(
-        "controller",
-        fx.controller(&name, "c", &["--wait", "event"]),
+    let mut lp = fx.launch(
+        &name,
+        fx.plant_opts("p").realtime(60.0).rate(1000.0).event(),
+        fx.controller_opts("c").event(),
     );
-    let mut plant = fx.spawn(
-        "plant",
-        fx.plant(
-            &name,
-            "p",
-            &[
-                "--clock",
-                "realtime",
-                "--rate",
-                "1000",
-                "--duration",
-                "60",
-                "--wait",
-                "event",
-            ],
-        ),
-    );
+    let (plant, ctl) = (&mut lp.plant, &mut lp.controller);
     let dir = fx.out_dir("p");
-    let before = wait_for_summary(&dir, &mut plant);
+    let before = wait_for_summary(&dir, plant);
     plant.signal(libc::SIGKILL);
-    let status = plant.wait(TIMEOUT);
+    let status = plant.wait_within(TIMEOUT).unwrap();
     assert!(!status.success(), "the plant was killed: {status}");
 
     // The last periodic summary stands: whole, still "running", with counters that add up.
@@ -147,7 +136,7 @@ fn a_killed_plant_leaves_its_summary_and_rows_so_far() {
 
     // The controller outlives its plant and ends cleanly when asked.
     ctl.signal(libc::SIGTERM);
-    ctl.wait_success(TIMEOUT);
+    ctl.wait_success(TIMEOUT).unwrap();
 }
 
 /// States the controller has answered in its periodic summary before the kill.
@@ -157,27 +146,12 @@ const RECEIVED: u64 = 1000;
 fn a_killed_controller_leaves_its_summary_so_far() {
     let fx = Fixture::new("kill9c");
     let name = fx.loop_name("a");
-    let mut plant = fx.spawn(
+    let mut plant = fx.spawn_plant(
+        &name,
         "plant",
-        fx.plant(
-            &name,
-            "p",
-            &[
-                "--clock",
-                "realtime",
-                "--rate",
-                "1000",
-                "--duration",
-                "600",
-                "--wait",
-                "event",
-            ],
-        ),
+        fx.plant_opts("p").realtime(600.0).rate(1000.0).event(),
     );
-    let mut ctl = fx.spawn(
-        "controller",
-        fx.controller(&name, "c", &["--wait", "event"]),
-    );
+    let mut ctl = fx.spawn_controller(&name, "controller", fx.controller_opts("c").event());
     let dir = fx.out_dir("c");
     let path = timing::summary_path(&dir, Role::Controller);
     let started = Instant::now();
@@ -193,18 +167,26 @@ fn a_killed_controller_leaves_its_summary_so_far() {
         {
             break s;
         }
-        assert!(ctl.running(), "controller ended early:\n{}", ctl.stderr());
-        assert!(plant.running(), "plant ended early:\n{}", plant.stderr());
+        assert!(
+            ctl.running(),
+            "controller ended early:\n{}",
+            ctl.stderr_text()
+        );
+        assert!(
+            plant.running(),
+            "plant ended early:\n{}",
+            plant.stderr_text()
+        );
         assert!(
             started.elapsed() < TIMEOUT,
             "no periodic summary with {RECEIVED} states:\n{}",
-            ctl.stderr()
+            ctl.stderr_text()
         );
         std::thread::sleep(Duration::from_millis(20));
     };
-    let pid = ctl.pid();
+    let pid = ctl.id().unwrap();
     ctl.signal(libc::SIGKILL);
-    let status = ctl.wait(TIMEOUT);
+    let status = ctl.wait_within(TIMEOUT).unwrap();
     assert!(!status.success(), "the controller was killed: {status}");
 
     // The last periodic summary stands: whole, still "running", with counters that add up.
@@ -234,5 +216,5 @@ fn a_killed_controller_leaves_its_summary_so_far() {
 
     // The plant outlives its controller (braking in its safe state) and ends cleanly when asked.
     plant.signal(libc::SIGTERM);
-    plant.wait_success(TIMEOUT);
+    plant.wait_success(TIMEOUT).unwrap();
 }

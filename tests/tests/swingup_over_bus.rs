@@ -6,7 +6,7 @@
 
 use controller::closed_loop::{self, RunConfig};
 use plant::model::wrap_angle;
-use tests::{Fixture, TIMEOUT, controller_summary, plant_summary, trajectory};
+use tests::{Fixture, Options, controller_summary, plant_summary, trajectory};
 
 // Long enough for the preset to swing up and hold (it balances after about 16 s).
 const DURATION_S: f64 = 30.0;
@@ -33,30 +33,14 @@ fn lockstep_swing_up_over_the_bus_is_bit_identical_to_the_in_process_loop() {
 
     let fx = Fixture::new("swingup");
     let name = fx.loop_name("a");
-    let duration = DURATION_S.to_string();
-    let mut ctl = fx.spawn(
-        "controller",
-        fx.controller(&name, "c", &["--preset", "default", "--wait", "spin"]),
+    fx.run(
+        &name,
+        fx.plant_opts("p")
+            .lockstep(DURATION_S)
+            .spin()
+            .args(["--init", "0,0,pi,0,pi,0"]),
+        fx.controller_opts("c").preset("default").spin(),
     );
-    let mut plant = fx.spawn(
-        "plant",
-        fx.plant(
-            &name,
-            "p",
-            &[
-                "--clock",
-                "lockstep",
-                "--duration",
-                &duration,
-                "--wait",
-                "spin",
-                "--init",
-                "0,0,pi,0,pi,0",
-            ],
-        ),
-    );
-    plant.wait_success(TIMEOUT);
-    ctl.wait_success(TIMEOUT);
 
     let p = plant_summary(&fx.out_dir("p"));
     let c = controller_summary(&fx.out_dir("c"));
@@ -120,28 +104,13 @@ fn estimated_velocities_over_the_bus_match_the_in_process_loop_bit_for_bit() {
 
     let fx = Fixture::new("estimate");
     let name = fx.loop_name("a");
-    let duration = seconds.to_string();
-    let mut ctl = fx.spawn(
-        "controller",
-        fx.controller(&name, "c", &["--wait", "spin", "--estimate-velocities"]),
+    fx.run(
+        &name,
+        fx.plant_opts("p").lockstep(seconds).spin(),
+        fx.controller_opts("c")
+            .spin()
+            .args(["--estimate-velocities"]),
     );
-    let mut plant = fx.spawn(
-        "plant",
-        fx.plant(
-            &name,
-            "p",
-            &[
-                "--clock",
-                "lockstep",
-                "--duration",
-                &duration,
-                "--wait",
-                "spin",
-            ],
-        ),
-    );
-    plant.wait_success(TIMEOUT);
-    ctl.wait_success(TIMEOUT);
     let c = controller_summary(&fx.out_dir("c"));
     assert!(c.estimate_velocities);
     assert_eq!(c.plant_period_s, Some(0.001));
