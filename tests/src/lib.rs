@@ -127,6 +127,16 @@ impl Fixture {
             .expect("the loop runs to its end");
     }
 
+    /// Runs loop `a` in lockstep for `seconds`, both processes spinning, their outputs in `p`
+    /// and `c`, with `plant` and `controller` flags added.
+    pub fn run_lockstep(&self, seconds: f64, plant: &[&str], controller: &[&str]) {
+        self.run(
+            &self.loop_name("a"),
+            self.plant_opts("p").lockstep(seconds).spin().args(plant),
+            self.controller_opts("c").spin().args(controller),
+        );
+    }
+
     /// Starts a plant on `loop_name`, called `name`.
     pub fn spawn_plant(&self, loop_name: &str, name: &str, options: PlantOptions) -> Reaped {
         self.launcher(loop_name)

@@ -25,14 +25,7 @@ fn in_process(f: impl FnOnce(&mut RunConfig)) -> closed_loop::RunResult {
 
 /// Runs a lockstep loop with `plant_extra` flags; returns the plant's trajectory.
 fn lockstep(fx: &Fixture, duration_s: f64, plant_extra: &[&str]) -> Vec<TrajectoryRow> {
-    fx.run(
-        &fx.loop_name("a"),
-        fx.plant_opts("p")
-            .lockstep(duration_s)
-            .spin()
-            .args(plant_extra),
-        fx.controller_opts("c").spin(),
-    );
+    fx.run_lockstep(duration_s, plant_extra, &[]);
     trajectory(&fx.out_dir("p"))
 }
 

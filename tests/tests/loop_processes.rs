@@ -7,7 +7,10 @@
 use bus_types::StateFlags;
 use plant::runner::ClockMode;
 use plant::timing::PlantEventKind;
-use tests::{Fixture, Options, StateWatch, TIMEOUT, controller_summary, plant_summary, trajectory};
+use tests::{
+    ControllerOptions, Fixture, Loop, Options, PlantOptions, StateWatch, TIMEOUT,
+    controller_summary, plant_summary, trajectory,
+};
 
 fn assert_exact_lockstep(fx: &Fixture, out_p: &str, out_c: &str, ticks: u64) {
     let p = plant_summary(&fx.out_dir(out_p));
@@ -60,6 +63,24 @@ fn wait_for_seq(watch: &mut StateWatch, seq: u64) -> u64 {
         .seq
 }
 
+/// `name`'s loop started, once its plant has published state 300.
+fn under_way(fx: &Fixture, name: &str, plant: PlantOptions, controller: ControllerOptions) -> Loop {
+    let mut watch = fx.watch(name);
+    let lp = fx.launch(name, plant, controller);
+    wait_for_seq(&mut watch, 300);
+    lp
+}
+
+/// Loop `a` in real time, 60 s long with outputs in `p` and `c`, once 300 ticks have run.
+fn realtime_under_way(fx: &Fixture) -> Loop {
+    under_way(
+        fx,
+        &fx.loop_name("a"),
+        fx.plant_opts("p").realtime(60.0).event(),
+        fx.controller_opts("c").event(),
+    )
+}
+
 /// The last tick's flags in the plant's per-tick file.
 fn last_tick_flags(fx: &Fixture, out: &str) -> u32 {
     let ticks = std::fs::read_to_string(plant::timing::ticks_path(&fx.out_dir(out))).unwrap();
@@ -70,12 +91,7 @@ fn last_tick_flags(fx: &Fixture, out: &str) -> u32 {
 #[test]
 fn lockstep_loop_closes_with_exact_counts() {
     let fx = Fixture::new("lockstep");
-    let name = fx.loop_name("a");
-    fx.run(
-        &name,
-        fx.plant_opts("p").lockstep(1.0).spin(),
-        fx.controller_opts("c").spin(),
-    );
+    fx.run_lockstep(1.0, &[], &[]);
     assert_exact_lockstep(&fx, "p", "c", 1000);
     let p = plant_summary(&fx.out_dir("p"));
     assert_eq!(p.clock, "lockstep");
@@ -233,14 +249,7 @@ fn killed_controller_sends_the_plant_to_its_safe_state() {
 #[test]
 fn sigint_ends_both_processes_cleanly_with_everything_written() {
     let fx = Fixture::new("sigint");
-    let name = fx.loop_name("a");
-    let mut watch = fx.watch(&name);
-    let mut lp = fx.launch(
-        &name,
-        fx.plant_opts("p").realtime(60.0).event(),
-        fx.controller_opts("c").event(),
-    );
-    wait_for_seq(&mut watch, 300);
+    let mut lp = realtime_under_way(&fx);
     lp.plant.signal(libc::SIGINT);
     // The plant's last state carried END_OF_RUN, so the controller ends on its own.
     lp.wait_success(TIMEOUT).unwrap();
@@ -263,14 +272,7 @@ fn sigint_ends_both_processes_cleanly_with_everything_written() {
 #[test]
 fn sigterm_ends_the_controller_cleanly() {
     let fx = Fixture::new("sigterm");
-    let name = fx.loop_name("a");
-    let mut watch = fx.watch(&name);
-    let mut lp = fx.launch(
-        &name,
-        fx.plant_opts("p").realtime(60.0).event(),
-        fx.controller_opts("c").event(),
-    );
-    wait_for_seq(&mut watch, 300);
+    let mut lp = realtime_under_way(&fx);
     lp.controller.signal(libc::SIGTERM);
     lp.controller.wait_success(TIMEOUT).unwrap();
     let c = controller_summary(&fx.out_dir("c"));
@@ -327,13 +329,12 @@ fn missing_plant_is_a_clear_error_within_the_timeout() {
 fn lockstep_plant_whose_controller_dies_brakes_then_fails_clearly() {
     let fx = Fixture::new("lockdead");
     let name = fx.loop_name("a");
-    let mut watch = fx.watch(&name);
-    let mut lp = fx.launch(
+    let mut lp = under_way(
+        &fx,
         &name,
         fx.plant_opts("p").lockstep(200.0).event().peer_timeout(0.5),
         fx.controller_opts("c").event(),
     );
-    wait_for_seq(&mut watch, 300);
     lp.controller.signal(libc::SIGKILL);
     let _ = lp.controller.wait_within(TIMEOUT);
     let status = lp.plant.wait_within(TIMEOUT).unwrap();
@@ -412,7 +413,10 @@ fn a_controller_killed_mid_swing_is_braked_out_and_a_restarted_one_swings_up_aga
     assert_eq!(c.controller_losses, 1);
     assert_eq!(c.end_stop_hits, 0);
     assert_eq!(c.answered + c.missed, c.ticks);
-    assert_eq!(c.missed, c.missed_peer_absent);
+    // Every miss is put down to the lost controller, but for the tick the signal ended (its
+    // answer may not have come).
+    assert_eq!(c.missed, c.missed_peer_absent + c.missed_no_command);
+    assert!(c.missed_no_command <= 1, "{c:?}");
     let kinds: Vec<_> = p.events.iter().map(|e| e.kind).collect();
     assert_eq!(
         kinds,
@@ -505,13 +509,12 @@ fn second_plant_on_the_same_loop_is_refused() {
 fn a_killed_plant_is_replaced_and_the_controller_starts_over() {
     let fx = Fixture::new("restart");
     let name = fx.loop_name("a");
-    let mut watch = fx.watch(&name);
-    let mut lp = fx.launch(
+    let mut lp = under_way(
+        &fx,
         &name,
         fx.plant_opts("p1").realtime(60.0).event(),
         fx.controller_opts("c").event().peer_timeout(30.0),
     );
-    wait_for_seq(&mut watch, 300);
     lp.plant.signal(libc::SIGKILL);
     let _ = lp.plant.wait_within(TIMEOUT);
     // The controller finds the plant dead (iceoryx2 liveness) and waits for another one.

@@ -6,7 +6,7 @@ use controller::{Config, Controller, Measurement};
 use plant::model::{Params, StateVector, wrap_angle};
 use plant::rapier_plant::RapierPlant;
 use plant::simulator::Limits;
-use tests::{Fixture, Options, plant_summary, trajectory};
+use tests::{Fixture, plant_summary, trajectory};
 
 const DURATION_S: f64 = 15.0;
 
@@ -47,14 +47,10 @@ fn lockstep_swing_up_of_the_rapier_plant_over_the_bus_matches_the_in_process_loo
     let (reference, final_state) = in_process();
 
     let fx = Fixture::new("rapier");
-    let name = fx.loop_name("a");
-    fx.run(
-        &name,
-        fx.plant_opts("p")
-            .lockstep(DURATION_S)
-            .spin()
-            .args(["--backend", "rapier"]),
-        fx.controller_opts("c").preset("default").spin(),
+    fx.run_lockstep(
+        DURATION_S,
+        &["--backend", "rapier"],
+        &["--preset", "default"],
     );
 
     let p = plant_summary(&fx.out_dir("p"));

@@ -26,14 +26,7 @@ fn a_replayed_lockstep_run_reproduces_every_command_and_catches_a_different_law(
     let rec_arg = rec_path.to_str().unwrap();
 
     // 1. The recorded run: 3 s of swing-up, measured velocities.
-    fx.run(
-        &name,
-        fx.plant_opts("p")
-            .lockstep(3.0)
-            .spin()
-            .args(["--record", rec_arg]),
-        fx.controller_opts("c").spin(),
-    );
+    fx.run_lockstep(3.0, &["--record", rec_arg], &[]);
 
     let rec = Recording::read(&rec_path).expect("recording readable");
     assert_eq!(
@@ -87,16 +80,8 @@ fn a_replayed_lockstep_run_reproduces_every_command_and_catches_a_different_law(
 #[test]
 fn recordings_convert_to_csv_and_bad_files_are_named() {
     let fx = Fixture::new("reccsv");
-    let name = fx.loop_name("a");
     let rec_path = fx.dir.join("run.diprec");
-    fx.run(
-        &name,
-        fx.plant_opts("p")
-            .lockstep(0.1)
-            .spin()
-            .args([std::ffi::OsStr::new("--record"), rec_path.as_os_str()]),
-        fx.controller_opts("c").spin(),
-    );
+    fx.run_lockstep(0.1, &["--record", rec_path.to_str().unwrap()], &[]);
 
     let prefix = fx.dir.join("conv");
     let out = Command::new(bin("plant"))

@@ -6,7 +6,7 @@
 
 use controller::closed_loop::{self, RunConfig};
 use plant::model::wrap_angle;
-use tests::{Fixture, Options, controller_summary, plant_summary, trajectory};
+use tests::{Fixture, controller_summary, plant_summary, trajectory};
 
 // Long enough for the preset to swing up and hold (it balances after about 16 s).
 const DURATION_S: f64 = 30.0;
@@ -32,14 +32,10 @@ fn lockstep_swing_up_over_the_bus_is_bit_identical_to_the_in_process_loop() {
     let reference = in_process(initial);
 
     let fx = Fixture::new("swingup");
-    let name = fx.loop_name("a");
-    fx.run(
-        &name,
-        fx.plant_opts("p")
-            .lockstep(DURATION_S)
-            .spin()
-            .args(["--init", "0,0,pi,0,pi,0"]),
-        fx.controller_opts("c").preset("default").spin(),
+    fx.run_lockstep(
+        DURATION_S,
+        &["--init", "0,0,pi,0,pi,0"],
+        &["--preset", "default"],
     );
 
     let p = plant_summary(&fx.out_dir("p"));
@@ -103,14 +99,7 @@ fn estimated_velocities_over_the_bus_match_the_in_process_loop_bit_for_bit() {
     let reference = closed_loop::run(&cfg).expect("in-process run");
 
     let fx = Fixture::new("estimate");
-    let name = fx.loop_name("a");
-    fx.run(
-        &name,
-        fx.plant_opts("p").lockstep(seconds).spin(),
-        fx.controller_opts("c")
-            .spin()
-            .args(["--estimate-velocities"]),
-    );
+    fx.run_lockstep(seconds, &[], &["--estimate-velocities"]);
     let c = controller_summary(&fx.out_dir("c"));
     assert!(c.estimate_velocities);
     assert_eq!(c.plant_period_s, Some(0.001));
