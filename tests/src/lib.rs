@@ -5,8 +5,9 @@
 //! on every path (panics included).
 
 use std::fs;
+use std::io::Write as _;
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Command, Stdio};
 use std::sync::OnceLock;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
@@ -169,9 +170,18 @@ impl Fixture {
             .controller_command(&self.controller_opts(out).args(extra))
     }
 
-    /// Spawns `cmd` (stdin and stdout closed, stderr collected); `name` labels it.
+    /// Spawns `cmd` (stdin and stdout closed); `name` labels it. Its stderr is collected and
+    /// also written to `<name>.stderr` in the fixture's directory (kept with `DIP_TESTS_KEEP`).
     pub fn spawn(&self, name: &str, mut cmd: Command) -> Reaped {
-        bench::harness::reaper::spawn(&mut cmd, name).expect("spawn")
+        let mut log = fs::File::create(self.dir.join(format!("{name}.stderr"))).expect("log");
+        cmd.stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped());
+        let child = cmd.spawn().expect("spawn");
+        let sink = move |line: &str| {
+            let _ = writeln!(log, "{line}");
+        };
+        Reaped::with_lines(child, name, Some(Box::new(sink)))
     }
 
     /// Observes `loop_name`'s states on this fixture's bus.
