@@ -7,7 +7,6 @@ use std::time::{Duration, Instant};
 use bus_types::{CONTRACT_VERSION, CommandFlags, HoldReason, LoopName, State, StateFlags};
 use controller::closed_loop::{self, Kick, RunConfig};
 use plant::bus::{PlantEndpoint, WaitMode};
-use plant::model::wrap_angle;
 use tests::{
     Fixture, Options, TIMEOUT, TrajectoryRow, controller_summary, plant_summary, trajectory,
 };
@@ -47,7 +46,7 @@ fn assert_states_bit_identical(bus: &[TrajectoryRow], local: &[closed_loop::Row]
 fn upright_at_end(rows: &[TrajectoryRow]) -> bool {
     rows[rows.len() - 2000..]
         .iter()
-        .all(|r| wrap_angle(r.x[2]).abs() <= 0.05 && wrap_angle(r.x[4]).abs() <= 0.05)
+        .all(|r| controller::judge::upright(&r.x))
 }
 
 #[test]

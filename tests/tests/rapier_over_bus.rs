@@ -3,7 +3,7 @@
 //! adds transport, never arithmetic, whichever backend is behind the seam).
 
 use controller::{Config, Controller, Measurement};
-use plant::model::{Params, StateVector, wrap_angle};
+use plant::model::{Params, StateVector};
 use plant::rapier_plant::RapierPlant;
 use plant::simulator::Limits;
 use tests::{Fixture, plant_summary, trajectory};
@@ -77,7 +77,7 @@ fn lockstep_swing_up_of_the_rapier_plant_over_the_bus_matches_the_in_process_loo
     // Swung up: upright over the last 2 s, rail never touched.
     let upright_at_end = rows[rows.len() - 2000..]
         .iter()
-        .all(|r| wrap_angle(r.x[2]).abs() <= 0.05 && wrap_angle(r.x[4]).abs() <= 0.05);
+        .all(|r| controller::judge::upright(&r.x));
     assert!(upright_at_end, "rods not upright over the last 2 s");
     assert_eq!(p.counters.end_stop_hits, 0);
 }

@@ -5,7 +5,6 @@
 //! must agree bit for bit: the bus adds transport, never arithmetic.
 
 use controller::closed_loop::{self, RunConfig};
-use plant::model::wrap_angle;
 use tests::{Fixture, controller_summary, plant_summary, trajectory};
 
 // Long enough for the preset to swing up and hold (it balances after about 16 s).
@@ -80,7 +79,7 @@ fn lockstep_swing_up_over_the_bus_is_bit_identical_to_the_in_process_loop() {
     );
     let upright_at_end = rows[rows.len() - 2000..]
         .iter()
-        .all(|r| wrap_angle(r.x[2]).abs() <= 0.05 && wrap_angle(r.x[4]).abs() <= 0.05);
+        .all(|r| controller::judge::upright(&r.x));
     assert!(upright_at_end, "rods not upright over the last 2 s");
     assert!(rows.iter().all(|r| r.x[0].abs() < 0.5), "rail touched");
     assert_eq!(p.counters.end_stop_hits, 0);
