@@ -9,7 +9,8 @@
 //! (woken by the state-ready event), and checks, by counts and invariants only (never wall
 //! time):
 //! 1. every state: contract version, finite numbers, only defined flags, seq strictly
-//!    increasing, plant time consistent with seq (exact for a simulator; for a driver's own clock,
+//!    increasing and skipped only for an overrun (at most one seq in 200 proven never
+//!    published), plant time consistent with seq (exact for a simulator; for a driver's own clock,
 //!    strictly increasing, the period its mean), timestamps ordered, and `COMMAND_MISSED` set exactly when the
 //!    tick did not run on the answer to the state before it (the driver's own echo);
 //! 2. the response to a known open-loop input (sign and units): `u = +2 m/s^2` from hanging at
@@ -89,6 +90,12 @@ struct Checker {
     period_s: Option<f64>,
     states: u64,
     gaps: u64,
+    /// When the suite last found the state service empty, ns.
+    last_empty_ns: u64,
+    /// The earliest a state was sampled relative to its seq's slot, ns (the schedule's offset).
+    min_lateness_ns: Option<i64>,
+    /// Gaps proven to be the driver's: see [`Checker::skipped`].
+    proven_skips: u64,
 }
 
 impl Checker {
@@ -100,9 +107,12 @@ impl Checker {
             if let Some(s) = self.bus.try_receive().expect("receive") {
                 break s;
             }
+            self.last_empty_ns = monotonic_ns();
             assert!(started.elapsed() < TIMEOUT, "no state from the driver");
+            // A short wait: the suite looks often enough to tell a skipped seq from one it
+            // missed (see `skipped`).
             self.bus
-                .wait_event(std::time::Duration::from_millis(1))
+                .wait_event(std::time::Duration::from_micros(200))
                 .expect("wait for the state-ready event");
         };
         self.check(&s);
@@ -133,7 +143,7 @@ impl Checker {
             s.t_published_ns <= monotonic_ns(),
             "state published in the future: {s:?}"
         );
-        if let Some(prev) = &self.last {
+        if let Some(prev) = self.last {
             assert!(s.seq > prev.seq, "seq {} after {}", s.seq, prev.seq);
             assert!(
                 s.t_sampled_ns > prev.t_sampled_ns,
@@ -141,6 +151,9 @@ impl Checker {
                 s.seq
             );
             self.gaps += s.seq - prev.seq - 1;
+            if s.seq > prev.seq + 1 && self.skipped(s) {
+                self.proven_skips += 1;
+            }
             let dt = (s.plant_time_s - prev.plant_time_s) / (s.seq - prev.seq) as f64;
             match self.period_s {
                 None => {
@@ -187,6 +200,28 @@ impl Checker {
         self.states += 1;
         self.first.get_or_insert(*s);
         self.last = Some(*s);
+    }
+
+    /// Whether the seq before `s`, which the suite did not see, was (most likely) never
+    /// published. With a
+    /// buffer of one, a state published and not yet read is there until the next replaces it:
+    /// so an empty look at the service after the missing state's slot and before `s` was
+    /// published proves it never came, provided the missing state was due at least half a
+    /// period before `s` (that is, `s` is on the driver's schedule, not a late tick catching
+    /// up). A state the suite missed because it was itself descheduled leaves no such look.
+    fn skipped(&mut self, s: &State) -> bool {
+        let (Some(first), Some(period)) = (self.first, self.period_s) else {
+            return false;
+        };
+        let period_ns = period * 1e9;
+        let slot = first.t_sampled_ns as f64 + (s.seq - first.seq) as f64 * period_ns;
+        let lateness = (s.t_sampled_ns as f64 - slot) as i64;
+        let min = *self.min_lateness_ns.get_or_insert(lateness);
+        self.min_lateness_ns = Some(min.min(lateness));
+        let on_schedule = ((lateness - min.min(lateness)) as f64) < 0.25 * period_ns;
+        let looked = self.last_empty_ns as f64 > s.t_published_ns as f64 - 0.5 * period_ns
+            && self.last_empty_ns < s.t_published_ns;
+        on_schedule && looked
     }
 
     fn answer(&self, s: &State, u: f64) {
@@ -254,6 +289,7 @@ fn the_suite_passes_a_correct_driver_and_catches_each_broken_rule() {
         "applies-hold",
         "applies-other-version",
         "hides-saturation",
+        "skips-seq",
     ] {
         let words = driver(broken);
         let tag = format!("br{}", &broken[..4]);
@@ -302,6 +338,9 @@ fn run_suite(tag: &str, words: &[String]) {
         period_s: None,
         states: 0,
         gaps: 0,
+        last_empty_ns: 0,
+        min_lateness_ns: None,
+        proven_skips: 0,
     };
 
     // 1. Hold still (u = 0) for 200 states: every state checked.
@@ -529,10 +568,19 @@ fn run_suite(tag: &str, words: &[String]) {
         "exit after SIGTERM: {status}; stderr:\n{}",
         driver.stderr_text()
     );
-    // Every seq between the first and the last is accounted for: seen, or a gap.
-    assert_eq!(ck.states + ck.gaps, s.seq - first.seq + 1);
+    // A driver skips a seq only for an overrun, and the contract bounds overruns at one seq
+    // in 200. A buffer of one cannot tell a skipped seq from a late one the next replaced at
+    // once (a catch-up after a stall), so a few proofs are false: the bound, not zero, is
+    // what fails a driver (measured: 0-2 of about 1700 for the shipped plant on a loaded
+    // 2-core machine; the skipping test driver, one in 50, leaves one at every skip).
+    assert!(
+        ck.proven_skips <= (ck.states / 200).max(2),
+        "the driver skipped {} seqs (never published; {} gaps in all)",
+        ck.proven_skips,
+        ck.gaps
+    );
     eprintln!(
-        "driver contract: {} states checked, {} seq gaps seen by the suite (host scheduling), period {period} s",
-        ck.states, ck.gaps
+        "driver contract: {} states checked, {} seq gaps ({} proven skipped), period {period} s",
+        ck.states, ck.gaps, ck.proven_skips
     );
 }

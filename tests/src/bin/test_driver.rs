@@ -35,6 +35,9 @@ enum Defect {
     AppliesOtherVersion,
     /// Clamps a command beyond its actuator without flagging it.
     HidesSaturation,
+    /// Runs every fiftieth tick without publishing its state (four times the overruns the
+    /// contract allows).
+    SkipsSeq,
 }
 
 #[derive(Debug, clap::Parser)]
@@ -167,7 +170,9 @@ fn main() -> anyhow::Result<()> {
         .filter(|(on, _)| *on)
         .fold(0, |flags, (_, bit)| flags | bit);
         s.t_published_ns = monotonic_ns();
-        bus.send(s)?;
+        if args.defect != Defect::SkipsSeq || seq % 50 != 25 {
+            bus.send(s)?;
+        }
         let deadline = started + Duration::from_secs_f64((seq + 1) as f64 * PERIOD_S);
         std::thread::sleep(deadline.saturating_duration_since(Instant::now()));
     }
