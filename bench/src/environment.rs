@@ -1,8 +1,8 @@
 //! What the figures were measured on: CPU, kernel, clock source, governor, pinning, priority
 //! and memory locking (asked for and granted), build profile and crate versions.
 //!
-//! Also the small real-time helpers the harness itself needs around [`plant::rt`]: a pin that
-//! restores the thread's affinity, and holding `/dev/cpu_dma_latency`.
+//! Also the small real-time helpers the harness itself needs around [`plant::runtime::rt`]: a pin
+//! that restores the thread's affinity, and holding `/dev/cpu_dma_latency`.
 
 use std::fs;
 use std::io::Write;

@@ -15,7 +15,7 @@
 //! bench faults --cases 20 --classes noise,kick --json out/faults.json
 //! ```
 
-use plant::flags::within;
+use plant::runtime::flags::within;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command as Process, ExitCode};
@@ -24,7 +24,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail};
 use controller::campaign::{self, Case, KICK_T, RigRanges};
 use controller::closed_loop::{self, Kick};
-use plant::timing::{self, PlantSummary, Role};
+use plant::runtime::timing::{self, PlantSummary, Role};
 use plant::{Limits, Params};
 use serde::Serialize;
 
@@ -695,7 +695,7 @@ fn judge_kill(
     plant_outage_s: Option<f64>,
     judged: &crate::swingup::SwingupSummary,
 ) -> KillOutcome {
-    use plant::timing::{ControllerSummary, PlantEventKind};
+    use plant::runtime::timing::{ControllerSummary, PlantEventKind};
     let Some(kill) = case.kill else {
         return KillOutcome {
             passed: true,
@@ -935,7 +935,7 @@ pub fn run(args: FaultsArgs) -> anyhow::Result<ExitCode> {
         classes: rates,
     };
     if let Some(path) = &args.json {
-        plant::timing::write_json(path, &report).context("--json")?;
+        plant::runtime::timing::write_json(path, &report).context("--json")?;
     }
     Ok(ExitCode::SUCCESS)
 }

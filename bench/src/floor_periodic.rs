@@ -52,7 +52,7 @@ pub struct MonotonicClock(pub SleepMethod);
 impl TickClock for MonotonicClock {
     #[inline]
     fn now(&mut self) -> u64 {
-        plant::timing::monotonic_ns()
+        plant::runtime::timing::monotonic_ns()
     }
 
     #[inline]
@@ -63,7 +63,7 @@ impl TickClock for MonotonicClock {
                 while !crate::rt::sleep_until(deadline_ns) {}
             }
             SleepMethod::Spin => {
-                while plant::timing::monotonic_ns() < deadline_ns {
+                while plant::runtime::timing::monotonic_ns() < deadline_ns {
                     core::hint::spin_loop();
                 }
             }

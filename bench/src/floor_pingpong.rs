@@ -1,5 +1,5 @@
 //! The transport floor: iceoryx2 ping-pong between two pinned processes through the loop's own
-//! endpoints ([`plant::bus::Endpoint`]: the loop's payloads, [`bus_types::State`] out and
+//! endpoints ([`plant::runtime::bus::Endpoint`]: the loop's payloads, [`bus_types::State`] out and
 //! [`bus_types::Command`] back, its QoS and its wake-up), with nothing else on either side.
 //!
 //! The ping side is the harness's own thread on the plant's core, paced like the plant (the
@@ -19,14 +19,14 @@ use anyhow::{Context, bail};
 use bus_types::{Command, LoopName, State, StateFlags};
 use hdrhistogram::Histogram;
 use iceoryx2::prelude::ZeroCopySend;
-use plant::bus::{BusArgs, ControllerEndpoint, Endpoint, PlantEndpoint};
+use plant::runtime::bus::{BusArgs, ControllerEndpoint, Endpoint, PlantEndpoint};
 use serde::{Deserialize, Serialize};
 
 use crate::WaitMode;
 use crate::floor_periodic::{self, MonotonicClock, PeriodicSummary, SleepMethod};
 use crate::iox::IoxScope;
 use crate::stats::{self, Stats};
-use plant::timing::monotonic_ns;
+use plant::runtime::timing::monotonic_ns;
 
 /// The floor's loop name: its services are named like a loop's (`dip/bench-floor/...`), in the
 /// run's own iceoryx2 namespace.

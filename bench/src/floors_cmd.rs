@@ -1,6 +1,6 @@
 //! `bench floors`: the floors alone.
 
-use plant::flags::within;
+use plant::runtime::flags::within;
 use std::process::ExitCode;
 
 use crate::WaitMode;

@@ -1,5 +1,8 @@
 //! The benchmark harness and the one-command demo.
 //!
+//! Where it sits: `bus-types` <- `plant` <- `controller` <- `bench` (`tests` use all). It spawns
+//! the `plant` and `controller` binaries and reads their run record through `plant::runtime`.
+//!
 //! * [`floor_periodic`], [`floor_pingpong`]: the floors every figure is reported against.
 //! * [`environment`]: what the figures were measured on.
 //! * [`stats`]: percentile summaries; [`report`]: the JSON report and the terminal table;
@@ -25,4 +28,4 @@ pub mod sweep;
 pub mod swingup;
 
 /// How a process waits for its peer's samples: the loop's own (`--wait` of both processes).
-pub use plant::bus::WaitMode;
+pub use plant::runtime::bus::WaitMode;

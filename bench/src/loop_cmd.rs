@@ -1,7 +1,7 @@
 //! `bench loop`: the floors, then the real loop (`plant run` + `controller run`, real-time
 //! clock, pinned), and the report of one against the other.
 
-use plant::flags::within;
+use plant::runtime::flags::within;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command as Process, ExitCode};
@@ -9,7 +9,7 @@ use std::time::Duration;
 
 use anyhow::{Context, bail};
 use hdrhistogram::Histogram;
-use plant::timing::{self, ControllerSummary, PlantSummary, Role, Stats};
+use plant::runtime::timing::{self, ControllerSummary, PlantSummary, Role, Stats};
 
 use crate::WaitMode;
 use crate::environment::{self, DmaLatencyGuard, Granted};
@@ -552,10 +552,11 @@ pub fn default_out_dir(command: &str) -> PathBuf {
 /// Creates the output directory and proves it and `--json` writable, before any work: a bad
 /// path is refused in one line now, not after the floors and the run.
 pub fn prepare_outputs(out_dir: &Path, json: Option<&Path>) -> anyhow::Result<()> {
-    plant::output::probe_dir(out_dir)
+    plant::runtime::output::probe_dir(out_dir)
         .with_context(|| format!("--out-dir {}", out_dir.display()))?;
     if let Some(json) = json {
-        plant::output::probe_file(json).with_context(|| format!("--json {}", json.display()))?;
+        plant::runtime::output::probe_file(json)
+            .with_context(|| format!("--json {}", json.display()))?;
     }
     Ok(())
 }

@@ -35,7 +35,7 @@ enum Cmd {
 }
 
 fn main() -> ExitCode {
-    let cli: Cli = plant::flags::parse("bench");
+    let cli: Cli = plant::runtime::flags::parse("bench");
     let result = match cli.command {
         Cmd::Swingup(args) => bench::swingup::run(args),
         Cmd::Sweep(args) => bench::sweep::run(args),

@@ -407,14 +407,14 @@ pub fn table(r: &LoopReport) -> String {
 }
 
 /// Writes tagged histograms as one interval each (values in ns) in the HdrHistogram log format,
-/// whole or not at all (see `plant::output`).
+/// whole or not at all (see `plant::runtime::output`).
 pub fn write_interval_log(
     path: &Path,
     comment: &str,
     run: Duration,
     histograms: &[(&str, &Histogram<u64>)],
-) -> Result<(), plant::output::OutputError> {
-    plant::output::write_file(path, |out| {
+) -> Result<(), plant::runtime::output::OutputError> {
+    plant::runtime::output::write_file(path, |out| {
         write_interval_log_to(out, comment, run, histograms)
     })
 }

@@ -22,7 +22,7 @@
 //! and the END_OF_RUN state, from `plant-summary.json`): start-up, peer discovery and writing
 //! the output files are not part of the soak.
 
-use plant::flags::within;
+use plant::runtime::flags::within;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::io::{BufRead, BufReader};
@@ -32,8 +32,9 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use bus_types::LoopName;
-use plant::runner::{MAX_TICKS, TickRecord};
-use plant::timing::{
+use plant::runner::MAX_TICKS;
+use plant::runtime::stream::TickRecord;
+use plant::runtime::timing::{
     self, ControllerCounters, ControllerSummary, Outcome, PlantCounters, PlantSummary, Role, Stats,
 };
 use serde::{Deserialize, Serialize};
@@ -233,7 +234,7 @@ pub fn mem_figures(in_loop: &[(f64, ProcMem)], warmup_s: f64, all: &[ProcMem]) -
     }
 }
 
-/// What the plant's per-tick log (`plant::runner::TickRecord`, one per state) accounts for.
+/// What the plant's per-tick log (`plant::runtime::stream::TickRecord`, one per state) accounts for.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LogFigures {
     /// `size_of::<TickRecord>()`.
@@ -932,8 +933,8 @@ fn write_samples(
     path: &Path,
     samples: &[MemSample],
     loop_start_ns: u64,
-) -> Result<(), plant::output::OutputError> {
-    plant::output::write_file(path, |out| write_samples_to(out, samples, loop_start_ns))
+) -> Result<(), plant::runtime::output::OutputError> {
+    plant::runtime::output::write_file(path, |out| write_samples_to(out, samples, loop_start_ns))
 }
 
 fn write_samples_to(

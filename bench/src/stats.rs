@@ -1,14 +1,14 @@
 //! Percentile summaries and histogram helpers.
 //!
 //! Every figure of the harness is an HdrHistogram of nanoseconds (the same bounds and precision
-//! as the plant's and controller's own recorders, [`plant::timing`]), summarised as
+//! as the plant's and controller's own recorders, [`plant::runtime::timing`]), summarised as
 //! [`Stats`]: n, min, p50, p90, p99, p99.9, max (and the mean).
 
 use hdrhistogram::Histogram;
 use serde::{Deserialize, Serialize};
 
-pub use plant::timing::Stats;
-use plant::timing::{HISTOGRAM_MAX_NS, HISTOGRAM_SIGFIG};
+pub use plant::runtime::timing::Stats;
+use plant::runtime::timing::{HISTOGRAM_MAX_NS, HISTOGRAM_SIGFIG};
 
 /// A fresh histogram with the workspace's bounds: 1 ns ..= 60 s, 3 significant figures.
 pub fn histogram() -> Histogram<u64> {

@@ -1,7 +1,7 @@
 //! `bench sweep`: the loop at rising rates in both wake-up modes, each point with its floors
 //! measured right before it, the misses beyond the floor's, and the highest clean rate.
 
-use plant::flags::within;
+use plant::runtime::flags::within;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -181,7 +181,7 @@ pub fn run(args: SweepArgs) -> anyhow::Result<ExitCode> {
     println!("{}", table(&report));
     let sweep_json = out_dir.join("sweep.json");
     for path in std::iter::once(sweep_json.as_path()).chain(args.json.as_deref()) {
-        if let Err(e) = plant::timing::write_json(path, &report) {
+        if let Err(e) = plant::runtime::timing::write_json(path, &report) {
             write_failures.push(e.to_string());
         }
     }

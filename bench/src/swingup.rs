@@ -6,7 +6,7 @@
 //! polled 10 times a second from this (unpinned, mostly sleeping) process: the publishers
 //! deliver one more copy per sample, nothing waits for it. `--quiet` leaves it out.
 
-use plant::flags::within;
+use plant::runtime::flags::within;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command as Process, ExitCode};
@@ -17,7 +17,7 @@ use bus_types::{Command, LoopName, Stage, State, StateFlags, StateIndex};
 use controller::closed_loop::{END_HOLD, UPRIGHT_BAND, UPRIGHT_HOLD, stage_name};
 use iceoryx2::prelude::*;
 use plant::model::wrap_angle;
-use plant::timing::{self, ControllerSummary, Metric, PlantSummary, Role, Stats};
+use plant::runtime::timing::{self, ControllerSummary, Metric, PlantSummary, Role, Stats};
 use serde::{Deserialize, Serialize};
 
 use crate::WaitMode;

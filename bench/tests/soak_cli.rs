@@ -130,7 +130,7 @@ fn a_short_soak_counts_everything_and_every_invariant_holds() {
     assert_eq!(r["memory"]["warmup_s"], 0.0);
     assert_eq!(
         u(&r, "memory.plant_log.record_bytes"),
-        std::mem::size_of::<plant::runner::TickRecord>() as u64
+        std::mem::size_of::<plant::runtime::stream::TickRecord>() as u64
     );
     assert_eq!(u(&r, "memory.plant_log.records"), ticks + 1);
     assert_eq!(r["memory"]["plant_log"]["expected_growth_kib"], 0.0);

@@ -5,6 +5,9 @@
 //! in this crate beyond deriving names; a driver author can implement the contract from this
 //! file and `README.md` alone.
 //!
+//! Where it sits: `bus-types` <- `plant` <- `controller` <- `bench` (`tests` use all). This
+//! crate depends on none of them; every other crate of the workspace depends on it.
+//!
 //! # Units and sign conventions (the single source of truth)
 //!
 //! * SI units throughout: metres, seconds, radians, m/s, rad/s, m/s^2. Timestamps are

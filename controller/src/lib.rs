@@ -2,6 +2,12 @@
 //!
 //! Pure logic (laws, operator, supervisor, estimator) has no I/O; the process loop in
 //! `runner` is a thin shell around [`Controller`].
+//!
+//! Where it sits: `bus-types` <- `plant` <- `controller` <- `bench` (`tests` use all). From the
+//! plant it takes the model, integrator, simulator and fault types, and `plant::runtime`, the
+//! code both processes share (bus endpoints, process set-up, flags, the run record); it takes
+//! the plant without its default features, so it builds neither rapier nor the plant's runner
+//! or command line (`.ci/run` checks that rapier stays out of its dependency tree).
 
 use bus_types::Stage;
 

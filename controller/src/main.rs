@@ -22,7 +22,7 @@ enum Cmd {
 }
 
 fn main() -> std::process::ExitCode {
-    let cli: Cli = plant::flags::parse("controller");
+    let cli: Cli = plant::runtime::flags::parse("controller");
     let result = match cli.command {
         Cmd::Simulate(args) => controller::simulate_cli::run(args),
         Cmd::Run(args) => controller::runner::run(args),

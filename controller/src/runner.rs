@@ -16,10 +16,10 @@
 //! With `--out-dir`, a writer thread replaces `controller-summary.json` about once a second
 //! with the counters so far and `"outcome": "running"` (no metrics: the whole-run histograms
 //! stay in the loop until the end), and appends the loop's histogram intervals to
-//! `controller-histograms.hlog` about once a second ([`plant::intervals`]), so a controller
-//! killed outright leaves both. The loop hands it a [`Progress`] snapshot over a small
-//! pre-allocated ring ([`plant::stream::NoteTx`]) and its filled histograms over another, and
-//! does no I/O itself; the final summary replaces the periodic one at the end.
+//! `controller-histograms.hlog` about once a second ([`plant::runtime::intervals`]), so a
+//! controller killed outright leaves both. The loop hands it a [`Progress`] snapshot over a small
+//! pre-allocated ring ([`plant::runtime::stream::NoteTx`]) and its filled histograms over another,
+//! and does no I/O itself; the final summary replaces the periodic one at the end.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -29,13 +29,15 @@ use anyhow::{Context, anyhow, bail};
 use bus_types::{
     CONTRACT_VERSION, Command, CommandFlags, HoldReason, LoopName, Stage, State, StateFlags,
 };
-use plant::bus::{BusArgs, ControllerEndpoint, WaitMode, shutdown};
-use plant::flags::within;
-use plant::intervals::{self, IntervalTx};
-use plant::output::{self, OutputError, OutputFile, StreamFile};
-use plant::runner::{LOCKSTEP_YIELD_AFTER_NS, setup_process};
-use plant::stream::{self, NoteTx, Writer};
-use plant::timing::{
+use plant::runtime::bus::{
+    BusArgs, ControllerEndpoint, LOCKSTEP_YIELD_AFTER_NS, WaitMode, shutdown,
+};
+use plant::runtime::flags::within;
+use plant::runtime::intervals::{self, IntervalTx};
+use plant::runtime::output::{self, OutputError, OutputFile, StreamFile};
+use plant::runtime::rt::setup_process;
+use plant::runtime::stream::{self, NoteTx, Writer};
+use plant::runtime::timing::{
     self, ControllerCounters, ControllerSummary, Metric, Outcome, Recorder, Role, RunInfo,
     monotonic_ns,
 };
@@ -539,8 +541,8 @@ impl ControllerLoop {
     }
 }
 
-/// The files of `--out-dir` (`controller-*`, see `plant::timing`), opened before the run so a
-/// bad directory is refused before any work and is still open at the end.
+/// The files of `--out-dir` (`controller-*`, see `plant::runtime::timing`), opened before the run
+/// so a bad directory is refused before any work and is still open at the end.
 #[derive(Debug)]
 pub struct ControllerOutputs {
     /// The final summary (the writer replaces the file with periodic ones meanwhile).

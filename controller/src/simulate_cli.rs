@@ -11,8 +11,8 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, bail};
 use plant::Params;
 use plant::faults::Encoders;
-use plant::flags::within;
-use plant::output::OutputFile;
+use plant::runtime::flags::within;
+use plant::runtime::output::OutputFile;
 
 use crate::Config;
 use crate::closed_loop::{self, Kick, RunConfig, RunResult};
@@ -175,7 +175,7 @@ pub fn run(args: Args) -> anyhow::Result<std::process::ExitCode> {
     let result = closed_loop::run(&cfg)?;
     let s = &result.summary;
     let failures: Vec<_> = [
-        json.map(|f| f.write(|w| plant::timing::write_json_to(w, s))),
+        json.map(|f| f.write(|w| plant::runtime::timing::write_json_to(w, s))),
         csv.map(|f| f.write(|w| write_csv(w, &result))),
     ]
     .into_iter()

@@ -16,7 +16,8 @@ use crate::model::StateVector;
 use crate::simulator::{Limits, Simulator};
 
 /// The plants this crate can run (`--backend` of `plant run` and `plant simulate`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "runtime", derive(clap::ValueEnum))]
 pub enum BackendKind {
     /// Our equations of motion, integrated by RK4.
     Sim,

@@ -1,40 +1,54 @@
 //! The plant: the cart with a double inverted pendulum of Bu & Wang (2023).
 //!
-//! * [`model`]: parameters, equations of motion, energies, linearisation (pure).
-//! * [`integrator`]: fixed-step RK4 with sub-steps (pure).
-//! * [`simulator`]: the model with the rig's actuator limit and rail end stops (pure).
+//! Where it sits: `bus-types` <- `plant` <- `controller` <- `bench` (`tests` use all). The
+//! controller takes the model and the [`runtime`] from here (`default-features = false,
+//! features = ["runtime"]`), so building it builds neither rapier nor the plant's command line.
+//!
+//! Always built, pure (no bus, no threads):
+//! * [`model`]: parameters, equations of motion, energies, linearisation.
+//! * [`integrator`]: fixed-step RK4 with sub-steps.
+//! * [`simulator`]: the model with the rig's actuator limit and rail end stops.
 //! * [`backend`]: the driver seam between the runner and a plant (the simulator is one).
-//! * [`bus`]: the iceoryx2 endpoints of a loop, shared with the controller process.
-//! * [`runner`]: the `plant run` process loop: clock, bus I/O, watchdog, safe state.
-//! * [`output`]: output files opened before the run and written whole or not at all.
-//! * [`timing`]: metric names, histograms and the file layout of a run (shared with the bench).
-//! * [`intervals`]: the histogram interval logs, streamed about once a second.
 //! * [`faults`]: the fault specification and its injector on the sensor and actuator paths.
+//! * [`input_file`]: reading the files a user names, regular files within a size limit only.
+//!
+//! Feature `runtime`, shared by both processes: [`runtime`] (bus endpoints, process set-up,
+//! flags, the run record: summaries, counters, histograms, streamed outputs).
+//!
+//! Feature `rapier`: [`rapier_plant`], the second plant, an independent rapier multibody.
+//!
+//! Feature `process` (with `runtime` and `rapier`), the `plant` binary:
+//! * [`runner`]: the `plant run` process loop: clock, bus I/O, watchdog, safe state.
 //! * [`fault_cli`]: the fault flags of `plant run`.
+//! * [`offline`]: `plant simulate`, an open-loop input integrated offline.
 //! * [`recording`]: recordings of every bus sample, for replay.
 //! * [`replay`]: the replay driver and the `plant replay` / `plant recording` commands.
-//! * [`rt`]: pinning, priority, memory locking and absolute-deadline sleeps.
-//! * [`input_file`]: reading the files a user names, regular files within a size limit only.
+//!
+//! `default` is `rapier` and `process`: everything.
 
-pub mod fault_cli;
+pub mod backend;
 pub mod faults;
-pub mod flags;
 pub mod input_file;
 pub mod integrator;
 pub mod model;
-pub mod rapier_plant;
-pub mod recording;
-pub mod replay;
 pub mod simulator;
+
+#[cfg(feature = "runtime")]
+pub mod runtime;
+
+#[cfg(feature = "rapier")]
+pub mod rapier_plant;
+
+#[cfg(feature = "process")]
+pub mod fault_cli;
+#[cfg(feature = "process")]
+pub mod offline;
+#[cfg(feature = "process")]
+pub mod recording;
+#[cfg(feature = "process")]
+pub mod replay;
+#[cfg(feature = "process")]
+pub mod runner;
 
 pub use model::{Model, Params, ParamsError, StateVector};
 pub use simulator::{Limits, Simulator};
-pub mod backend;
-pub mod bus;
-pub mod intervals;
-pub mod offline;
-pub mod output;
-pub mod rt;
-pub mod runner;
-pub mod stream;
-pub mod timing;

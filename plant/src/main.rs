@@ -30,7 +30,7 @@ enum Cmd {
 }
 
 fn main() -> std::process::ExitCode {
-    let cli: Cli = plant::flags::parse("plant");
+    let cli: Cli = plant::runtime::flags::parse("plant");
     let result = match cli.command {
         Cmd::Simulate(args) => plant::offline::run(args),
         Cmd::Run(args) => plant::runner::run(args),

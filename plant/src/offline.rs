@@ -23,8 +23,8 @@ use std::process::ExitCode;
 
 use crate::backend::BackendKind;
 use crate::model::{Model, Params, StateVector};
-use crate::output::OutputFile;
 use crate::rapier_plant::{self, DEFAULT_ENGINE_SUBSTEPS, RapierPlant};
+use crate::runtime::output::OutputFile;
 use crate::simulator::{DEFAULT_DT, DEFAULT_SUBSTEPS, Limits, Simulator};
 
 /// Arguments of `plant simulate`.
@@ -46,11 +46,11 @@ pub struct SimulateArgs {
     pub params: Option<PathBuf>,
     /// Integration period [1e-6, 0.1] s: the step between the time grid's points inside each
     /// input interval.
-    #[arg(long, default_value_t = DEFAULT_DT, value_parser = crate::flags::within(1e-6, 0.1))]
+    #[arg(long, default_value_t = DEFAULT_DT, value_parser = crate::runtime::flags::within(1e-6, 0.1))]
     pub dt: f64,
     /// RK4 sub-steps per period [1, 1000] (`--backend sim`; `--backend rapier` takes engine
     /// steps per period, default 8).
-    #[arg(long, value_parser = crate::flags::within(1u32, 1000))]
+    #[arg(long, value_parser = crate::runtime::flags::within(1u32, 1000))]
     pub substeps: Option<u32>,
     /// The engine that integrates.
     #[arg(long, value_enum, default_value_t = BackendKind::Sim)]

@@ -107,9 +107,9 @@ impl Recording {
     }
 
     /// Writes the recording as JSON lines to `path`, whole or not at all (see
-    /// [`crate::output`]).
-    pub fn write(&self, path: &Path) -> Result<(), crate::output::OutputError> {
-        crate::output::write_file(path, |out| self.write_to(out))
+    /// [`crate::runtime::output`]).
+    pub fn write(&self, path: &Path) -> Result<(), crate::runtime::output::OutputError> {
+        crate::runtime::output::write_file(path, |out| self.write_to(out))
     }
 
     /// Writes the recording as JSON lines to `out`.

@@ -14,10 +14,10 @@ use anyhow::{Context, bail};
 use bus_types::StateFlags;
 
 use crate::backend::{Backend, BackendInfo, BackendKind, Health, Reading};
-use crate::bus::{BusArgs, WaitMode};
-use crate::output::OutputFile;
 use crate::recording::Recording;
 use crate::runner::{ClockMode, PlantConfig, RunArgs, execute};
+use crate::runtime::bus::{BusArgs, WaitMode};
+use crate::runtime::output::OutputFile;
 use crate::simulator::Limits;
 
 /// Recorded states played back in order; commands are taken and ignored.
@@ -101,7 +101,7 @@ pub struct ReplayArgs {
     #[arg(long, value_enum, default_value_t = WaitMode::Spin)]
     pub wait: WaitMode,
     /// Seconds to wait for the controller, and for each command [0.001, 3600].
-    #[arg(long, default_value_t = 5.0, value_parser = crate::flags::within(0.001, 3600.0))]
+    #[arg(long, default_value_t = 5.0, value_parser = crate::runtime::flags::within(0.001, 3600.0))]
     pub peer_timeout: f64,
     /// Where to write the replay's own summary, histograms and trajectory.
     #[arg(long)]
@@ -199,7 +199,10 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
 }
 
 /// Compares the recorded answer to each state with the replay's (the runner's per-tick log).
-pub fn compare(recording: &Recording, replayed: &[crate::runner::TickRecord]) -> Comparison {
+pub fn compare(
+    recording: &Recording,
+    replayed: &[crate::runtime::stream::TickRecord],
+) -> Comparison {
     let mut cmp = Comparison {
         compared: 0,
         differing: 0,

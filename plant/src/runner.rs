@@ -10,8 +10,8 @@
 //! driven from a test. After [`PlantLoop::new`] the loop allocates nothing and takes no lock:
 //! it touches only the bus, the clock, the backend, pre-allocated records and, with
 //! `--out-dir`, the lock-free ring to the writer thread that streams its rows to disk
-//! ([`crate::stream`]). What it keeps in memory does not grow with the run, unless a caller
-//! asks for every record ([`PlantLoop::keep_records`], `plant replay`).
+//! ([`crate::runtime::stream`]). What it keeps in memory does not grow with the run, unless a
+//! caller asks for every record ([`PlantLoop::keep_records`], `plant replay`).
 //!
 //! ```text
 //! controller run --loop rig1 --wait spin  --cpu 1 --out-dir out &
@@ -23,8 +23,8 @@
 //! either process cleanly (the plant still sends END_OF_RUN); both write what they recorded.
 //! A plant killed outright leaves what it streamed: the CSV rows, a summary about a second
 //! old with `"outcome": "running"`, and the histogram intervals up to about a second before.
-//! Outputs and their layout: [`crate::timing`]. Exit codes: 0 completed or stopped by a signal,
-//! 1 the run failed (lockstep timeout, bus error, an output lost; the other outputs still
+//! Outputs and their layout: [`crate::runtime::timing`]. Exit codes: 0 completed or stopped by a
+//! signal, 1 the run failed (lockstep timeout, bus error, an output lost; the other outputs still
 //! written), 2 bad flags, an output path that cannot be written (refused before the run, see
 //! [`PlantOutputs`]) or no peer.
 //!
@@ -43,21 +43,21 @@ use anyhow::{Context, anyhow, bail};
 use bus_types::{CONTRACT_VERSION, Command, CommandFlags, LoopName, Stage, State, StateFlags};
 
 use crate::backend::{Backend, BackendKind, Reading, SimBackend};
-use crate::bus::{BusArgs, PlantEndpoint, WaitMode, shutdown};
 use crate::fault_cli::FaultArgs;
 use crate::faults::{FaultInjector, FaultSpec, Sensed};
-use crate::flags::within;
 use crate::model::{Model, Params, StateVector};
-use crate::output::{self, OutputError, OutputFile, StreamFile};
 use crate::rapier_plant::{self, DEFAULT_ENGINE_SUBSTEPS, RapierBackend, RapierPlant};
 use crate::recording::{Entry, Recording, RecordingHeader};
-use crate::rt;
-use crate::simulator::{DEFAULT_SUBSTEPS, Limits, Simulator};
-use crate::stream::{self, Progress, Row, StreamFiles, StreamTx, Writer};
-use crate::timing::{
+use crate::runtime::bus::{BusArgs, LOCKSTEP_YIELD_AFTER_NS, PlantEndpoint, WaitMode, shutdown};
+use crate::runtime::flags::within;
+use crate::runtime::output::{self, OutputError, OutputFile, StreamFile};
+use crate::runtime::rt::{self, setup_process};
+use crate::runtime::stream::{self, Progress, Row, StreamFiles, StreamTx, TickRecord, Writer};
+use crate::runtime::timing::{
     self, Metric, Outcome, PlantCounters, PlantEvent, PlantEventKind, PlantSummary, Recorder, Role,
     RunInfo, monotonic_ns,
 };
+use crate::simulator::{DEFAULT_SUBSTEPS, Limits, Simulator};
 
 /// How plant time advances.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -198,9 +198,6 @@ pub struct PlantConfig {
     pub peer_timeout: Duration,
 }
 
-/// In lockstep with `--wait spin`, how long a waiter spins before it yields between polls, ns.
-pub const LOCKSTEP_YIELD_AFTER_NS: u64 = 20_000;
-
 /// In lockstep, how long an answer may be overdue before the controller's liveness is checked
 /// (and again every such interval), ns. Off the steady-state path: a live controller answers in
 /// microseconds.
@@ -296,40 +293,6 @@ impl PlantConfig {
             self.substeps,
             StateVector::from_row_slice(&self.init),
         ))
-    }
-}
-
-/// What the plant records per published state (streamed to the CSV files, see
-/// [`crate::stream`]).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TickRecord {
-    pub x: [f64; 6],
-    /// The command applied over `[k dt, (k+1) dt]` (for the last state: its answer, not applied;
-    /// NaN when it never came).
-    pub u: f64,
-    pub stage: u32,
-    pub flags: u32,
-    pub deadline_ns: u64,
-    pub wake_ns: u64,
-    pub published_ns: u64,
-    pub command_received_ns: u64,
-    /// Seq of the command answering this state, if it came in time.
-    pub command_seq: Option<u64>,
-}
-
-impl Default for TickRecord {
-    fn default() -> Self {
-        Self {
-            x: [0.0; 6],
-            u: f64::NAN,
-            stage: Stage::Idle as u32,
-            flags: 0,
-            deadline_ns: 0,
-            wake_ns: 0,
-            published_ns: 0,
-            command_received_ns: 0,
-            command_seq: None,
-        }
     }
 }
 
@@ -1436,7 +1399,7 @@ impl<B: Backend> PlantLoop<B> {
     }
 }
 
-/// The files of `--out-dir` (`plant-*`, see [`crate::timing`]).
+/// The files of `--out-dir` (`plant-*`, see [`crate::runtime::timing`]).
 #[derive(Debug)]
 pub struct OutDirFiles {
     /// The final summary (the writer replaces the file with periodic ones meanwhile).
@@ -1507,28 +1470,6 @@ fn open_out_dir(dir: &Path) -> Result<OutDirFiles, OutputError> {
         }),
         writer: None,
     })
-}
-
-/// Pins, asks for priority and memory locking as the flags say; reports what was granted.
-pub fn setup_process(
-    cpu: Option<usize>,
-    rt_priority: Option<i32>,
-    mlock: bool,
-) -> anyhow::Result<(bool, bool)> {
-    if let Some(cpu) = cpu {
-        rt::pin_to_cpu(cpu)?;
-    }
-    let rt_granted = rt_priority.is_some_and(rt::try_rt_priority);
-    if let Some(p) = rt_priority
-        && !rt_granted
-    {
-        eprintln!("note: SCHED_FIFO priority {p} not granted; running at normal priority");
-    }
-    let mlock_granted = mlock && rt::try_mlock_all();
-    if mlock && !mlock_granted {
-        eprintln!("note: mlockall not granted; memory is not locked");
-    }
-    Ok((rt_granted, mlock_granted))
 }
 
 /// Runs `plant run`.

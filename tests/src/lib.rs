@@ -1,6 +1,9 @@
 //! Helpers for the process-separated tests: locate and build the real binaries, give each test
 //! its own loop name and iceoryx2 namespace, and make sure every spawned process is reaped and
 //! every file removed on every path (panics included).
+//!
+//! Where it sits: `bus-types` <- `plant` <- `controller` <- `bench`, and these tests use all of
+//! them (the `plant`, `controller` and `bench` binaries, the plant's run record).
 
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -162,7 +165,7 @@ impl Fixture {
     /// An observer of `loop_name`'s states on this fixture's bus (waits for the service).
     pub fn state_monitor(&self, loop_name: &str) -> StateMonitor {
         use iceoryx2::prelude::*;
-        let config = plant::bus::iox_config(&plant::bus::BusArgs {
+        let config = plant::runtime::bus::iox_config(&plant::runtime::bus::BusArgs {
             iox_prefix: Some(self.prefix.clone()),
             iox_root: Some(self.iox_root.clone()),
             ..Default::default()
@@ -393,19 +396,19 @@ impl Drop for Proc {
 }
 
 /// Reads the plant's summary from an output directory.
-pub fn plant_summary(dir: &Path) -> plant::timing::PlantSummary {
-    plant::timing::read_json(&plant::timing::summary_path(
+pub fn plant_summary(dir: &Path) -> plant::runtime::timing::PlantSummary {
+    plant::runtime::timing::read_json(&plant::runtime::timing::summary_path(
         dir,
-        plant::timing::Role::Plant,
+        plant::runtime::timing::Role::Plant,
     ))
     .expect("plant summary")
 }
 
 /// Reads the controller's summary from an output directory.
-pub fn controller_summary(dir: &Path) -> plant::timing::ControllerSummary {
-    plant::timing::read_json(&plant::timing::summary_path(
+pub fn controller_summary(dir: &Path) -> plant::runtime::timing::ControllerSummary {
+    plant::runtime::timing::read_json(&plant::runtime::timing::summary_path(
         dir,
-        plant::timing::Role::Controller,
+        plant::runtime::timing::Role::Controller,
     ))
     .expect("controller summary")
 }
@@ -422,9 +425,13 @@ pub struct TrajectoryRow {
 /// Reads the plant's trajectory CSV (floats parse back exactly). The file is streamed, so a
 /// plant killed mid-write may leave a cut last line: it is left out.
 pub fn trajectory(dir: &Path) -> Vec<TrajectoryRow> {
-    let text = fs::read_to_string(plant::timing::trajectory_path(dir)).expect("trajectory");
-    let mut lines = plant::timing::complete_lines(&text);
-    assert_eq!(lines.next(), Some(plant::timing::TRAJECTORY_HEADER));
+    let text =
+        fs::read_to_string(plant::runtime::timing::trajectory_path(dir)).expect("trajectory");
+    let mut lines = plant::runtime::timing::complete_lines(&text);
+    assert_eq!(
+        lines.next(),
+        Some(plant::runtime::timing::TRAJECTORY_HEADER)
+    );
     lines
         .map(|line| {
             let f: Vec<&str> = line.split(',').collect();

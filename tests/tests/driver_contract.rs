@@ -32,10 +32,10 @@ use std::f64::consts::PI;
 use std::process::Command as Process;
 
 use bus_types::{CONTRACT_VERSION, Command, LoopName, State, StateFlags};
-use plant::bus::{BusArgs, ControllerEndpoint, WaitMode};
 use plant::model::Model;
+use plant::runtime::bus::{BusArgs, ControllerEndpoint, WaitMode};
+use plant::runtime::timing::monotonic_ns;
 use plant::simulator::{DEFAULT_SUBSTEPS, Limits, Simulator};
-use plant::timing::monotonic_ns;
 use tests::{Fixture, TIMEOUT, bin};
 
 const DEFINED_STATE_FLAGS: u32 = StateFlags::VELOCITIES_VALID

@@ -6,8 +6,8 @@ use std::time::{Duration, Instant};
 
 use bus_types::{CONTRACT_VERSION, CommandFlags, HoldReason, LoopName, State, StateFlags};
 use controller::closed_loop::{self, Kick, RunConfig};
-use plant::bus::{BusArgs, PlantEndpoint, WaitMode};
 use plant::model::wrap_angle;
+use plant::runtime::bus::{BusArgs, PlantEndpoint, WaitMode};
 use tests::{Fixture, TIMEOUT, TrajectoryRow, controller_summary, plant_summary, trajectory};
 
 /// Long enough for the default preset to swing up and hold (it balances after about 16 s).
@@ -499,7 +499,7 @@ fn the_controller_holds_on_bad_states_and_counts_each_cause() {
     // A real-time state (no LOCKSTEP flag) sampled a second before it was sent is stale.
     let mut stale = FakePlant::state(15);
     stale.flags &= !StateFlags::LOCKSTEP;
-    stale.t_sampled_ns = plant::timing::monotonic_ns() - 1_000_000_000;
+    stale.t_sampled_ns = plant::runtime::timing::monotonic_ns() - 1_000_000_000;
     assert!(
         hold_for(&plant.exchange(stale), HoldReason::Stale),
         "a state sampled 1 s ago"
@@ -543,7 +543,7 @@ fn a_pause_in_real_time_states_is_an_outage_and_a_live_plant_is_not_lost() {
     let realtime = |seq: u64| {
         let mut s = FakePlant::state(seq);
         s.flags &= !StateFlags::LOCKSTEP;
-        s.t_sampled_ns = plant::timing::monotonic_ns();
+        s.t_sampled_ns = plant::runtime::timing::monotonic_ns();
         s
     };
     for seq in 0..10 {
@@ -569,7 +569,7 @@ fn a_pause_in_real_time_states_is_an_outage_and_a_live_plant_is_not_lost() {
 
 #[test]
 fn the_plant_leaves_the_safe_state_through_scattered_drops() {
-    use plant::timing::PlantEventKind;
+    use plant::runtime::timing::PlantEventKind;
     let fx = Fixture::new("fleave");
     // An outage of 50 periods at 1 s trips the watchdog; 30 % of the commands are lost all along.
     lockstep(

@@ -6,14 +6,14 @@
 use std::time::Duration;
 
 use bus_types::StateFlags;
-use plant::timing::PlantEventKind;
+use plant::runtime::timing::PlantEventKind;
 use tests::{Fixture, TIMEOUT, controller_summary, plant_summary, trajectory};
 
 fn assert_exact_lockstep(fx: &Fixture, out_p: &str, out_c: &str, ticks: u64) {
     let p = plant_summary(&fx.out_dir(out_p));
     let c = controller_summary(&fx.out_dir(out_c));
-    assert_eq!(p.run.outcome, plant::timing::Outcome::Completed);
-    assert_eq!(c.run.outcome, plant::timing::Outcome::Completed);
+    assert_eq!(p.run.outcome, plant::runtime::timing::Outcome::Completed);
+    assert_eq!(c.run.outcome, plant::runtime::timing::Outcome::Completed);
     let pc = p.counters;
     assert_eq!(pc.ticks, ticks);
     assert_eq!(pc.states_published, ticks + 1);
@@ -222,7 +222,8 @@ fn realtime_counts(tag: &str, plant_wait: &str, controller_wait: &str) {
     let first = c.first_seq.unwrap();
     assert_eq!(cc.states_received + cc.state_seq_gaps, 1001 - first);
     // The per-tick CSV agrees with the counters.
-    let ticks = std::fs::read_to_string(plant::timing::ticks_path(&fx.out_dir("p"))).unwrap();
+    let ticks =
+        std::fs::read_to_string(plant::runtime::timing::ticks_path(&fx.out_dir("p"))).unwrap();
     let mut missed_flags = 0;
     for line in ticks.lines().skip(1) {
         let flags: u32 = line.rsplit(',').next().unwrap().parse().unwrap();
@@ -307,18 +308,19 @@ fn sigint_ends_both_processes_cleanly_with_everything_written() {
     // The plant's last state carried END_OF_RUN, so the controller ends on its own.
     ctl.wait_success(Duration::from_secs(10));
     let p = plant_summary(&fx.out_dir("p"));
-    assert_eq!(p.run.outcome, plant::timing::Outcome::Signal);
+    assert_eq!(p.run.outcome, plant::runtime::timing::Outcome::Signal);
     assert!(p.counters.ticks > 0 && p.counters.ticks < 60_000);
     assert_eq!(p.counters.answered + p.counters.missed, p.counters.ticks);
     assert_eq!(trajectory(&fx.out_dir("p")).len() as u64, p.last_seq + 1);
     let c = controller_summary(&fx.out_dir("c"));
     assert!(c.counters.end_of_run);
     assert_eq!(c.last_seq, Some(p.last_seq));
-    let logged = plant::timing::read_interval_log(&plant::timing::histograms_path(
-        &fx.out_dir("p"),
-        plant::timing::Role::Plant,
-    ))
-    .unwrap();
+    let logged =
+        plant::runtime::timing::read_interval_log(&plant::runtime::timing::histograms_path(
+            &fx.out_dir("p"),
+            plant::runtime::timing::Role::Plant,
+        ))
+        .unwrap();
     assert_eq!(logged["tick_lateness"].len(), p.counters.ticks);
 }
 
@@ -344,14 +346,14 @@ fn sigterm_ends_the_controller_cleanly() {
     ctl.signal(libc::SIGTERM);
     ctl.wait_success(Duration::from_secs(10));
     let c = controller_summary(&fx.out_dir("c"));
-    assert_eq!(c.run.outcome, plant::timing::Outcome::Signal);
+    assert_eq!(c.run.outcome, plant::runtime::timing::Outcome::Signal);
     assert!(c.counters.states_received > 0);
     assert_eq!(c.metrics["control_law"].n, c.counters.states_answered);
     plant.signal(libc::SIGTERM);
     plant.wait_success(Duration::from_secs(10));
     assert_eq!(
         plant_summary(&fx.out_dir("p")).run.outcome,
-        plant::timing::Outcome::Signal
+        plant::runtime::timing::Outcome::Signal
     );
 }
 
@@ -427,7 +429,7 @@ fn lockstep_plant_whose_controller_dies_brakes_then_fails_clearly() {
     let err = plant.stderr();
     assert!(err.contains("lockstep: the controller is gone"), "{err}");
     let p = plant_summary(&fx.out_dir("p"));
-    assert_eq!(p.run.outcome, plant::timing::Outcome::Error);
+    assert_eq!(p.run.outcome, plant::runtime::timing::Outcome::Error);
     assert!(p.run.error.unwrap().contains("--peer-timeout"));
     let c = p.counters;
     // Found dead by liveness, not by a timeout: every miss is put down to the lost controller,
@@ -703,7 +705,8 @@ fn plant_leaves_the_safe_state_when_a_new_controller_answers() {
     assert_eq!(pc.answered + pc.missed, pc.ticks);
     // The new controller's answers took the plant out of the safe state: the last ticks ran
     // on its commands (stage not idle, SAFE_STATE clear).
-    let ticks = std::fs::read_to_string(plant::timing::ticks_path(&fx.out_dir("p"))).unwrap();
+    let ticks =
+        std::fs::read_to_string(plant::runtime::timing::ticks_path(&fx.out_dir("p"))).unwrap();
     let last_flags: u32 = ticks
         .lines()
         .last()
@@ -744,7 +747,7 @@ fn a_monitor_on_the_bus_does_not_disturb_the_loop() {
     );
     // An observer subscribes to the states before the controller exists (as `bench swingup`'s
     // live view does); the plant must still wait for the controller itself.
-    let config = plant::bus::iox_config(&plant::bus::BusArgs {
+    let config = plant::runtime::bus::iox_config(&plant::runtime::bus::BusArgs {
         iox_prefix: Some(fx.prefix.clone()),
         iox_root: Some(fx.iox_root.clone()),
         ..Default::default()

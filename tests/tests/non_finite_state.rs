@@ -36,7 +36,7 @@ fn a_state_that_stops_being_finite_fails_the_run_before_it_is_published() {
         "{err}"
     );
     let p = plant_summary(&fx.out_dir("p"));
-    assert_eq!(p.run.outcome, plant::timing::Outcome::Error);
+    assert_eq!(p.run.outcome, plant::runtime::timing::Outcome::Error);
     assert_eq!(p.counters.states_published, 1);
     let rows = trajectory(&fx.out_dir("p"));
     assert_eq!(rows.len(), 1);

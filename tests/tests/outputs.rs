@@ -11,7 +11,7 @@ use std::fs;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use plant::timing::{self, Outcome, Role};
+use plant::runtime::timing::{self, Outcome, Role};
 use tests::{Fixture, TIMEOUT, bin, controller_summary, plant_summary};
 
 const ENOSPC: &str = "No space left on device";

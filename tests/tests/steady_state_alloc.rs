@@ -11,7 +11,7 @@
 //! the sample is sent. So the tests first measure what one `Endpoint::send` costs on its own,
 //! then require each loop's count to be exactly one send's worth per iteration: the loops add
 //! nothing. (No locks either: `ipc::Service` ports are single-threaded, and the loops hold no
-//! mutex; see `plant::bus`.)
+//! mutex; see `plant::runtime::bus`.)
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -21,11 +21,11 @@ use std::time::Duration;
 use bus_types::LoopName;
 use controller::Controller;
 use controller::runner::{ControllerLoop, Handled, Progress};
-use plant::bus::{BusArgs, ControllerEndpoint, PlantEndpoint, WaitMode};
-use plant::output::StreamFile;
 use plant::runner::{ClockMode, PlantConfig, PlantLoop, TickStatus};
+use plant::runtime::bus::{BusArgs, ControllerEndpoint, PlantEndpoint, WaitMode};
+use plant::runtime::output::StreamFile;
+use plant::runtime::{intervals, stream, timing};
 use plant::{Limits, Params};
-use plant::{intervals, stream, timing};
 use tests::Fixture;
 
 struct CountingAllocator;
@@ -122,7 +122,11 @@ fn stream_to(p: &mut PlantLoop<plant::backend::SimBackend>, out: &Path) -> strea
 
 /// Runs the plant to the end, streaming its records to `out`; returns the allocations of the
 /// measured ticks and the counters.
-fn run_plant(cfg: PlantConfig, args: BusArgs, out: PathBuf) -> (u64, plant::timing::PlantCounters) {
+fn run_plant(
+    cfg: PlantConfig,
+    args: BusArgs,
+    out: PathBuf,
+) -> (u64, plant::runtime::timing::PlantCounters) {
     let bus = PlantEndpoint::plant(&cfg.loop_name, &args, cfg.wait).unwrap();
     let backend = cfg.sim_backend();
     let mut p = PlantLoop::new(cfg, backend, bus).unwrap();
@@ -341,7 +345,7 @@ fn run_faulted_plant(
     cfg: PlantConfig,
     args: BusArgs,
     faults: &plant::faults::FaultSpec,
-) -> (u64, u64, plant::timing::PlantCounters) {
+) -> (u64, u64, plant::runtime::timing::PlantCounters) {
     let bus = PlantEndpoint::plant(&cfg.loop_name, &args, cfg.wait).unwrap();
     let backend = cfg.sim_backend();
     let mut p = PlantLoop::new(cfg, backend, bus).unwrap();

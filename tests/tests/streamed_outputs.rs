@@ -11,7 +11,7 @@ use std::fs;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use plant::timing::{self, ControllerSummary, Metric, Outcome, PlantSummary, Role};
+use plant::runtime::timing::{self, ControllerSummary, Metric, Outcome, PlantSummary, Role};
 use tests::{Fixture, TIMEOUT};
 
 /// Plant time recorded before the kill, s.

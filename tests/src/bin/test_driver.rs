@@ -7,10 +7,10 @@
 use std::time::{Duration, Instant};
 
 use bus_types::{CONTRACT_VERSION, Command, CommandFlags, LoopName, State, StateFlags};
-use plant::bus::{BusArgs, PlantEndpoint, WaitMode, shutdown};
 use plant::model::Model;
+use plant::runtime::bus::{BusArgs, PlantEndpoint, WaitMode, shutdown};
+use plant::runtime::timing::monotonic_ns;
 use plant::simulator::{Limits, Simulator};
-use plant::timing::monotonic_ns;
 
 /// One broken rule (or a legal variant) of the contract.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -90,7 +90,7 @@ fn usable(c: &Command, seq: u64, defect: Defect) -> bool {
 }
 
 fn main() -> anyhow::Result<()> {
-    let args: Args = plant::flags::parse("test_driver");
+    let args: Args = plant::runtime::flags::parse("test_driver");
     let loop_name = LoopName::new(&args.loop_name).map_err(|e| anyhow::anyhow!("{e}"))?;
     shutdown::install();
     let bus = PlantEndpoint::plant(&loop_name, &args.bus, WaitMode::Spin)?;

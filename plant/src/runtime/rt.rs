@@ -82,3 +82,25 @@ pub fn sleep_until(deadline_ns: u64) -> bool {
         }
     }
 }
+
+/// Pins, asks for priority and memory locking as the flags say; reports what was granted.
+pub fn setup_process(
+    cpu: Option<usize>,
+    rt_priority: Option<i32>,
+    mlock: bool,
+) -> anyhow::Result<(bool, bool)> {
+    if let Some(cpu) = cpu {
+        pin_to_cpu(cpu)?;
+    }
+    let rt_granted = rt_priority.is_some_and(try_rt_priority);
+    if let Some(p) = rt_priority
+        && !rt_granted
+    {
+        eprintln!("note: SCHED_FIFO priority {p} not granted; running at normal priority");
+    }
+    let mlock_granted = mlock && try_mlock_all();
+    if mlock && !mlock_granted {
+        eprintln!("note: mlockall not granted; memory is not locked");
+    }
+    Ok((rt_granted, mlock_granted))
+}

@@ -3,12 +3,12 @@
 //! The loop's thread must not allocate, lock or do I/O, so it hands every finished
 //! [`TickRecord`] over a pre-allocated lock-free single-producer single-consumer ring (`rtrb`)
 //! to a writer thread. The writer formats the rows, appends them in blocks of whole lines to
-//! `plant-trajectory.csv` and `plant-ticks.csv` ([`crate::output::StreamFile`]), and replaces
-//! `plant-summary.json` (whole, by rename) with each progress note the loop sends about once a
-//! second ([`PROGRESS_INTERVAL_NS`]): counters so far, `"outcome": "running"`, no metrics (the
-//! whole-run histograms stay in the loop until the end). It also appends the histogram
-//! intervals the loop hands over to `plant-histograms.hlog` ([`crate::intervals`]). Before a
-//! summary is written, every row and interval the loop handed over before its note is on disk,
+//! `plant-trajectory.csv` and `plant-ticks.csv` ([`crate::runtime::output::StreamFile`]), and
+//! replaces `plant-summary.json` (whole, by rename) with each progress note the loop sends about
+//! once a second ([`PROGRESS_INTERVAL_NS`]): counters so far, `"outcome": "running"`, no metrics
+//! (the whole-run histograms stay in the loop until the end). It also appends the histogram
+//! intervals the loop hands over to `plant-histograms.hlog` ([`crate::runtime::intervals`]). Before
+//! a summary is written, every row and interval the loop handed over before its note is on disk,
 //! so a summary with `last_seq = S` promises rows `0..S` (row `S` is complete only once its
 //! answer is applied, with the next tick).
 //!
@@ -24,13 +24,13 @@ use std::path::PathBuf;
 use std::thread::JoinHandle;
 use std::time::Duration;
 
+use bus_types::Stage;
 use rtrb::{Consumer, Producer, RingBuffer};
 use serde::Serialize;
 
-use crate::intervals::{self, IntervalLog, IntervalTx};
-use crate::output::{OutputError, OutputFile, StreamFile};
-use crate::runner::TickRecord;
-use crate::timing::{self, Outcome, PlantCounters, PlantEvent, PlantSummary, Role};
+use crate::runtime::intervals::{self, IntervalLog, IntervalTx};
+use crate::runtime::output::{OutputError, OutputFile, StreamFile};
+use crate::runtime::timing::{self, Outcome, PlantCounters, PlantEvent, PlantSummary, Role};
 
 /// Rows the ring holds: 16 s at 1 kHz (about 2 MB) of room for a writer held up by the disk.
 pub const RING_SLOTS: usize = 1 << 14;
@@ -53,6 +53,40 @@ const SUMMARY_SLOTS: usize = 4;
 /// How long a summary-only writer sleeps when its ring is empty: a snapshot comes once a
 /// second, so waking often would only take CPU from the loop.
 const SUMMARY_IDLE: Duration = Duration::from_millis(20);
+
+/// What the plant records per published state (streamed to the CSV files by
+/// this module's writer).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TickRecord {
+    pub x: [f64; 6],
+    /// The command applied over `[k dt, (k+1) dt]` (for the last state: its answer, not applied;
+    /// NaN when it never came).
+    pub u: f64,
+    pub stage: u32,
+    pub flags: u32,
+    pub deadline_ns: u64,
+    pub wake_ns: u64,
+    pub published_ns: u64,
+    pub command_received_ns: u64,
+    /// Seq of the command answering this state, if it came in time.
+    pub command_seq: Option<u64>,
+}
+
+impl Default for TickRecord {
+    fn default() -> Self {
+        Self {
+            x: [0.0; 6],
+            u: f64::NAN,
+            stage: Stage::Idle as u32,
+            flags: 0,
+            deadline_ns: 0,
+            wake_ns: 0,
+            published_ns: 0,
+            command_received_ns: 0,
+            command_seq: None,
+        }
+    }
+}
 
 /// One finished tick record and its seq.
 #[derive(Debug, Clone, Copy, Default)]
@@ -236,7 +270,7 @@ where
     let thread = std::thread::Builder::new()
         .name(format!("{who}-writer"))
         .spawn(move || {
-            crate::rt::demote_current_thread();
+            crate::runtime::rt::demote_current_thread();
             loop {
                 // Checked before draining: whatever was pushed before the drop is drained below.
                 let done = rx.is_abandoned() && log.as_ref().is_none_or(IntervalLog::closed);
@@ -309,7 +343,7 @@ pub fn start(
     let thread = std::thread::Builder::new()
         .name("plant-writer".to_owned())
         .spawn(move || {
-            crate::rt::demote_current_thread();
+            crate::runtime::rt::demote_current_thread();
             write_all(rows_rx, notes_rx, log, csv, template, dt)
         })?;
     let tx = StreamTx {

@@ -1,13 +1,13 @@
 //! Streaming a process's histogram interval log (`<role>-histograms.hlog`) while it runs.
 //!
 //! The loop's thread must not allocate, lock or do I/O, so it records every value into the
-//! current [`Interval`] (beside the whole-run histograms of [`crate::timing::Recorder`]), and
-//! about once a second ([`INTERVAL_NS`]) hands the filled interval to the writer thread over a
+//! current [`Interval`] (beside the whole-run histograms of [`crate::runtime::timing::Recorder`]),
+//! and about once a second ([`INTERVAL_NS`]) hands the filled interval to the writer thread over a
 //! pre-allocated `rtrb` ring and takes a reset one back over another. Two sets of histograms
 //! exist, both allocated and touched before the loop; moving one moves a few pointers, and
-//! recording into a histogram sized for [`crate::timing::HISTOGRAM_MAX_NS`] with auto-resize off
-//! never allocates. When the writer has not handed a set back yet, the loop keeps recording into
-//! the one it has: that interval is longer, nothing is lost.
+//! recording into a histogram sized for [`crate::runtime::timing::HISTOGRAM_MAX_NS`] with
+//! auto-resize off never allocates. When the writer has not handed a set back yet, the loop keeps
+//! recording into the one it has: that interval is longer, nothing is lost.
 //!
 //! The writer appends each interval as one block of whole lines, one per [`Metric`], so the log
 //! parses at every moment and a killed process keeps every interval up to about a second before.
@@ -24,8 +24,8 @@ use hdrhistogram::serialization::interval_log::{
 };
 use rtrb::{Consumer, Producer, RingBuffer};
 
-use crate::output::{OutputError, StreamFile};
-use crate::timing::{Metric, Role};
+use crate::runtime::output::{OutputError, StreamFile};
+use crate::runtime::timing::{Metric, Role};
 
 /// How long one interval of the log lasts, ns of CLOCK_MONOTONIC.
 pub const INTERVAL_NS: u64 = 1_000_000_000;
@@ -45,7 +45,7 @@ pub struct Interval {
 
 impl Interval {
     fn new() -> Self {
-        let histograms = crate::timing::metric_histograms();
+        let histograms = crate::runtime::timing::metric_histograms();
         Self {
             histograms,
             origin_ns: 0,
@@ -281,7 +281,7 @@ pub fn open(path: &Path, role: Role) -> Result<(IntervalTx, IntervalLog), Output
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::timing::read_interval_log;
+    use crate::runtime::timing::read_interval_log;
 
     #[test]
     fn intervals_add_up_to_what_was_recorded_and_the_log_parses_between_them() {

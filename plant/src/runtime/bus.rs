@@ -57,6 +57,9 @@ impl WaitMode {
     }
 }
 
+/// In lockstep with `--wait spin`, how long a waiter spins before it yields between polls, ns.
+pub const LOCKSTEP_YIELD_AFTER_NS: u64 = 20_000;
+
 /// Where the bus's files live, shared by both processes of a loop.
 #[derive(Debug, Clone, Default, clap::Args)]
 pub struct BusArgs {

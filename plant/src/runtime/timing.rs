@@ -13,14 +13,14 @@
 //! | `controller-histograms.hlog` | controller | HdrHistogram interval log, per second and metric    |
 //!
 //! The plant's CSV files are streamed while the run goes: a writer thread appends blocks of
-//! whole rows (see [`crate::stream`]), and `plant-summary.json` is replaced (whole, by rename)
-//! about once a second with the counters so far and `"outcome": "running"`, then once more at
-//! the end with the final outcome and the metrics. So a plant killed mid-run leaves a summary at
+//! whole rows (see [`crate::runtime::stream`]), and `plant-summary.json` is replaced (whole, by
+//! rename) about once a second with the counters so far and `"outcome": "running"`, then once more
+//! at the end with the final outcome and the metrics. So a plant killed mid-run leaves a summary at
 //! most about a second old, and at least the rows it counts (the last line may be cut short).
 //! `controller-summary.json` is replaced the same way (counters so far, no metrics), from the
 //! controller's own writer thread. Both histogram logs are streamed by the same writer threads
-//! (see [`crate::intervals`]): about once a second, one interval per metric, appended as whole
-//! lines, the last one at the end; a killed process keeps the intervals up to about a second
+//! (see [`crate::runtime::intervals`]): about once a second, one interval per metric, appended as
+//! whole lines, the last one at the end; a killed process keeps the intervals up to about a second
 //! before, and the file parses at every moment.
 //!
 //! Histogram values are nanoseconds of `CLOCK_MONOTONIC` (the log's max-value divisor is 1, so
@@ -41,8 +41,8 @@ use hdrhistogram::serialization::Deserializer;
 use hdrhistogram::serialization::interval_log::{IntervalLogIterator, LogEntry};
 use serde::{Deserialize, Serialize};
 
-use crate::intervals::IntervalTx;
-use crate::output::OutputError;
+use crate::runtime::intervals::IntervalTx;
+use crate::runtime::output::OutputError;
 
 /// Now on `CLOCK_MONOTONIC`, ns: the one clock domain of every timestamp on the bus.
 #[inline]
@@ -290,9 +290,9 @@ impl Recorder {
     }
 }
 
-/// Reads an interval log written by [`crate::intervals`] (or any tagged log): the histograms
-/// by tag, every interval of one tag added together (for our logs, the whole run so far). A
-/// last line without its newline (a write cut short) is left out.
+/// Reads an interval log written by [`crate::runtime::intervals`] (or any tagged log): the
+/// histograms by tag, every interval of one tag added together (for our logs, the whole run so
+/// far). A last line without its newline (a write cut short) is left out.
 pub fn read_interval_log(path: &Path) -> io::Result<BTreeMap<String, Histogram<u64>>> {
     use base64::Engine as _;
     let bytes = fs::read(path)?;
@@ -637,9 +637,9 @@ pub struct ControllerSummary {
     pub metrics: BTreeMap<String, Stats>,
 }
 
-/// Writes `value` as pretty JSON to `path`, whole or not at all (see [`crate::output`]).
+/// Writes `value` as pretty JSON to `path`, whole or not at all (see [`crate::runtime::output`]).
 pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), OutputError> {
-    crate::output::write_file(path, |out| write_json_to(out, value))
+    crate::runtime::output::write_file(path, |out| write_json_to(out, value))
 }
 
 /// Writes `value` as pretty JSON and a newline to `out`.
@@ -680,7 +680,7 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("timing-test-{}", std::process::id()));
         let _ = fs::remove_dir_all(&dir);
         let path = histograms_path(&dir, Role::Plant);
-        let (tx, mut log) = crate::intervals::open(&path, Role::Plant).unwrap();
+        let (tx, mut log) = crate::runtime::intervals::open(&path, Role::Plant).unwrap();
         let mut rec = Recorder::new();
         rec.attach_intervals(tx);
         rec.begin_intervals(0);
@@ -688,12 +688,12 @@ mod tests {
             rec.record(Metric::RoundTrip, v * 1000);
             // Three intervals: two rotations on the way, the last at the end.
             if v % 400 == 0 {
-                rec.rotate_due(v * crate::intervals::INTERVAL_NS);
+                rec.rotate_due(v * crate::runtime::intervals::INTERVAL_NS);
                 log.drain();
             }
         }
         rec.record(Metric::TickLateness, u64::MAX);
-        rec.finish_intervals(2_000 * crate::intervals::INTERVAL_NS);
+        rec.finish_intervals(2_000 * crate::runtime::intervals::INTERVAL_NS);
         assert!(log.finish().is_none());
         let back = read_interval_log(&path).unwrap();
         let text = fs::read_to_string(&path).unwrap();
