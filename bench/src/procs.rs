@@ -254,6 +254,11 @@ fn profile_of(dir: &Path) -> Option<String> {
 
 /// The path to the `plant` and `controller` binaries next to the bench binary, building them
 /// with cargo (same profile and target dir) if they are missing or older than the bench binary.
+///
+/// The build names the bench too: cargo unifies dependency features over the packages it is
+/// asked for, so asking for `plant` and `controller` alone would compile the shared
+/// dependencies a second time with another feature set. With `bench` in the set the features
+/// are those of the build that made this binary, and only the two binaries are left to build.
 pub fn locate_binaries() -> anyhow::Result<(PathBuf, PathBuf)> {
     let dir = exe_dir()?;
     let plant = dir.join("plant");
@@ -284,7 +289,8 @@ pub fn locate_binaries() -> anyhow::Result<(PathBuf, PathBuf)> {
     eprintln!("bench: building plant and controller ({profile}) next to the bench binary ...");
     let mut cmd = std::process::Command::new(cargo);
     cmd.current_dir(&workspace)
-        .args(["build", "-p", "plant", "-p", "controller"])
+        .args(["build", "--bins"])
+        .args(["-p", "plant", "-p", "controller", "-p", "bench"])
         .env("CARGO_TARGET_DIR", target_dir);
     match profile.as_str() {
         "debug" => {}
