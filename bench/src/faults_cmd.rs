@@ -15,7 +15,7 @@
 //! bench faults --cases 20 --classes noise,kick --json out/faults.json
 //! ```
 
-use plant::flags::within;
+use plant::runtime::flags::within;
 use std::collections::BTreeMap;
 use std::ffi::OsStr;
 use std::path::{Path, PathBuf};
@@ -27,7 +27,7 @@ use bus_types::LoopName;
 use controller::campaign::{self, Case, KICK_T, RigRanges};
 use controller::closed_loop::{self, Kick};
 use controller::judge;
-use plant::timing::{self, PlantSummary, Role};
+use plant::runtime::timing::{self, PlantSummary, Role};
 use plant::{Limits, Params};
 use serde::Serialize;
 
@@ -679,7 +679,7 @@ fn judge_kill(
     plant_outage_s: Option<f64>,
     judged: &crate::swingup::SwingupSummary,
 ) -> KillOutcome {
-    use plant::timing::{ControllerSummary, PlantEventKind};
+    use plant::runtime::timing::{ControllerSummary, PlantEventKind};
     let Some(kill) = case.kill else {
         return KillOutcome {
             passed: true,
@@ -908,7 +908,7 @@ pub fn run(args: FaultsArgs) -> anyhow::Result<ExitCode> {
         classes: rates,
     };
     if let Some(path) = &args.json {
-        plant::timing::write_json(path, &report).context("--json")?;
+        plant::runtime::timing::write_json(path, &report).context("--json")?;
     }
     Ok(ExitCode::SUCCESS)
 }

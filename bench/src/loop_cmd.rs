@@ -1,7 +1,7 @@
 //! `bench loop`: the floors, then the real loop (`plant run` + `controller run`, real-time
 //! clock, pinned), and the report of one against the other.
 
-use plant::flags::within;
+use plant::runtime::flags::within;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -11,7 +11,7 @@ use anyhow::{Context, bail};
 use bus_types::LoopName;
 use hdrhistogram::Histogram;
 use plant::runner::ClockMode;
-use plant::timing::{self, ControllerSummary, PlantSummary, Role, Stats};
+use plant::runtime::timing::{self, ControllerSummary, PlantSummary, Role, Stats};
 
 use crate::WaitMode;
 use crate::environment::{self, DmaLatencyGuard, Granted};
@@ -530,10 +530,11 @@ pub fn default_out_dir(command: &str) -> PathBuf {
 /// Creates the output directory and proves it and `--json` writable, before any work: a bad
 /// path is refused in one line now, not after the floors and the run.
 pub fn prepare_outputs(out_dir: &Path, json: Option<&Path>) -> anyhow::Result<()> {
-    plant::output::probe_dir(out_dir)
+    plant::runtime::output::probe_dir(out_dir)
         .with_context(|| format!("--out-dir {}", out_dir.display()))?;
     if let Some(json) = json {
-        plant::output::probe_file(json).with_context(|| format!("--json {}", json.display()))?;
+        plant::runtime::output::probe_file(json)
+            .with_context(|| format!("--json {}", json.display()))?;
     }
     Ok(())
 }

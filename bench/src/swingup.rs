@@ -6,7 +6,7 @@
 //! polled 10 times a second from this (unpinned, mostly sleeping) process: the publishers
 //! deliver one more copy per sample, nothing waits for it. `--quiet` leaves it out.
 
-use plant::flags::within;
+use plant::runtime::flags::within;
 use std::collections::BTreeMap;
 use std::ffi::OsStr;
 use std::path::{Path, PathBuf};
@@ -17,10 +17,10 @@ use anyhow::{Context, anyhow, bail};
 use bus_types::{Command, LoopName, Stage, State, StateFlags};
 use controller::closed_loop::stage_name;
 use controller::judge::Judge;
-use plant::bus::Observer;
 use plant::model::wrap_angle;
 use plant::runner::ClockMode;
-use plant::timing::{self, ControllerSummary, Metric, PlantSummary, Role, Stats};
+use plant::runtime::bus::Observer;
+use plant::runtime::timing::{self, ControllerSummary, Metric, PlantSummary, Role, Stats};
 use serde::{Deserialize, Serialize};
 
 use crate::WaitMode;

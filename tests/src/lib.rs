@@ -191,7 +191,7 @@ impl Fixture {
     }
 
     /// The bus arguments of this fixture (for endpoints opened by the test itself).
-    pub fn bus_args(&self) -> plant::bus::BusArgs {
+    pub fn bus_args(&self) -> plant::runtime::bus::BusArgs {
         self.ns.bus_args()
     }
 
@@ -210,19 +210,19 @@ impl Drop for Fixture {
 }
 
 /// Reads the plant's summary from an output directory.
-pub fn plant_summary(dir: &Path) -> plant::timing::PlantSummary {
-    plant::timing::read_json(&plant::timing::summary_path(
+pub fn plant_summary(dir: &Path) -> plant::runtime::timing::PlantSummary {
+    plant::runtime::timing::read_json(&plant::runtime::timing::summary_path(
         dir,
-        plant::timing::Role::Plant,
+        plant::runtime::timing::Role::Plant,
     ))
     .expect("plant summary")
 }
 
 /// Reads the controller's summary from an output directory.
-pub fn controller_summary(dir: &Path) -> plant::timing::ControllerSummary {
-    plant::timing::read_json(&plant::timing::summary_path(
+pub fn controller_summary(dir: &Path) -> plant::runtime::timing::ControllerSummary {
+    plant::runtime::timing::read_json(&plant::runtime::timing::summary_path(
         dir,
-        plant::timing::Role::Controller,
+        plant::runtime::timing::Role::Controller,
     ))
     .expect("controller summary")
 }
@@ -239,9 +239,13 @@ pub struct TrajectoryRow {
 /// Reads the plant's trajectory CSV (floats parse back exactly). The file is streamed, so a
 /// plant killed mid-write may leave a cut last line: it is left out.
 pub fn trajectory(dir: &Path) -> Vec<TrajectoryRow> {
-    let text = fs::read_to_string(plant::timing::trajectory_path(dir)).expect("trajectory");
-    let mut lines = plant::timing::complete_lines(&text);
-    assert_eq!(lines.next(), Some(plant::timing::TRAJECTORY_HEADER));
+    let text =
+        fs::read_to_string(plant::runtime::timing::trajectory_path(dir)).expect("trajectory");
+    let mut lines = plant::runtime::timing::complete_lines(&text);
+    assert_eq!(
+        lines.next(),
+        Some(plant::runtime::timing::TRAJECTORY_HEADER)
+    );
     lines
         .map(|line| {
             let f: Vec<&str> = line.split(',').collect();

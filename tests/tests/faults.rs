@@ -6,7 +6,7 @@ use std::time::{Duration, Instant};
 
 use bus_types::{CONTRACT_VERSION, CommandFlags, HoldReason, LoopName, State, StateFlags};
 use controller::closed_loop::{self, Kick, RunConfig};
-use plant::bus::{PlantEndpoint, WaitMode};
+use plant::runtime::bus::{PlantEndpoint, WaitMode};
 use tests::{
     Fixture, Options, TIMEOUT, TrajectoryRow, controller_summary, plant_summary, trajectory,
 };
@@ -485,7 +485,7 @@ fn the_controller_holds_on_bad_states_and_counts_each_cause() {
     // A real-time state (no LOCKSTEP flag) sampled a second before it was sent is stale.
     let mut stale = FakePlant::state(15);
     stale.flags &= !StateFlags::LOCKSTEP;
-    stale.t_sampled_ns = plant::timing::monotonic_ns() - 1_000_000_000;
+    stale.t_sampled_ns = plant::runtime::timing::monotonic_ns() - 1_000_000_000;
     assert!(
         hold_for(&plant.exchange(stale), HoldReason::Stale),
         "a state sampled 1 s ago"
@@ -532,7 +532,7 @@ fn a_pause_in_real_time_states_is_an_outage_and_a_live_plant_is_not_lost() {
     let realtime = |seq: u64| {
         let mut s = FakePlant::state(seq);
         s.flags &= !StateFlags::LOCKSTEP;
-        s.t_sampled_ns = plant::timing::monotonic_ns();
+        s.t_sampled_ns = plant::runtime::timing::monotonic_ns();
         s
     };
     for seq in 0..10 {
@@ -540,9 +540,12 @@ fn a_pause_in_real_time_states_is_an_outage_and_a_live_plant_is_not_lost() {
     }
     // No state until the controller has counted the pause as an outage (its periodic summary
     // says so), the plant's node alive all along.
-    let summary = plant::timing::summary_path(&fx.out_dir("c"), plant::timing::Role::Controller);
+    let summary = plant::runtime::timing::summary_path(
+        &fx.out_dir("c"),
+        plant::runtime::timing::Role::Controller,
+    );
     tests::wait_until("an outage in the controller's periodic summary", || {
-        plant::timing::read_json::<plant::timing::ControllerSummary>(&summary)
+        plant::runtime::timing::read_json::<plant::runtime::timing::ControllerSummary>(&summary)
             .is_ok_and(|s| s.counters.state_outages >= 1)
     });
     for seq in 10..20 {
@@ -563,7 +566,7 @@ fn a_pause_in_real_time_states_is_an_outage_and_a_live_plant_is_not_lost() {
 
 #[test]
 fn the_plant_leaves_the_safe_state_through_scattered_drops() {
-    use plant::timing::PlantEventKind;
+    use plant::runtime::timing::PlantEventKind;
     let fx = Fixture::new("fleave");
     // An outage of 50 periods at 1 s trips the watchdog; 30 % of the commands are lost all along.
     lockstep(

@@ -6,7 +6,7 @@
 
 use bus_types::StateFlags;
 use plant::runner::ClockMode;
-use plant::timing::PlantEventKind;
+use plant::runtime::timing::PlantEventKind;
 use tests::{
     ControllerOptions, Fixture, Loop, Options, PlantOptions, StateWatch, TIMEOUT,
     controller_summary, plant_summary, trajectory,
@@ -15,8 +15,8 @@ use tests::{
 fn assert_exact_lockstep(fx: &Fixture, out_p: &str, out_c: &str, ticks: u64) {
     let p = plant_summary(&fx.out_dir(out_p));
     let c = controller_summary(&fx.out_dir(out_c));
-    assert_eq!(p.run.outcome, plant::timing::Outcome::Completed);
-    assert_eq!(c.run.outcome, plant::timing::Outcome::Completed);
+    assert_eq!(p.run.outcome, plant::runtime::timing::Outcome::Completed);
+    assert_eq!(c.run.outcome, plant::runtime::timing::Outcome::Completed);
     let pc = p.counters;
     assert_eq!(pc.ticks, ticks);
     assert_eq!(pc.states_published, ticks + 1);
@@ -83,7 +83,8 @@ fn realtime_under_way(fx: &Fixture) -> Loop {
 
 /// The last tick's flags in the plant's per-tick file.
 fn last_tick_flags(fx: &Fixture, out: &str) -> u32 {
-    let ticks = std::fs::read_to_string(plant::timing::ticks_path(&fx.out_dir(out))).unwrap();
+    let ticks =
+        std::fs::read_to_string(plant::runtime::timing::ticks_path(&fx.out_dir(out))).unwrap();
     let last = ticks.lines().last().unwrap();
     last.rsplit(',').next().unwrap().parse().unwrap()
 }
@@ -200,7 +201,8 @@ fn realtime_counts(tag: &str, plant_wait: bench::WaitMode) {
     let first = c.first_seq.unwrap();
     assert_eq!(cc.states_received + cc.state_seq_gaps, 1001 - first);
     // The per-tick CSV agrees with the counters.
-    let ticks = std::fs::read_to_string(plant::timing::ticks_path(&fx.out_dir("p"))).unwrap();
+    let ticks =
+        std::fs::read_to_string(plant::runtime::timing::ticks_path(&fx.out_dir("p"))).unwrap();
     let mut missed_flags = 0;
     for line in ticks.lines().skip(1) {
         let flags: u32 = line.rsplit(',').next().unwrap().parse().unwrap();
@@ -254,18 +256,19 @@ fn sigint_ends_both_processes_cleanly_with_everything_written() {
     // The plant's last state carried END_OF_RUN, so the controller ends on its own.
     lp.wait_success(TIMEOUT).unwrap();
     let p = plant_summary(&fx.out_dir("p"));
-    assert_eq!(p.run.outcome, plant::timing::Outcome::Signal);
+    assert_eq!(p.run.outcome, plant::runtime::timing::Outcome::Signal);
     assert!(p.counters.ticks >= 300 && p.counters.ticks < 60_000);
     assert_eq!(p.counters.answered + p.counters.missed, p.counters.ticks);
     assert_eq!(trajectory(&fx.out_dir("p")).len() as u64, p.last_seq + 1);
     let c = controller_summary(&fx.out_dir("c"));
     assert!(c.counters.end_of_run);
     assert_eq!(c.last_seq, Some(p.last_seq));
-    let logged = plant::timing::read_interval_log(&plant::timing::histograms_path(
-        &fx.out_dir("p"),
-        plant::timing::Role::Plant,
-    ))
-    .unwrap();
+    let logged =
+        plant::runtime::timing::read_interval_log(&plant::runtime::timing::histograms_path(
+            &fx.out_dir("p"),
+            plant::runtime::timing::Role::Plant,
+        ))
+        .unwrap();
     assert_eq!(logged["tick_lateness"].len(), p.counters.ticks);
 }
 
@@ -276,14 +279,14 @@ fn sigterm_ends_the_controller_cleanly() {
     lp.controller.signal(libc::SIGTERM);
     lp.controller.wait_success(TIMEOUT).unwrap();
     let c = controller_summary(&fx.out_dir("c"));
-    assert_eq!(c.run.outcome, plant::timing::Outcome::Signal);
+    assert_eq!(c.run.outcome, plant::runtime::timing::Outcome::Signal);
     assert!(c.counters.states_received > 0);
     assert_eq!(c.metrics["control_law"].n, c.counters.states_answered);
     lp.plant.signal(libc::SIGTERM);
     lp.plant.wait_success(TIMEOUT).unwrap();
     assert_eq!(
         plant_summary(&fx.out_dir("p")).run.outcome,
-        plant::timing::Outcome::Signal
+        plant::runtime::timing::Outcome::Signal
     );
 }
 
@@ -342,7 +345,7 @@ fn lockstep_plant_whose_controller_dies_brakes_then_fails_clearly() {
     assert_eq!(status.code(), Some(1), "{err}");
     assert!(err.contains("lockstep: the controller is gone"), "{err}");
     let p = plant_summary(&fx.out_dir("p"));
-    assert_eq!(p.run.outcome, plant::timing::Outcome::Error);
+    assert_eq!(p.run.outcome, plant::runtime::timing::Outcome::Error);
     assert!(p.run.error.unwrap().contains("--peer-timeout"));
     let c = p.counters;
     // Found dead by liveness, not by a timeout: every miss is put down to the lost controller,

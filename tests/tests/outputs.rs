@@ -11,7 +11,7 @@ use std::fs;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use plant::timing::{self, Outcome, Role};
+use plant::runtime::timing::{self, Outcome, Role};
 use tests::{
     ControllerOptions, Fixture, Loop, Options, PlantOptions, TIMEOUT, bin, controller_summary,
     plant_summary,

@@ -87,8 +87,13 @@ impl Binaries {
             "bench: building plant and controller ({}) next to the bench binary ...",
             profile_of(&self.dir)
         );
-        cargo_build(&self.dir, &["-p", "plant", "-p", "controller"], &[])
-            .context("building plant and controller failed")
+        // The build names the bench too: cargo unifies dependency features over the packages
+        // it is asked for, so asking for `plant` and `controller` alone would compile the shared
+        // dependencies a second time with another feature set. With `bench` in the set the
+        // features are those of the build that made this binary, and only the two binaries are
+        // left to build.
+        let packages = ["--bins", "-p", "plant", "-p", "controller", "-p", "bench"];
+        cargo_build(&self.dir, &packages, &[]).context("building plant and controller failed")
     }
 }
 

@@ -6,7 +6,7 @@
 //! * [`reaper`]: spawned processes killed and reaped on drop (never a zombie), stderr kept;
 //! * [`launcher`]: a loop's plant and controller started with typed options, waited for with
 //!   a timeout;
-//! * [`watch`]: the loop's states seen through the bus code's observer ([`plant::bus::Observer`]).
+//! * [`watch`]: the loop's states seen through the bus code's observer ([`plant::runtime::bus::Observer`]).
 
 pub mod binaries;
 pub mod launcher;

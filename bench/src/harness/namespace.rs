@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU32, Ordering};
 
 use anyhow::Context;
-use plant::bus::BusArgs;
+use plant::runtime::bus::BusArgs;
 
 /// The prefix and root of one run's iceoryx2 files; removes them when dropped (unless
 /// borrowed from a parent process).

@@ -6,7 +6,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::bail;
 use bus_types::{LoopName, State};
-use plant::bus::Observer;
+use plant::runtime::bus::Observer;
 
 use super::namespace::Namespace;
 
