@@ -5,7 +5,9 @@
 //! * [`simulator`]: the model with the rig's actuator limit and rail end stops (pure).
 //! * [`backend`]: the driver seam between the runner and a plant (the simulator is one).
 //! * [`bus`]: the iceoryx2 endpoints of a loop, shared with the controller process.
-//! * [`runner`]: the `plant run` process loop: clock, bus I/O, watchdog, safe state.
+//! * [`runner`]: the `plant run` process loop: clock, bus I/O, and the shell around
+//!   [`watchdog`] (safe state), [`misses`] (why a tick missed) and [`command_intake`] (how a
+//!   command is sorted), which are pure: time is passed in, so they are unit-tested alone.
 //! * [`output`]: output files opened before the run and written whole or not at all.
 //! * [`timing`]: metric names, histograms and the file layout of a run (shared with the bench).
 //! * [`intervals`]: the histogram interval logs, streamed about once a second.
@@ -31,10 +33,13 @@ pub use model::{Model, Params, ParamsError, StateVector};
 pub use simulator::{Limits, Simulator};
 pub mod backend;
 pub mod bus;
+pub mod command_intake;
 pub mod intervals;
+pub mod misses;
 pub mod offline;
 pub mod output;
 pub mod rt;
 pub mod runner;
 pub mod stream;
 pub mod timing;
+pub mod watchdog;
