@@ -203,6 +203,7 @@ impl Controller {
 }
 
 pub mod actuator;
+pub mod answer;
 pub mod campaign;
 pub mod closed_loop;
 pub mod estimator;

@@ -1,9 +1,10 @@
 //! `controller run`: the controller process on the bus.
 //!
-//! Per state: take it off the bus, check it ([`StateCheckConfig::check`]: contract version,
-//! finite, in range, fresh), run [`Controller::step`], guard the output (finite, within the
-//! actuator limit), publish the command with its timestamps. A refused state gets a HOLD command
-//! (u = 0), never a guess. The run ends after answering the state that carries END_OF_RUN.
+//! Per state: take it off the bus, decide the answer ([`answer::decide`], pure: the check of
+//! [`StateCheckConfig::check`] (contract version, finite, in range, fresh), [`Controller::step`],
+//! the guard on its output (finite, within the actuator limit), the counting), publish the
+//! command with its timestamps. A refused state gets a HOLD command (u = 0), never a guess. The
+//! run ends after answering the state that carries END_OF_RUN.
 //!
 //! When states stop for `--state-timeout`, the loop asks iceoryx2 whether the plant is still
 //! alive. A dead plant is counted and forgotten: the law is reset and the next plant on the loop
@@ -26,9 +27,7 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use anyhow::{Context, anyhow, bail};
-use bus_types::{
-    CONTRACT_VERSION, Command, CommandFlags, HoldReason, LoopName, Stage, State, StateFlags,
-};
+use bus_types::{CONTRACT_VERSION, Command, LoopName, Stage, State, StateFlags};
 use plant::bus::{BusArgs, ControllerEndpoint, WaitMode, shutdown};
 use plant::flags::within;
 use plant::intervals::{self, IntervalTx};
@@ -40,8 +39,9 @@ use plant::timing::{
     monotonic_ns,
 };
 
-use crate::state_check::{Refusal, StateCheckConfig};
-use crate::{Config, Controller, Measurement};
+use crate::answer;
+use crate::state_check::StateCheckConfig;
+use crate::{Config, Controller};
 
 /// Arguments of `controller run`.
 #[derive(Debug, Clone, clap::Args)]
@@ -131,7 +131,6 @@ impl Progress {
 pub struct ControllerLoop {
     bus: ControllerEndpoint,
     controller: Controller,
-    u_max: f64,
     estimate_velocities: bool,
     peer_timeout: Duration,
     state_timeout_ns: u64,
@@ -176,12 +175,10 @@ impl ControllerLoop {
         estimate_velocities: bool,
         peer_timeout: Duration,
     ) -> Self {
-        let u_max = controller.config().u_max;
         let check = controller.config().state_check;
         Self {
             bus,
             controller,
-            u_max,
             estimate_velocities,
             peer_timeout,
             state_timeout_ns: DEFAULT_STATE_TIMEOUT.as_nanos() as u64,
@@ -266,8 +263,34 @@ impl ControllerLoop {
         Ok(())
     }
 
-    /// Handles one state that was taken off the bus at `received_ns`. Allocation-free.
+    /// Handles one state that was taken off the bus at `received_ns`: notes it, decides the
+    /// answer ([`answer::decide`]) and sends it. Allocation-free.
     pub fn handle(&mut self, state: &State, received_ns: u64) -> anyhow::Result<Handled> {
+        let end_of_run = self.note_arrival(state, received_ns);
+        let decision = answer::decide(
+            &self.check,
+            &mut self.controller,
+            self.estimate_velocities,
+            state,
+            received_ns,
+        );
+        let t_computed_ns = monotonic_ns();
+        if decision.law_ran() {
+            self.rec
+                .record_span(Metric::ControlLaw, received_ns, t_computed_ns);
+        }
+        decision.count(&mut self.counters);
+        let command = decision.command(state, received_ns, t_computed_ns);
+        self.send(command, state.t_published_ns, received_ns, end_of_run)?;
+        Ok(Handled::Answered {
+            seq: state.seq,
+            end_of_run,
+        })
+    }
+
+    /// Notes the arrival of `state` at `received_ns`: counted, seq tracked, the plant's report
+    /// of the last command timed. True when it carries END_OF_RUN.
+    fn note_arrival(&mut self, state: &State, received_ns: u64) -> bool {
         self.counters.states_received += 1;
         self.last_state_ns = received_ns;
         self.quiet = false;
@@ -282,63 +305,23 @@ impl ControllerLoop {
         }
         self.rec
             .record_span(Metric::StateToController, state.t_published_ns, received_ns);
-        let end_of_run = flags & StateFlags::END_OF_RUN != 0;
         self.lockstep = flags & StateFlags::LOCKSTEP != 0;
+        flags & StateFlags::END_OF_RUN != 0
+    }
 
-        let mut command = Command::zeroed();
-        command.seq = state.seq;
-        command.t_state_sampled_ns = state.t_sampled_ns;
-        command.t_state_published_ns = state.t_published_ns;
-        command.t_state_received_ns = received_ns;
-        match self.check.check(state, received_ns) {
-            Err(refusal) => {
-                match refusal {
-                    Refusal::BadVersion => self.counters.bad_version_states += 1,
-                    Refusal::NonFinite => self.counters.non_finite_states += 1,
-                    Refusal::OutOfRange => self.counters.out_of_range_states += 1,
-                    Refusal::Stale => self.counters.stale_states += 1,
-                }
-                self.counters.hold_commands += 1;
-                command.flags = CommandFlags::HOLD;
-                command.hold_reason = refusal.hold_reason() as u32;
-                command.u = 0.0;
-                command.stage = Stage::Idle as u32;
-                command.t_computed_ns = monotonic_ns();
-            }
-            Ok(()) => {
-                let measured = state.flags & StateFlags::VELOCITIES_VALID != 0;
-                let m = Measurement {
-                    t: state.plant_time_s,
-                    x: state.x,
-                    velocities_valid: measured && !self.estimate_velocities,
-                };
-                let out = self.controller.step(&m);
-                command.t_computed_ns = monotonic_ns();
-                self.rec
-                    .record_span(Metric::ControlLaw, received_ns, command.t_computed_ns);
-                if !out.u.is_finite() {
-                    self.counters.non_finite_outputs += 1;
-                    self.counters.hold_commands += 1;
-                    command.flags = CommandFlags::HOLD;
-                    command.hold_reason = HoldReason::ControllerFault as u32;
-                    command.u = 0.0;
-                    command.stage = Stage::Idle as u32;
-                } else {
-                    if out.u.abs() > self.u_max {
-                        self.counters.clamped_outputs += 1;
-                    }
-                    command.u = out.u.clamp(-self.u_max, self.u_max);
-                    command.stage = out.stage as u32;
-                    if out.velocities_estimated {
-                        command.flags |= CommandFlags::VELOCITIES_ESTIMATED;
-                    }
-                    self.counters.states_answered += 1;
-                }
-            }
-        }
+    /// Stamps and sends `command`, answering a state published at `state_published_ns` and
+    /// received at `received_ns` (`end_of_run`: the state ends the run); then the cycle's
+    /// timing and, once per interval, the histograms and the progress note.
+    fn send(
+        &mut self,
+        mut command: Command,
+        state_published_ns: u64,
+        received_ns: u64,
+        end_of_run: bool,
+    ) -> anyhow::Result<()> {
         command.t_published_ns = monotonic_ns();
         self.bus.send(command)?;
-        self.last_sent = Some((command.seq, state.t_published_ns, command.t_published_ns));
+        self.last_sent = Some((command.seq, state_published_ns, command.t_published_ns));
         self.counters.commands_published += 1;
         self.last_stage = command.stage;
         self.rec
@@ -349,10 +332,7 @@ impl ControllerLoop {
         // Before the progress note: a summary on disk then promises the intervals before it.
         self.rec.rotate_due(command.t_published_ns);
         self.send_progress(command.t_published_ns);
-        Ok(Handled::Answered {
-            seq: state.seq,
-            end_of_run,
-        })
+        Ok(())
     }
 
     /// Counts gaps in `state`'s seq, and starts the law over when the plant does.
@@ -672,7 +652,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
 fn print_report(summary: &ControllerSummary) {
     let c = &summary.counters;
     eprintln!(
-        "controller: {}, loop {}: {} states, {} answered, {} gaps, {} regressions, {} refused ({} version, {} non-finite, {} out of range, {} stale), {} holds, {} clamped, {} outages, {} plant losses",
+        "controller: {}, loop {}: {} states, {} answered, {} gaps, {} regressions, {} refused ({} version, {} non-finite, {} out of range, {} stale), {} holds, {} outages, {} plant losses",
         match summary.run.outcome {
             Outcome::Completed => "completed",
             Outcome::Signal => "stopped by signal",
@@ -690,7 +670,6 @@ fn print_report(summary: &ControllerSummary) {
         c.out_of_range_states,
         c.stale_states,
         c.hold_commands,
-        c.clamped_outputs,
         c.state_outages,
         c.plant_losses,
     );

@@ -588,12 +588,8 @@ pub struct ControllerCounters {
     pub bad_version_states: u64,
     /// States refused for a non-finite value.
     pub non_finite_states: u64,
-    /// Commands published with HOLD because the state was refused.
+    /// Commands published with HOLD: the state was refused, or the law gave no finite command.
     pub hold_commands: u64,
-    /// Law outputs that were non-finite (replaced by a HOLD command, never published).
-    pub non_finite_outputs: u64,
-    /// Law outputs beyond the actuator limit (clamped before publishing).
-    pub clamped_outputs: u64,
     /// States refused for a finite value beyond its bound (the preset's `[state_check]`).
     #[serde(default)]
     pub out_of_range_states: u64,

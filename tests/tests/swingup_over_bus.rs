@@ -62,7 +62,6 @@ fn lockstep_swing_up_over_the_bus_is_bit_identical_to_the_in_process_loop() {
     let c = controller_summary(&fx.out_dir("c"));
     assert_eq!(p.counters.missed, 0);
     assert_eq!(c.counters.hold_commands, 0);
-    assert_eq!(c.counters.clamped_outputs, 0);
     let rows = trajectory(&fx.out_dir("p"));
     let steps = reference.trajectory.len();
     assert_eq!(rows.len(), steps + 1, "bus rows: the states 0..=N");
