@@ -1,7 +1,7 @@
 //! The three-stage sign-switching swing-up controller of Bu & Wang (2023), made to work.
 //!
-//! Pure logic (laws, operator, supervisor, estimator) has no I/O; the process loop in
-//! `runner` is a thin shell around [`Controller`].
+//! Pure logic (laws, operator, supervisor, estimator, and `answer`: the answer to a bus state)
+//! has no I/O; the process loop in `runner` is a thin shell around [`Controller`].
 
 use bus_types::Stage;
 

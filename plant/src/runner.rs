@@ -1,6 +1,6 @@
 //! `plant run`: the plant process on the bus.
 //!
-//! Tick k (DESIGN.md's loop): take the command answering state k, apply it (on a miss, hold the
+//! Tick k: take the command answering state k, apply it (on a miss, hold the
 //! freshest valid command received, late ones included; in the safe state, brake), integrate one
 //! period, publish state k+1. The rules are the driver contract of `bus-types/README.md`. The clock is
 //! either real time (absolute deadlines `t0 + k * period`) or lockstep (the plant waits for the
@@ -12,6 +12,15 @@
 //! `--out-dir`, the lock-free ring to the writer thread that streams its rows to disk
 //! ([`crate::stream`]). What it keeps in memory does not grow with the run, unless a caller
 //! asks for every record ([`PlantLoop::keep_records`], `plant replay`).
+//!
+//! Where it lives: this file holds the flags, the resolved configuration and the process entry
+//! points; the loop's impl is split by job under `runner/` (`plant_loop` life and summary,
+//! `tick` one period, `pacing` the waits, `intake` commands off the bus, `fault_paths` the
+//! injector, `publishing` states onto the bus, `records` what is kept and streamed, `outputs`
+//! the files). Its decisions are pure and clock-free, each in its own module with its own unit
+//! tests: [`crate::watchdog`] (safe state, lockstep pacing without a controller),
+//! [`crate::misses`] (the cause of a missed tick), [`crate::command_intake`] (how a command is
+//! sorted).
 //!
 //! ```text
 //! controller run --loop rig1 --wait spin  --cpu 1 --out-dir out &
@@ -28,7 +37,7 @@
 //! written), 2 bad flags, an output path that cannot be written (refused before the run, see
 //! [`PlantOutputs`]) or no peer.
 //!
-//! Faults (issue 6, `--faults FILE` and the flags of [`FaultArgs`]) act at the bus boundary:
+//! Faults (`--faults FILE` and the flags of [`FaultArgs`]) act at the bus boundary:
 //! the sensor path on every state published (a withheld state is not sent; the controller sees
 //! a seq gap and the plant counts the tick as a miss without waiting for an answer, also in
 //! lockstep), the actuator path on the command applied every tick (a dropped answer is a miss;
