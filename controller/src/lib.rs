@@ -1,6 +1,7 @@
 //! The three-stage sign-switching swing-up controller of Bu & Wang (2023), made to work.
 //!
-//! Pure logic (laws, supervisor, estimator) has no I/O; the process loop in
+//! Pure logic (laws, supervisor, estimator, judge, identification, and `answer`: the answer to
+//! a bus state) has no I/O; the process loop in
 //! `runner` is a thin shell around [`Controller`].
 //!
 //! Where it sits: `bus-types` <- `plant` <- `controller` <- `bench` (`tests` use all). From the
@@ -209,6 +210,7 @@ impl Controller {
 }
 
 pub mod actuator;
+pub mod answer;
 pub mod campaign;
 pub mod closed_loop;
 pub mod estimator;

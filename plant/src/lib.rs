@@ -18,7 +18,9 @@
 //! Feature `rapier`: [`rapier_plant`], the second plant, an independent rapier multibody.
 //!
 //! Feature `process` (with `runtime` and `rapier`), the `plant` binary:
-//! * [`runner`]: the `plant run` process loop: clock, bus I/O, watchdog, safe state.
+//! * [`runner`]: the `plant run` process loop: clock, bus I/O, and the shell around
+//!   [`watchdog`] (safe state), [`misses`] (why a tick missed) and [`command_intake`] (how a
+//!   command is sorted), which are pure: time is passed in, so they are unit-tested alone.
 //! * [`fault_cli`]: the fault flags of `plant run`.
 //! * [`offline`]: `plant simulate`, an open-loop input integrated offline.
 //! * [`recording`]: recordings of every bus sample, for replay.
@@ -49,6 +51,13 @@ pub mod recording;
 pub mod replay;
 #[cfg(feature = "process")]
 pub mod runner;
+
+#[cfg(feature = "process")]
+pub mod command_intake;
+#[cfg(feature = "process")]
+pub mod misses;
+#[cfg(feature = "process")]
+pub mod watchdog;
 
 pub use model::{Model, Params, ParamsError, StateVector};
 pub use simulator::{Limits, Simulator};
