@@ -18,12 +18,11 @@ use rand_distr::{Distribution, Normal};
 
 fn record(rig: Params, seed: u64) -> [Vec<f64>; 4] {
     let dt = 0.001;
-    let pi = std::f64::consts::PI;
     let mut sim = Simulator::new(
         Model::new(rig),
         Limits::default(),
         4,
-        StateVector::new(0.0, 0.0, pi, 0.0, pi, 0.0),
+        StateVector::from(plant::model::HANGING),
     );
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
     let noise = Normal::new(0.0, 1e-3).expect("a valid deviation");

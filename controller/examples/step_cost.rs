@@ -13,14 +13,7 @@ fn main() -> anyhow::Result<()> {
             Model::default(),
             Limits::default(),
             4,
-            StateVector::new(
-                0.0,
-                0.0,
-                std::f64::consts::PI,
-                0.0,
-                std::f64::consts::PI,
-                0.0,
-            ),
+            StateVector::from(plant::model::HANGING),
         );
         let mut ns = [0u128; 5];
         let mut n = [0u64; 5];

@@ -96,6 +96,19 @@ impl Decision {
         )
     }
 
+    /// The state was refused for what it says (another contract, a non-finite or out-of-range
+    /// value), so its flags are not acted on either: an END_OF_RUN in it does not end the run.
+    /// A stale state is only old: its flags stand.
+    pub fn distrusts_flags(&self) -> bool {
+        matches!(
+            self,
+            Decision::Hold {
+                refusal: Some(Refusal::BadVersion | Refusal::NonFinite | Refusal::OutOfRange),
+                ..
+            }
+        )
+    }
+
     /// Counts the decision: a refusal under its cause, every HOLD, every state answered.
     pub fn count(&self, c: &mut ControllerCounters) {
         match self {
@@ -158,14 +171,7 @@ mod tests {
         s.seq = seq;
         s.plant_time_s = seq as f64 * 1e-3;
         s.flags = StateFlags::VELOCITIES_VALID;
-        s.x = [
-            0.0,
-            0.0,
-            std::f64::consts::PI,
-            0.0,
-            std::f64::consts::PI,
-            0.0,
-        ];
+        s.x = plant::model::HANGING;
         s.t_sampled_ns = 1_000_000_000;
         s.t_published_ns = 1_000_001_000;
         s
@@ -241,6 +247,12 @@ mod tests {
                 "{reason:?}: {d:?}"
             );
             assert!(!d.law_ran());
+            // What a state says is distrusted whole; a stale one is only old.
+            assert_eq!(
+                d.distrusts_flags(),
+                reason != HoldReason::Stale,
+                "{reason:?}"
+            );
             let refused =
                 c.bad_version_states + c.non_finite_states + c.out_of_range_states + c.stale_states;
             assert_eq!((refused, c.hold_commands, c.states_answered), (1, 1, 0));

@@ -74,14 +74,7 @@ impl RunConfig {
             encoders: Encoders::default(),
             kick: None,
             seed: 0,
-            initial: [
-                0.0,
-                0.0,
-                std::f64::consts::PI,
-                0.0,
-                std::f64::consts::PI,
-                0.0,
-            ],
+            initial: plant::model::HANGING,
             record: false,
             controller,
         }

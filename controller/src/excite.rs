@@ -66,7 +66,7 @@ mod tests {
             Model::new(Params::TABLE_1),
             Limits::default(),
             4,
-            StateVector::new(0.0, 0.0, pi, 0.0, pi, 0.0),
+            StateVector::from(plant::model::HANGING),
         );
         let mut law = Excite::default();
         let (mut max_x, mut max_u) = (0.0f64, 0.0f64);

@@ -458,12 +458,11 @@ mod tests {
     /// `angle_step` and `cart_step` (0 = exact).
     fn excite(params: Params, angle_step: f64, cart_step: f64) -> [Vec<f64>; 4] {
         let dt = 0.001;
-        let pi = std::f64::consts::PI;
         let mut sim = Simulator::new(
             Model::new(params),
             Limits::default(),
             4,
-            StateVector::new(0.0, 0.0, pi, 0.0, pi, 0.0),
+            StateVector::from(plant::model::HANGING),
         );
         let mut law = crate::excite::Excite::default();
         let [mut x, mut th1, mut th2, mut u] = [vec![], vec![], vec![], vec![]];

@@ -267,7 +267,7 @@ impl ControllerLoop {
     /// Handles one state that was taken off the bus at `received_ns`: notes it, decides the
     /// answer ([`answer::decide`]) and sends it. Allocation-free.
     pub fn handle(&mut self, state: &State, received_ns: u64) -> anyhow::Result<Handled> {
-        let end_of_run = self.note_arrival(state, received_ns);
+        let flags = self.note_arrival(state, received_ns);
         let decision = answer::decide(
             &self.check,
             &mut self.controller,
@@ -275,6 +275,14 @@ impl ControllerLoop {
             state,
             received_ns,
         );
+        // A state refused for what it says is not acted on, its flags included.
+        let flags = if decision.distrusts_flags() {
+            0
+        } else {
+            self.lockstep = flags & StateFlags::LOCKSTEP != 0;
+            flags
+        };
+        let end_of_run = flags & StateFlags::END_OF_RUN != 0;
         let t_computed_ns = monotonic_ns();
         if decision.law_ran() {
             self.rec
@@ -290,8 +298,8 @@ impl ControllerLoop {
     }
 
     /// Notes the arrival of `state` at `received_ns`: counted, seq tracked, the plant's report
-    /// of the last command timed. True when it carries END_OF_RUN.
-    fn note_arrival(&mut self, state: &State, received_ns: u64) -> bool {
+    /// of the last command timed. Returns its flags (none for another contract's state).
+    fn note_arrival(&mut self, state: &State, received_ns: u64) -> u32 {
         self.counters.states_received += 1;
         self.last_state_ns = received_ns;
         self.quiet = false;
@@ -306,8 +314,7 @@ impl ControllerLoop {
         }
         self.rec
             .record_span(Metric::StateToController, state.t_published_ns, received_ns);
-        self.lockstep = flags & StateFlags::LOCKSTEP != 0;
-        flags & StateFlags::END_OF_RUN != 0
+        flags
     }
 
     /// Stamps and sends `command`, answering a state published at `state_published_ns` and

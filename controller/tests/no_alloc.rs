@@ -77,14 +77,7 @@ fn run(
 fn step_never_allocates() {
     for estimate in [false, true] {
         let mut controller = Controller::new(Config::preset("default").unwrap()).unwrap();
-        let hanging = StateVector::new(
-            0.0,
-            0.0,
-            std::f64::consts::PI,
-            0.0,
-            std::f64::consts::PI,
-            0.0,
-        );
+        let hanging = StateVector::from(plant::model::HANGING);
         let mut sim = Simulator::new(Model::default(), Limits::default(), 4, hanging);
         let mut seen = [false; 5];
         let mut during_step = run(&mut controller, &mut sim, 0..15_000, estimate, &mut seen);

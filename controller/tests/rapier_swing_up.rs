@@ -37,14 +37,7 @@ fn swing_up(
 
 #[test]
 fn default_preset_swings_up_the_rapier_plant() {
-    let start = StateVector::new(
-        0.0,
-        0.0,
-        std::f64::consts::PI,
-        0.0,
-        std::f64::consts::PI,
-        0.0,
-    );
+    let start = StateVector::from(plant::model::HANGING);
     let plant = std::cell::RefCell::new(RapierPlant::new(
         Params::default(),
         Limits::default(),

@@ -60,7 +60,7 @@ fn cases() -> Vec<Case> {
         },
         Case {
             name: "hanging at rest, u = 8 cos(5 pi t)",
-            start: StateVector::new(0.0, 0.0, PI, 0.0, PI, 0.0),
+            start: StateVector::from(plant::model::HANGING),
             seconds: 10.0,
             u: |t| 8.0 * (5.0 * PI * t).cos(),
         },
@@ -96,7 +96,7 @@ fn cases() -> Vec<Case> {
         },
         Case {
             name: "end stop: hanging, u = 15 for 0.5 s",
-            start: StateVector::new(0.0, 0.0, PI, 0.0, PI, 0.0),
+            start: StateVector::from(plant::model::HANGING),
             seconds: 1.0,
             u: |t| if t < 0.5 { 15.0 } else { 0.0 },
         },

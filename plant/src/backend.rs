@@ -244,14 +244,7 @@ mod tests {
 
     #[test]
     fn saturation_is_reported_in_the_flags() {
-        let mut b = backend([
-            0.0,
-            0.0,
-            std::f64::consts::PI,
-            0.0,
-            std::f64::consts::PI,
-            0.0,
-        ]);
+        let mut b = backend(crate::model::HANGING);
         b.write(100.0);
         b.advance(0.001);
         assert_ne!(b.read().flags & StateFlags::ACTUATOR_SATURATED, 0);

@@ -39,6 +39,16 @@ use serde::{Deserialize, Serialize};
 /// Full state `[x, x_dot, th1, th1_dot, th2, th2_dot]`.
 pub type StateVector = Vector6<f64>;
 
+/// Both rods hanging at rest below a cart at rest at the centre: where every run starts.
+pub const HANGING: [f64; 6] = [
+    0.0,
+    0.0,
+    std::f64::consts::PI,
+    0.0,
+    std::f64::consts::PI,
+    0.0,
+];
+
 /// Physical parameters of the cart and rods (SI units). Defaults are the paper's Table 1.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]

@@ -153,7 +153,7 @@ fn upright_poles_and_hanging_frequencies_match_table_1() {
     );
 
     // Hanging: the finite-difference Jacobian of the nonlinear model has eigenvalues +-i w.
-    let hanging = StateVector::new(0.0, 0.0, PI, 0.0, PI, 0.0);
+    let hanging = StateVector::from(plant::model::HANGING);
     let (a, _) = jacobian(&model, &hanging, 0.0);
     let stiffness = nalgebra::Matrix2::new(a[(3, 2)], a[(3, 4)], a[(5, 2)], a[(5, 4)]);
     let mut w: Vec<f64> = stiffness
@@ -415,7 +415,7 @@ fn the_actuator_lag_has_the_first_order_step_response() {
             actuator_gain: gain,
             ..Params::TABLE_1
         };
-        let hanging = StateVector::new(0.0, 0.0, PI, 0.0, PI, 0.0);
+        let hanging = StateVector::from(plant::model::HANGING);
         let mut sim = Simulator::new(
             Model::new(params),
             Limits::default(),

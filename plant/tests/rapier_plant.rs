@@ -68,7 +68,7 @@ fn sinusoidal_inputs_from_hanging_agree_over_ten_seconds() {
     // 2.7e-4 rad, rates 4.8e-4 rad/s.
     assert_within("u = 2 cos(pi t), 10 s", worst, 1.5e-4, 1e-3, 2e-3);
     // Faster than both modes.
-    let start = StateVector::new(0.0, 0.0, PI, 0.0, PI, 0.0);
+    let start = StateVector::from(plant::model::HANGING);
     let worst = worst_difference(start, 10.0, |t| 8.0 * (5.0 * PI * t).cos());
     // Measured (8 engine sub-steps): x 3.2e-5 m, angles 1.1e-3 rad, rates 8.9e-3 rad/s.
     assert_within("u = 8 cos(5 pi t), 10 s", worst, 1e-4, 4e-3, 3e-2);
@@ -151,7 +151,7 @@ fn hanging_small_oscillation_shows_both_mode_frequencies() {
 
 #[test]
 fn positive_input_from_hanging_tilts_rod_1_the_way_the_model_says() {
-    let start = StateVector::new(0.0, 0.0, PI, 0.0, PI, 0.0);
+    let start = StateVector::from(plant::model::HANGING);
     let params = Params::default();
     let mut sim = Simulator::new(
         Model::new(params),
@@ -335,7 +335,7 @@ fn backend_reports_flags_and_brakes_in_the_safe_state() {
 
 #[test]
 fn kicks_change_one_rod_rate_and_then_follow_the_model() {
-    let start = StateVector::new(0.0, 0.0, PI, 0.0, PI, 0.0);
+    let start = StateVector::from(plant::model::HANGING);
     let params = Params::default();
     let mut rp = RapierPlant::new(params, Limits::default(), start);
     let mut sim = Simulator::new(
@@ -370,7 +370,7 @@ fn plant_simulate_agrees_with_its_rapier_backend() {
         .into_iter()
         .map(|(t, u)| InputSample { t, u })
         .collect();
-    let start = StateVector::new(0.0, 0.0, PI, 0.0, PI, 0.0);
+    let start = StateVector::from(plant::model::HANGING);
     let params = Params::default();
     let rk4 = simulate(
         &Model::new(params),

@@ -402,14 +402,7 @@ impl FakePlant {
         s.seq = seq;
         s.plant_time_s = seq as f64 * 1e-3;
         s.flags = StateFlags::VELOCITIES_VALID | StateFlags::LOCKSTEP;
-        s.x = [
-            0.0,
-            0.0,
-            std::f64::consts::PI,
-            0.0,
-            std::f64::consts::PI,
-            0.0,
-        ];
+        s.x = plant::model::HANGING;
         s
     }
 
@@ -490,20 +483,29 @@ fn the_controller_holds_on_bad_states_and_counts_each_cause() {
         hold_for(&plant.exchange(stale), HoldReason::Stale),
         "a state sampled 1 s ago"
     );
-    let mut last = FakePlant::state(16);
+    // A state refused for its values is refused whole too: its END_OF_RUN does not end the
+    // run (the controller answers the next state).
+    let mut broken_last = FakePlant::state(16);
+    broken_last.flags |= StateFlags::END_OF_RUN;
+    broken_last.x[4] = f64::NAN;
+    assert!(
+        hold(&plant.exchange(broken_last)),
+        "NaN in an END_OF_RUN state"
+    );
+    let mut last = FakePlant::state(17);
     last.flags |= StateFlags::END_OF_RUN;
     assert!(good(&plant.exchange(last)), "good again at the end");
     ctl.wait_success(TIMEOUT).unwrap();
 
     let cc = controller_summary(&fx.out_dir("c")).counters;
-    assert_eq!(cc.states_received, 11);
-    assert_eq!(cc.non_finite_states, 3);
+    assert_eq!(cc.states_received, 12);
+    assert_eq!(cc.non_finite_states, 4);
     assert_eq!(cc.bad_version_states, 1);
     assert_eq!(cc.out_of_range_states, 2);
     assert_eq!(cc.stale_states, 1);
-    assert_eq!(cc.hold_commands, 7);
+    assert_eq!(cc.hold_commands, 8);
     assert_eq!(cc.states_answered, 4);
-    assert_eq!(cc.commands_published, 11);
+    assert_eq!(cc.commands_published, 12);
     // 5 to 12 skips 6; the foreign state is not ours, so its seq (4, sent as 1e6) is a gap and
     // no restart.
     assert_eq!(cc.state_seq_gaps, 7);

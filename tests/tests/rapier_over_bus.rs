@@ -15,14 +15,7 @@ fn in_process() -> (Vec<([f64; 6], f64)>, [f64; 6]) {
     let config = Config::load("default").expect("default preset");
     let dt = config.period_s;
     let mut controller = Controller::new(config).expect("controller");
-    let start = StateVector::new(
-        0.0,
-        0.0,
-        std::f64::consts::PI,
-        0.0,
-        std::f64::consts::PI,
-        0.0,
-    );
+    let start = StateVector::from(plant::model::HANGING);
     let mut plant = RapierPlant::new(Params::default(), Limits::default(), start);
     let mut rows = Vec::new();
     for k in 0..(DURATION_S / dt).round() as usize {

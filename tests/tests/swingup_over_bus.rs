@@ -20,14 +20,7 @@ fn in_process(initial: [f64; 6]) -> closed_loop::RunResult {
 
 #[test]
 fn lockstep_swing_up_over_the_bus_is_bit_identical_to_the_in_process_loop() {
-    let initial = [
-        0.0,
-        0.0,
-        std::f64::consts::PI,
-        0.0,
-        std::f64::consts::PI,
-        0.0,
-    ];
+    let initial = plant::model::HANGING;
     let reference = in_process(initial);
 
     let fx = Fixture::new("swingup");

@@ -99,14 +99,7 @@ fn main() -> anyhow::Result<()> {
     let bus = PlantEndpoint::plant(&loop_name, &args.bus, WaitMode::Spin)?;
     bus.wait_for_peer(Duration::from_secs(60), shutdown::flag())?;
     let limits = Limits::default();
-    let hanging = plant::StateVector::from_row_slice(&[
-        0.0,
-        0.0,
-        std::f64::consts::PI,
-        0.0,
-        std::f64::consts::PI,
-        0.0,
-    ]);
+    let hanging = plant::StateVector::from_row_slice(&plant::model::HANGING);
     let mut sim = Simulator::new(Model::default(), limits, 4, hanging);
     let positions_only = args.defect == Defect::CoastsPositionsOnly;
     let (mut dog, mut held, mut end_stop) = (Watchdog::default(), None::<Command>, false);
