@@ -233,16 +233,23 @@ pub const MAX_WATCHDOG_S: f64 = 0.25;
 /// commands: 65 s at 1 kHz, 512 KiB, however long the run.
 pub const PUBLISHED_WINDOW: usize = 1 << 16;
 
-/// More ticks than this are refused: what `--record` and `plant replay` keep per tick is
-/// pre-allocated and touched before the loop starts.
+/// More ticks than this are refused where every tick is kept: what `--record`, `plant replay`
+/// and the bench's in-memory records hold per tick is pre-allocated and touched before the loop
+/// starts.
 pub const MAX_TICKS: u64 = 5_000_000;
 
 /// The whole periods in `seconds` (flag `flag`) at `rate` Hz: 1 to [`MAX_TICKS`], or a
 /// one-line error (what a run records per tick is allocated up front).
 pub fn ticks_for(flag: &str, seconds: f64, rate: f64) -> anyhow::Result<u64> {
+    ticks_within(flag, seconds, rate, MAX_TICKS, "")
+}
+
+/// The whole periods in `seconds` at `rate` Hz: 1 to `max`, or a one-line error naming `flag`
+/// (and `why`, when there is a reason beyond the range).
+fn ticks_within(flag: &str, seconds: f64, rate: f64, max: u64, why: &str) -> anyhow::Result<u64> {
     let ticks = (seconds * rate).round();
-    if !(ticks >= 1.0 && ticks <= MAX_TICKS as f64) {
-        bail!("{flag} {seconds} at {rate} Hz is {ticks} periods; 1 to {MAX_TICKS} allowed");
+    if !(ticks >= 1.0 && ticks <= max as f64) {
+        bail!("{flag} {seconds} at {rate} Hz is {ticks} periods; 1 to {max} allowed{why}");
     }
     Ok(ticks as u64)
 }
@@ -258,7 +265,18 @@ impl PlantConfig {
         if !(args.duration.is_finite() && args.duration > 0.0) {
             bail!("--duration {}: must be positive", args.duration);
         }
-        let ticks = ticks_for("--duration", args.duration, args.rate)?;
+        // A run that streams its records holds nothing per tick: only `--record` bounds it.
+        let ticks = if args.record.is_some() {
+            ticks_within(
+                "--duration",
+                args.duration,
+                args.rate,
+                MAX_TICKS,
+                " with --record (it keeps every sample in memory)",
+            )?
+        } else {
+            ticks_within("--duration", args.duration, args.rate, u64::MAX >> 11, "")?
+        };
         if args.substeps == 0 {
             bail!("--substeps must be at least 1");
         }
@@ -598,5 +616,31 @@ mod tests {
         assert!(parse_init("1,2,3").is_err());
         assert!(parse_init("0,0,pie,0,0,0").is_err());
         assert!(parse_init("0,0,inf,0,0,0").is_err());
+    }
+
+    /// `plant run`'s flags parsed as the command line gives them.
+    fn run_args(words: &[&str]) -> RunArgs {
+        #[derive(clap::Parser)]
+        struct Cli {
+            #[command(flatten)]
+            run: RunArgs,
+        }
+        let argv = ["plant", "--loop", "a"].iter().chain(words);
+        <Cli as clap::Parser>::try_parse_from(argv).unwrap().run
+    }
+
+    #[test]
+    fn only_a_recorded_run_is_bounded_by_what_it_keeps_in_memory() {
+        // A day at 1 kHz: 86.4 million periods, streamed.
+        let day = run_args(&["--duration", "86400"]);
+        assert_eq!(PlantConfig::from_args(&day).unwrap().ticks, 86_400_000);
+        let recorded = run_args(&["--duration", "86400", "--record", "/nonexistent/r.diprec"]);
+        let e = PlantConfig::from_args(&recorded).unwrap_err().to_string();
+        assert!(
+            e.contains("--duration 86400") && e.contains("--record"),
+            "{e}"
+        );
+        let short = run_args(&["--duration", "10", "--record", "/nonexistent/r.diprec"]);
+        assert_eq!(PlantConfig::from_args(&short).unwrap().ticks, 10_000);
     }
 }
