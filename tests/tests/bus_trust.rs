@@ -16,6 +16,22 @@ fn global_mgmt_files(fx: &Fixture) -> Vec<std::path::PathBuf> {
         .collect()
 }
 
+/// `plant run` on this fixture's prefix with the iceoryx2 root `root`, giving up on its
+/// controller after 0.2 s.
+fn plant_on_root(fx: &Fixture, root: &std::path::Path) -> std::process::Command {
+    let mut cmd = std::process::Command::new(tests::bin("plant"));
+    cmd.args([
+        "run",
+        "--peer-timeout",
+        "0.2",
+        "--iox-prefix",
+        &fx.ns.prefix,
+    ])
+    .arg("--iox-root")
+    .arg(root);
+    cmd
+}
+
 #[test]
 fn a_root_others_may_write_is_refused_unless_trusted() {
     let fx = Fixture::new("trust");
@@ -23,17 +39,8 @@ fn a_root_others_may_write_is_refused_unless_trusted() {
     std::fs::create_dir_all(&shared).unwrap();
     std::fs::set_permissions(&shared, std::fs::Permissions::from_mode(0o777)).unwrap();
     let run = |extra: &[&str]| {
-        let mut cmd = std::process::Command::new(tests::bin("plant"));
-        cmd.args([
-            "run",
-            "--peer-timeout",
-            "0.2",
-            "--iox-prefix",
-            &fx.ns.prefix,
-        ])
-        .arg("--iox-root")
-        .arg(&shared)
-        .args(extra);
+        let mut cmd = plant_on_root(&fx, &shared);
+        cmd.args(extra);
         let mut p = fx.spawn("plant", cmd);
         let status = p.wait_within(TIMEOUT).unwrap();
         (status.code(), p.stderr_text())
@@ -56,17 +63,7 @@ fn a_root_others_may_write_is_refused_unless_trusted() {
 fn a_root_created_for_the_loop_is_owner_only_and_the_global_file_is_made_private() {
     let fx = Fixture::new("private");
     let root = fx.dir.join("fresh/root");
-    let mut cmd = std::process::Command::new(tests::bin("plant"));
-    cmd.args([
-        "run",
-        "--peer-timeout",
-        "0.2",
-        "--iox-prefix",
-        &fx.ns.prefix,
-    ])
-    .arg("--iox-root")
-    .arg(&root);
-    let mut p = fx.spawn("plant", cmd);
+    let mut p = fx.spawn("plant", plant_on_root(&fx, &root));
     assert_eq!(
         p.wait_within(TIMEOUT).unwrap().code(),
         Some(2),
