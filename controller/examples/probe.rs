@@ -1,7 +1,8 @@
 //! Probe one run from a chosen initial state: `probe PRESET x,xd,th1,w1,th2,w2 [duration] [csv]`.
 //! `PROBE_PLANT=FILE` gives the plant's parameters; `PROBE_RIG=1` reads it through the rig's
 //! encoders (4096 counts, 0.1 mm, positions only). `PROBE_CASE=SEED:INDEX[:told]` runs random rig
-//! INDEX of the rig Monte Carlo with SEED instead (the initial state argument is then ignored).
+//! INDEX of the rig Monte Carlo with SEED instead (the initial state argument is then ignored);
+//! `PROBE_SET=key=value,...` then changes the plant's parameters.
 use controller::Config;
 use controller::closed_loop::{RunConfig, run};
 
@@ -32,6 +33,17 @@ fn main() -> anyhow::Result<()> {
         );
         rc = cases[index].run_config(&rc.controller);
         println!("{}", cases[index].name);
+    }
+    if let Ok(set) = std::env::var("PROBE_SET") {
+        // `key=value,...` over the plant's parameters (a diagnosis: one non-ideality at a time).
+        let mut table = toml::Table::try_from(rc.plant)?;
+        for kv in set.split(',') {
+            let (k, v) = kv
+                .split_once('=')
+                .ok_or_else(|| anyhow::anyhow!("PROBE_SET: {kv}"))?;
+            table.insert(k.into(), toml::Value::Float(v.parse()?));
+        }
+        rc.plant = table.try_into()?;
     }
     rc.duration_s = args.get(3).map_or(Ok(10.0), |s| s.parse())?;
     rc.record = args.len() > 4;

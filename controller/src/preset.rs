@@ -392,7 +392,7 @@ impl Default for SupervisorConfig {
     fn default() -> Self {
         Self {
             eps1: 0.19,
-            eps2: 0.113,
+            eps2: 0.2,
             sigma: 1.049,
             catch1_rate: 7.963124571563697,
             catch1_x: 0.35,
@@ -400,10 +400,10 @@ impl Default for SupervisorConfig {
             catch1_decel: 1.5,
             catch2_rate: 2.0,
             catch2_rate1: 3.0,
-            catch2_horizon: 0.15,
-            catch2_predicted: 0.13388793532393006,
+            catch2_horizon: 0.2,
+            catch2_predicted: 0.2,
             lost1: 0.6,
-            lost2: 0.3,
+            lost2: 0.4,
             guard_x: 0.48,
             guard_decel: 12.0,
             guard_feedback: true,
