@@ -5,7 +5,7 @@
 //! nothing, the same N rigs with the controller told their true values, and N rigs per
 //! non-ideality alone at twice its range (`RIG_SWEEP_FACTOR` changes the factor). A rig succeeds when it is upright before 12 s and stays
 //! upright to the end of its 20 s run, the rail never touched. `RIG_SWEEP_ONLY=random` (`told`) runs only
-//! the untold (told) random rigs; `SWEEP_VERBOSE=1` prints every case; `RIG_SWEEP_VELOCITIES=1` gives the controller
+//! the untold (told) random rigs, `lag`, `gain`, `friction` or `parameters` only that class alone; `SWEEP_VERBOSE=1` prints every case; `RIG_SWEEP_VELOCITIES=1` gives the controller
 //! measured velocities (a diagnosis of the observer's share).
 
 use controller::Config;
@@ -69,10 +69,11 @@ fn main() -> anyhow::Result<()> {
         report(label, &cases, &out, verbose);
         Ok(())
     };
-    if !only_random {
+    let only_single = ["lag", "gain", "friction", "parameters"].contains(&only.as_str());
+    if !only_random && !only_single {
         run("named rigs", campaign::rig_named_cases())?;
     }
-    if only != "told" {
+    if only != "told" && !only_single {
         run(
             &format!("random rigs, told nothing (seed {seed})"),
             campaign::rig_random_cases(n, seed, &RigRanges::RIG, false),
@@ -81,10 +82,12 @@ fn main() -> anyhow::Result<()> {
     if only == "random" {
         return Ok(());
     }
-    run(
-        &format!("random rigs, told their values (seed {seed})"),
-        campaign::rig_random_cases(n, seed, &RigRanges::RIG, true),
-    )?;
+    if !only_single {
+        run(
+            &format!("random rigs, told their values (seed {seed})"),
+            campaign::rig_random_cases(n, seed, &RigRanges::RIG, true),
+        )?;
+    }
     if only == "told" {
         return Ok(());
     }
@@ -95,6 +98,9 @@ fn main() -> anyhow::Result<()> {
         ("friction", Nonideality::Friction),
         ("parameters", Nonideality::Params),
     ] {
+        if !only.is_empty() && only != name {
+            continue;
+        }
         run(
             &format!("{name} alone at {factor} x its range (seed {seed})"),
             campaign::rig_single_cases(which, factor, n, seed),

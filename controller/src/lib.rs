@@ -41,6 +41,10 @@ pub struct Controller {
     config: Config,
     model: Model,
     lqr: [f64; 7],
+    /// The holding gains (equal to `lqr` when `stage3.hold_r` is 0).
+    lqr_hold: [f64; 7],
+    /// When the current balance began, s.
+    balance_since: f64,
     supervisor: Supervisor,
     stage1: Stage1State,
     stage2: Stage2State,
@@ -61,11 +65,19 @@ impl Controller {
     pub fn new(config: Config) -> Result<Self, LqrError> {
         let model = Model::new(config.model);
         let s3 = &config.stage3;
-        let (lqr, cost) = if s3.lag_aware && config.model.actuator_tau > 0.0 {
-            laws::lqr_gain_lagged(&model, config.period_s, &s3.q, s3.q_delivered, s3.r)?
+        let design = |r: f64| {
+            if s3.lag_aware && config.model.actuator_tau > 0.0 {
+                laws::lqr_gain_lagged(&model, config.period_s, &s3.q, s3.q_delivered, r)
+            } else {
+                let (k, p) = laws::lqr_gain_and_cost(&model, config.period_s, &s3.q, r)?;
+                Ok(([k[0], k[1], k[2], k[3], k[4], k[5], 0.0], p))
+            }
+        };
+        let (lqr, cost) = design(s3.r)?;
+        let lqr_hold = if s3.hold_r > 0.0 {
+            design(s3.hold_r)?.0
         } else {
-            let (k, p) = laws::lqr_gain_and_cost(&model, config.period_s, &s3.q, s3.r)?;
-            ([k[0], k[1], k[2], k[3], k[4], k[5], 0.0], p)
+            lqr
         };
         let mut supervisor = Supervisor::new(config.supervisor);
         supervisor.set_basin(&cost);
@@ -78,6 +90,8 @@ impl Controller {
             stage2: Stage2State::default(),
             model,
             lqr,
+            lqr_hold,
+            balance_since: 0.0,
             last_u: 0.0,
             last_state: StateVector::zeros(),
             config,
@@ -96,6 +110,7 @@ impl Controller {
         self.stage2 = Stage2State::default();
         self.estimator.reset();
         self.actuator.reset();
+        self.balance_since = 0.0;
         self.last_u = 0.0;
         self.last_state = StateVector::zeros();
     }
@@ -155,6 +170,9 @@ impl Controller {
                 self.stage2.calm_apexes = self.config.stage2.retry_swings;
             }
         }
+        if changed && stage == Stage::Balance {
+            self.balance_since = m.t;
+        }
         let cfg = &self.config;
         let u = match stage {
             Stage::Idle => 0.0,
@@ -170,12 +188,27 @@ impl Controller {
                 )
                 .u
             }
-            Stage::Balance => laws::stage3(&cfg.stage3, &self.lqr, &s, self.actuator.delivered()),
+            Stage::Balance => {
+                let k = self.balance_gain(m.t);
+                laws::stage3(&cfg.stage3, &k, &s, self.actuator.delivered())
+            }
             Stage::RailGuard => self.supervisor.guard_command(s[0], s[1]),
         };
         // A stage-3 gain designed through the drive's lag needs no lead on top.
         let lead = !(stage == Stage::Balance && self.lqr[6] != 0.0);
         self.finish(u, stage, s, estimated, lead)
+    }
+
+    /// The stage-3 gain at time `t`: the catching gains, then (`stage3.hold_r`) the holding
+    /// ones, blended in over [`preset::HOLD_BLEND_S`] so that the command does not jump.
+    #[inline]
+    fn balance_gain(&self, t: f64) -> [f64; 7] {
+        let s3 = &self.config.stage3;
+        if s3.hold_r <= 0.0 {
+            return self.lqr;
+        }
+        let w = ((t - self.balance_since - s3.hold_after_s) / preset::HOLD_BLEND_S).clamp(0.0, 1.0);
+        std::array::from_fn(|i| self.lqr[i] + w * (self.lqr_hold[i] - self.lqr[i]))
     }
 
     /// Sends the laws' `u` through the drive's compensation (`lead`), clamps it and records it.

@@ -220,7 +220,17 @@ pub struct Stage3Config {
     pub lag_aware: bool,
     /// LQR weight of the delivered acceleration when `lag_aware`.
     pub q_delivered: f64,
+    /// Input weight of the holding LQR that takes over from the catching one `hold_after_s`
+    /// into a balance (0 = the catching gains throughout): a stiffer hold keeps joint friction
+    /// from setting up a limit cycle, a softer catch keeps the cart off the rail.
+    pub hold_r: f64,
+    /// Time in balance after which the holding gains take over (blended over
+    /// [`HOLD_BLEND_S`]), s.
+    pub hold_after_s: f64,
 }
+
+/// How long the catching gains take to hand over to the holding ones, s.
+pub const HOLD_BLEND_S: f64 = 0.25;
 
 /// The switching law (27) and what it needs to work.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -384,6 +394,8 @@ impl Default for Stage3Config {
             beta3: [1.0 / 6.0, 1.0 / 6.0],
             lag_aware: false,
             q_delivered: 0.0,
+            hold_r: 0.003,
+            hold_after_s: 0.5,
         }
     }
 }
@@ -499,7 +511,7 @@ impl Stage2Config {
 }
 
 impl Stage3Config {
-    fn ranges(&self) -> [KeyRange; 12] {
+    fn ranges(&self) -> [KeyRange; 14] {
         let q = |i: usize| (Q_NAMES[i], self.q[i], 0.0, 1e9);
         [
             q(0),
@@ -514,6 +526,8 @@ impl Stage3Config {
             ("stage3.beta3[0]", self.beta3[0], 0.0, ACCEL),
             ("stage3.beta3[1]", self.beta3[1], 0.0, ACCEL),
             ("stage3.q_delivered", self.q_delivered, 0.0, 1e9),
+            ("stage3.hold_r", self.hold_r, 0.0, 1e9),
+            ("stage3.hold_after_s", self.hold_after_s, 0.0, 3600.0),
         ]
     }
 }

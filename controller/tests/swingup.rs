@@ -173,3 +173,48 @@ fn rig_corners_each_alone_swing_up_with_positions_only_encoders() {
         );
     }
 }
+
+/// The largest |th1| over the last 5 s of a 10 s balance from near upright on a rig with
+/// Coulomb friction at twice its range in both joints, read through the rig's encoders.
+fn rod1_wander_with_coulomb_friction(config: Config) -> f64 {
+    let mut rc = RunConfig::new(config);
+    rc.plant = plant::Params {
+        joint1_coulomb: 3e-3,
+        joint2_coulomb: 3e-3,
+        ..plant::Params::TABLE_1
+    };
+    rc.encoders = campaign::RIG_ENCODERS;
+    rc.estimate_velocities = true;
+    rc.initial = [0.0, 0.0, 0.03, 0.0, 0.03, 0.0];
+    rc.duration_s = 10.0;
+    rc.record = true;
+    let run = closed_loop::run(&rc).unwrap();
+    assert!(run.trajectory.iter().all(|r| r.stage == Stage::Balance));
+    run.trajectory
+        .iter()
+        .filter(|r| r.t > 5.0)
+        .map(|r| plant::model::wrap_angle(r.x[2]).abs())
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn the_stiffer_holding_gains_keep_coulomb_friction_from_a_limit_cycle() {
+    // With the catching gains throughout, joint friction holds rod 1 in a cycle wider than the
+    // upright band; the holding gains that take over half a second in keep it well inside.
+    let config = Config::preset("default").unwrap();
+    assert!(config.stage3.hold_r > 0.0 && config.stage3.hold_r < config.stage3.r);
+    let held = rod1_wander_with_coulomb_friction(config.clone());
+    let catching_only = rod1_wander_with_coulomb_friction(Config {
+        stage3: controller::preset::Stage3Config {
+            hold_r: 0.0,
+            ..config.stage3
+        },
+        ..config
+    });
+    let band = controller::judge::UPRIGHT_BAND;
+    assert!(held < 0.8 * band, "held: max |th1| {held}");
+    assert!(
+        catching_only > band,
+        "catching gains only: max |th1| {catching_only}"
+    );
+}
