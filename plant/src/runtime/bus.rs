@@ -47,6 +47,17 @@ pub enum WaitMode {
     Event,
 }
 
+/// What ended a wait for the peer's notification.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Wake {
+    /// The peer notified.
+    Notified,
+    /// The timeout passed (or there is no listener: spin mode).
+    TimedOut,
+    /// A signal interrupted the wait.
+    Interrupted,
+}
+
 impl WaitMode {
     /// The flag value.
     pub const fn as_str(self) -> &'static str {
@@ -408,6 +419,17 @@ where
     /// Allocation-free.
     #[inline]
     pub fn send(&self, value: Tx) -> anyhow::Result<()> {
+        self.publish_unnotified(value)?;
+        self.notifier
+            .notify()
+            .map_err(|e| anyhow!("cannot notify the peer: {e:?}"))?;
+        Ok(())
+    }
+
+    /// Publishes `value` without notifying the peer: what a driver that forgets its ready
+    /// event does (the conformance suite's own tests need one). Allocation-free.
+    #[inline]
+    pub fn publish_unnotified(&self, value: Tx) -> anyhow::Result<()> {
         let sample = self
             .publisher
             .loan_uninit()
@@ -416,9 +438,6 @@ where
             .write_payload(value)
             .send()
             .map_err(|e| anyhow!("cannot send a sample: {e:?}"))?;
-        self.notifier
-            .notify()
-            .map_err(|e| anyhow!("cannot notify the peer: {e:?}"))?;
         Ok(())
     }
 
@@ -441,8 +460,15 @@ where
     /// instead; the notifications that woke it are then drained without blocking.
     #[inline]
     pub fn wait_event(&self, timeout: Duration) -> anyhow::Result<bool> {
+        Ok(self.wait_notification(timeout)? != Wake::Interrupted)
+    }
+
+    /// [`Self::wait_event`], saying what ended the wait ([`Wake::TimedOut`] at once in spin
+    /// mode). Allocation-free.
+    #[inline]
+    pub fn wait_notification(&self, timeout: Duration) -> anyhow::Result<Wake> {
         let (Some(listener), Some(fd)) = (&self.listener, self.listener_fd) else {
-            return Ok(true);
+            return Ok(Wake::TimedOut);
         };
         let mut pollfd = libc::pollfd {
             fd,
@@ -458,20 +484,20 @@ where
         if ready < 0 {
             let err = std::io::Error::last_os_error();
             if err.raw_os_error() == Some(libc::EINTR) {
-                return Ok(false);
+                return Ok(Wake::Interrupted);
             }
             bail!("cannot wait for the peer's event: {err}");
         }
-        if ready > 0 {
-            match listener.try_wait(|_| {}) {
-                Ok(_) => {}
-                Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => {
-                    return Ok(false);
-                }
-                Err(e) => bail!("cannot take the peer's event: {e:?}"),
-            }
+        if ready == 0 {
+            return Ok(Wake::TimedOut);
         }
-        Ok(true)
+        match listener.try_wait(|_| {}) {
+            Ok(_) => Ok(Wake::Notified),
+            Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => {
+                Ok(Wake::Interrupted)
+            }
+            Err(e) => bail!("cannot take the peer's event: {e:?}"),
+        }
     }
 
     /// The wait mode this endpoint was opened with.
