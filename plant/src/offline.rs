@@ -30,7 +30,9 @@ use crate::simulator::{DEFAULT_DT, DEFAULT_SUBSTEPS, Limits, Simulator};
 /// Arguments of `plant simulate`.
 #[derive(Debug, clap::Args)]
 pub struct SimulateArgs {
-    /// Initial state "x,x_dot,theta1,theta1_dot,theta2,theta2_dot" (SI units, angles from upright).
+    /// Initial state "x,x_dot,theta1,theta1_dot,theta2,theta2_dot" (SI units, angles from upright;
+    /// |x| <= 0.5 m (on the rail), |x_dot| <= 10 m/s, |theta| <= 1000 rad,
+    /// |theta_dot| <= 100 rad/s).
     #[arg(long, allow_hyphen_values = true)]
     pub init: String,
     /// Input file with header `t,u` (u in m/s^2, held from each t to the next).

@@ -104,7 +104,9 @@ pub struct RunArgs {
     /// Run length [0.001, 86400] s of plant time (rounded to whole periods).
     #[arg(long, default_value_t = 10.0, value_parser = within(0.001, 86_400.0))]
     pub duration: f64,
-    /// Initial state "x,x_dot,theta1,theta1_dot,theta2,theta2_dot" (`pi`, `-pi`, `pi/N` allowed).
+    /// Initial state "x,x_dot,theta1,theta1_dot,theta2,theta2_dot" (`pi`, `-pi`, `pi/N` allowed;
+    /// |x| <= 0.5 m (on the rail), |x_dot| <= 10 m/s, |theta| <= 1000 rad,
+    /// |theta_dot| <= 100 rad/s).
     #[arg(long, default_value = "0,0,pi,0,pi,0", allow_hyphen_values = true)]
     pub init: String,
     /// Plant parameters (TOML, Table 1 when absent).
@@ -150,7 +152,20 @@ pub struct RunArgs {
     pub faults: FaultArgs,
 }
 
-/// Parses "x,x_dot,th1,th1_dot,th2,th2_dot"; each entry a number, `pi`, `-pi` or `[-]pi/N`.
+/// The range of each `--init` entry: (name, largest magnitude, unit). The cart starts on the
+/// rail; the other bounds are those of a believable state, so a start the controller would
+/// refuse at once (or one the integrator cannot follow) is refused here instead.
+pub const INIT_RANGES: [(&str, f64, &str); 6] = [
+    ("x", 0.5, "m"),
+    ("x_dot", 10.0, "m/s"),
+    ("theta1", 1000.0, "rad"),
+    ("theta1_dot", 100.0, "rad/s"),
+    ("theta2", 1000.0, "rad"),
+    ("theta2_dot", 100.0, "rad/s"),
+];
+
+/// Parses "x,x_dot,th1,th1_dot,th2,th2_dot"; each entry a number, `pi`, `-pi` or `[-]pi/N`,
+/// within [`INIT_RANGES`].
 pub fn parse_init(text: &str) -> anyhow::Result<[f64; 6]> {
     let parts: Vec<&str> = text.split(',').map(str::trim).collect();
     if parts.len() != 6 {
@@ -185,6 +200,13 @@ pub fn parse_init(text: &str) -> anyhow::Result<[f64; 6]> {
             bail!("--init: {part:?} is not finite");
         }
         *slot = value;
+    }
+    for ((value, part), (name, bound, unit)) in out.iter().zip(&parts).zip(INIT_RANGES) {
+        if value.abs() > bound {
+            bail!(
+                "--init: {name} = {part} is out of range: it must be within [-{bound}, {bound}] {unit}"
+            );
+        }
     }
     Ok(out)
 }
@@ -616,6 +638,22 @@ mod tests {
         assert!(parse_init("1,2,3").is_err());
         assert!(parse_init("0,0,pie,0,0,0").is_err());
         assert!(parse_init("0,0,inf,0,0,0").is_err());
+        // Each entry has a range: the cart on the rail, the rest believable.
+        assert!(parse_init("0.5,-10,1000,-100,-1000,100").is_ok());
+        for bad in [
+            "-0.51,0,pi,0,pi,0",
+            "0,10.5,pi,0,pi,0",
+            "0,0,1e300,0,pi,0",
+            "0,0,pi,-101,pi,0",
+            "0,0,pi,0,-1001,0",
+            "0,0,pi,0,pi,1e200",
+        ] {
+            let e = parse_init(bad).unwrap_err().to_string();
+            assert!(
+                e.starts_with("--init: ") && e.contains("out of range"),
+                "{e}"
+            );
+        }
     }
 
     /// `plant run`'s flags parsed as the command line gives them.

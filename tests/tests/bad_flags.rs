@@ -205,3 +205,53 @@ fn a_watchdog_longer_than_a_quarter_second_is_refused() {
         "{err}"
     );
 }
+
+/// `--init` states a range per entry (the cart on the rail, the rest believable): a start
+/// off the rail or beyond belief is refused in one line naming the entry, before anything is
+/// integrated or opened.
+#[test]
+fn an_initial_state_beyond_its_range_is_refused_by_both_plant_commands() {
+    let dir = std::env::temp_dir().join(format!("dip-init-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let input = dir.join("u.csv");
+    std::fs::write(&input, "t,u\n0,0\n0.01,0\n").unwrap();
+    let out_csv = dir.join("traj.csv");
+    let cases = [
+        ("-1,0,pi,0,pi,0", "x = -1"),
+        ("1e300,0,pi,0,pi,0", "x = 1e300"),
+        ("0,1e300,pi,0,pi,0", "x_dot = 1e300"),
+        ("0,0,1e300,0,pi,0", "theta1 = 1e300"),
+        ("0,0,pi,0,pi,-101", "theta2_dot = -101"),
+    ];
+    for (init, named) in cases {
+        let simulate = Command::new(tests::bin("plant"))
+            .args(["simulate", "--init", init, "--input"])
+            .arg(&input)
+            .arg("--out")
+            .arg(&out_csv)
+            .output()
+            .unwrap();
+        // `plant run` would otherwise fail later, for want of a controller.
+        let run = Command::new(tests::bin("plant"))
+            .args(["run", "--peer-timeout", "0.2", "--iox-root"])
+            .arg(dir.join("iox"))
+            .args(["--init", init])
+            .output()
+            .unwrap();
+        for (what, out) in [("simulate", simulate), ("run", run)] {
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert_eq!(
+                out.status.code(),
+                Some(2),
+                "plant {what} --init {init}: {err}"
+            );
+            assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+            assert!(
+                err.contains("--init") && err.contains(named) && err.contains("out of range"),
+                "plant {what} --init {init}: {err}"
+            );
+        }
+        assert!(!out_csv.exists(), "--init {init}: a trajectory was written");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
