@@ -14,8 +14,9 @@
 //!    strictly increasing, the period its mean), timestamps ordered, and `COMMAND_MISSED` set exactly when the
 //!    tick did not run on the answer to the state before it (the driver's own echo);
 //! 2. the response to a known open-loop input (sign and units): `u = +2 m/s^2` from hanging at
-//!    rest moves the cart and swings rod 1 to angles below pi as the model says, given what the
-//!    driver reports it applied (and the measured rates too, where the driver measures them);
+//!    rest moves the cart, swings rod 1 to angles below pi and moves rod 2 as the model says,
+//!    given what the driver reports it applied (and the measured rates too, where the driver
+//!    measures them);
 //!    the applied command is echoed in `u_applied`; a command beyond the actuator is clamped,
 //!    reported as applied clamped, and flagged `ACTUATOR_SATURATED`;
 //! 3. a HOLD, a NaN command and another contract's command are misses, never applied; late
@@ -25,7 +26,8 @@
 //!    applied, one period of slack) and brings the cart to rest
 //!    (by its position, so positions-only drivers are judged the same) inside the rail, off
 //!    the end stops; it leaves it only after as many answers as the limit;
-//! 5. SIGTERM ends it cleanly (exit code 0).
+//! 5. SIGTERM ends it cleanly: a last state flagged END_OF_RUN, then exit code 0;
+//! 6. every state is announced on `state-ready` (the suite sleeps on that event).
 //!
 //! Without `DRIVER_CMD` the built-in simulator (`plant run`) is the driver under test.
 
@@ -34,10 +36,10 @@ use std::process::Command as Process;
 
 use bus_types::{CONTRACT_VERSION, Command, LoopName, State, StateFlags};
 use plant::model::Model;
-use plant::runtime::bus::{ControllerEndpoint, WaitMode};
+use plant::runtime::bus::{ControllerEndpoint, WaitMode, Wake};
 use plant::runtime::timing::monotonic_ns;
 use plant::simulator::{DEFAULT_SUBSTEPS, Limits, Simulator};
-use tests::{Fixture, TIMEOUT, bin};
+use tests::{Fixture, Reaped, TIMEOUT, bin};
 
 const DEFINED_STATE_FLAGS: u32 = StateFlags::VELOCITIES_VALID
     | StateFlags::RAIL_END_STOP
@@ -96,6 +98,8 @@ struct Checker {
     min_lateness_ns: Option<i64>,
     /// Gaps proven to be the driver's: see [`Checker::skipped`].
     proven_skips: u64,
+    /// Waits that the driver's `state-ready` notification ended.
+    notified: u64,
 }
 
 impl Checker {
@@ -111,9 +115,11 @@ impl Checker {
             assert!(started.elapsed() < TIMEOUT, "no state from the driver");
             // A short wait: the suite looks often enough to tell a skipped seq from one it
             // missed (see `skipped`).
-            self.bus
-                .wait_event(std::time::Duration::from_micros(200))
+            let wake = self
+                .bus
+                .wait_notification(std::time::Duration::from_micros(200))
                 .expect("wait for the state-ready event");
+            self.notified += u64::from(wake == Wake::Notified);
         };
         self.check(&s);
         s
@@ -266,8 +272,8 @@ fn a_positions_only_driver_keeps_the_contract() {
     }
 }
 
-/// The suite tested: a small driver written from the contract passes, with its own clock
-/// too, and fails with each rule it breaks.
+/// The suite tested: a small driver written from the contract passes (with its own clock,
+/// and positions only, too), and each rule it breaks fails the suite at that rule's check.
 #[test]
 fn the_suite_passes_a_correct_driver_and_catches_each_broken_rule() {
     let driver = |defect: &str| {
@@ -277,25 +283,63 @@ fn the_suite_passes_a_correct_driver_and_catches_each_broken_rule() {
             defect.to_owned(),
         ]
     };
-    for legal in ["none", "hardware-clock"] {
+    for legal in ["none", "hardware-clock", "positions-only"] {
         run_suite(&format!("ok{}", &legal[..2]), &driver(legal));
     }
-    for broken in [
-        "drives-in-safe-state",
-        "leaves-safe-state-at-once",
-        "flags-every-tick-missed",
-        "late-watchdog",
-        "coasts-positions-only",
-        "applies-hold",
-        "applies-other-version",
-        "hides-saturation",
-        "skips-seq",
-    ] {
-        let words = driver(broken);
-        let tag = format!("br{}", &broken[..4]);
-        let caught = std::panic::catch_unwind(|| run_suite(&tag, &words)).is_err();
-        assert!(caught, "the suite passed a driver that {broken}");
+    // Each broken driver, and what the suite's failure must say (`a|b`: either): the rule it
+    // broke, not whatever else went wrong on the way.
+    let broken: [(&str, &str); 20] = [
+        (
+            "drives-in-safe-state",
+            "did not brake the cart inside the rail",
+        ),
+        ("leaves-safe-state-at-once", "left its safe state after"),
+        ("flags-every-tick-missed", "COMMAND_MISSED is true"),
+        ("late-watchdog", "not in the safe state"),
+        (
+            "coasts-positions-only",
+            "cart not at rest|did not brake the cart inside the rail",
+        ),
+        ("applies-hold", "HOLD: the command was applied"),
+        (
+            "applies-other-version",
+            "another contract version: the command was applied",
+        ),
+        (
+            "hides-saturation",
+            "not clamped and flagged ACTUATOR_SATURATED",
+        ),
+        ("skips-seq", "seqs (never published"),
+        ("sign-flip", "(sign or units)"),
+        ("wrong-units", "(sign or units)"),
+        ("no-safe-state", "not in the safe state"),
+        ("repeats-seq", "seq 50 after 50"),
+        ("nan-state", "non-finite number"),
+        ("wrong-version", "contract version of"),
+        ("no-command-missed", "COMMAND_MISSED is false"),
+        ("bad-exit-code", "exit after SIGTERM"),
+        ("no-end-of-run", "no state with END_OF_RUN"),
+        ("no-state-ready", "state-ready notifications"),
+        ("reversed-rod2", "rod 2 moved by"),
+    ];
+    let mut wrong = Vec::new();
+    for (defect, rule) in broken {
+        let words = driver(defect);
+        let tag = format!("br-{defect}");
+        let failure = std::panic::catch_unwind(|| run_suite(&tag, &words));
+        let message = match &failure {
+            Ok(()) => "passed".to_owned(),
+            Err(payload) => payload
+                .downcast_ref::<String>()
+                .cloned()
+                .or_else(|| payload.downcast_ref::<&str>().map(|s| (*s).to_owned()))
+                .unwrap_or_default(),
+        };
+        if !rule.split('|').any(|r| message.contains(r)) {
+            wrong.push(format!("{defect}: expected {rule:?}, got: {message}"));
+        }
     }
+    assert!(wrong.is_empty(), "{}", wrong.join("\n"));
 }
 
 /// Answers states with `command(s)` until `n` states came; returns the states seen after the
@@ -341,6 +385,7 @@ fn run_suite(tag: &str, words: &[String]) {
         last_empty_ns: 0,
         min_lateness_ns: None,
         proven_skips: 0,
+        notified: 0,
     };
 
     // 1. Hold still (u = 0) for 200 states: every state checked.
@@ -358,6 +403,38 @@ fn run_suite(tag: &str, words: &[String]) {
     }
     let period = ck.period_s.expect("period seen");
 
+    let s = open_loop_push(&mut ck, s, period);
+    let s = refused_commands(&mut ck, s);
+    command_loss(&mut ck, s);
+    shutdown(&mut ck, &mut driver);
+
+    // A driver skips a seq only for an overrun, and the contract bounds overruns at one seq
+    // in 200. A buffer of one cannot tell a skipped seq from a late one the next replaced at
+    // once (a catch-up after a stall), so a few proofs are false: the bound, not zero, is
+    // what fails a driver (measured: 0-2 of about 1700 for the shipped plant on a loaded
+    // 2-core machine; the skipping test driver, one in 50, leaves one at every skip).
+    assert!(
+        ck.proven_skips <= (ck.states / 200).max(2),
+        "the driver skipped {} seqs (never published; {} gaps in all)",
+        ck.proven_skips,
+        ck.gaps
+    );
+    // Every state is announced on `state-ready`; a driver that never notifies leaves the
+    // suite's every wait to its timeout.
+    assert!(
+        ck.notified * 10 >= ck.states,
+        "only {} state-ready notifications for {} states",
+        ck.notified,
+        ck.states
+    );
+    eprintln!(
+        "driver contract: {} states checked, {} seq gaps ({} proven skipped), {} woken by state-ready, period {period} s",
+        ck.states, ck.gaps, ck.proven_skips, ck.notified
+    );
+}
+
+/// 2. The response to a known open-loop input, against the model; returns the last state.
+fn open_loop_push(ck: &mut Checker, mut s: State, period: f64) -> State {
     // 2. Known open-loop input: u = +2 m/s^2 for 0.2 s of plant time.
     let (u, push_s) = (2.0, 0.2);
     let start = s;
@@ -412,9 +489,16 @@ fn run_suite(tag: &str, words: &[String]) {
         (driver_dth1 - model_dth1).abs() < 0.5 * model_dth1.abs(),
         "rod 1 moved by {driver_dth1} rad; the model says {model_dth1} rad"
     );
-    // Measured rates, where the driver says they are: the cart's and rod 1's, as the model's.
+    // Rod 2 follows rod 1 the model's way (a reversed or relative encoder does not).
+    let model_dth2 = model_run.state()[4] - start.x[4];
+    let driver_dth2 = end.x[4] - start.x[4];
+    assert!(
+        (driver_dth2 - model_dth2).abs() < 0.5 * model_dth2.abs(),
+        "rod 2 moved by {driver_dth2} rad; the model says {model_dth2} rad"
+    );
+    // Measured rates, where the driver says they are, as the model's.
     if end.flags & StateFlags::VELOCITIES_VALID != 0 {
-        for (i, name) in [(1, "x_dot"), (3, "theta1_dot")] {
+        for (i, name) in [(1, "x_dot"), (3, "theta1_dot"), (5, "theta2_dot")] {
             let (driver, model) = (end.x[i] - start.x[i], model_run.state()[i] - start.x[i]);
             assert!(
                 driver * model > 0.0 && (driver - model).abs() < 0.5 * model.abs(),
@@ -422,10 +506,14 @@ fn run_suite(tag: &str, words: &[String]) {
             );
         }
     }
+    s
+}
 
+/// Saturation, then 3. the commands a driver must not apply, and late answers.
+fn refused_commands(ck: &mut Checker, mut s: State) -> State {
     // A command beyond the actuator: clamped, finite, and flagged ACTUATOR_SATURATED.
-    answer_with(&mut ck, &mut s, 10, |st| good_command(st, 0.0));
-    let seen = answer_with(&mut ck, &mut s, 3, |st| good_command(st, 1000.0));
+    answer_with(ck, &mut s, 10, |st| good_command(st, 0.0));
+    let seen = answer_with(ck, &mut s, 3, |st| good_command(st, 1000.0));
     for st in seen[1..]
         .iter()
         .filter(|st| st.flags & (StateFlags::COMMAND_MISSED | StateFlags::SAFE_STATE) == 0)
@@ -441,7 +529,7 @@ fn run_suite(tag: &str, words: &[String]) {
     // 3. Commands a driver must not apply: HOLD, a NaN, another contract's. Each is a miss:
     // the previous command is held (u = 0 here) and the tick flagged COMMAND_MISSED. Five in
     // a row stay below any watchdog limit.
-    answer_with(&mut ck, &mut s, 30, |st| good_command(st, 0.0));
+    answer_with(ck, &mut s, 30, |st| good_command(st, 0.0));
     let bad: [(&str, MakeCommand); 3] = [
         ("HOLD", |st| {
             let mut c = good_command(st, 5.0);
@@ -457,7 +545,7 @@ fn run_suite(tag: &str, words: &[String]) {
         }),
     ];
     for (what, command) in bad {
-        let seen = answer_with(&mut ck, &mut s, 5, command);
+        let seen = answer_with(ck, &mut s, 5, command);
         // The first state seen may report the tick before the first bad command arrived.
         for st in seen[1..]
             .iter()
@@ -468,7 +556,7 @@ fn run_suite(tag: &str, words: &[String]) {
                 "{what}: the command was applied, or not flagged as a miss: {st:?}"
             );
         }
-        answer_with(&mut ck, &mut s, 30, |st| good_command(st, 0.0));
+        answer_with(ck, &mut s, 30, |st| good_command(st, 0.0));
     }
     // Late answers, each sent only once the next state came: none is fresh, so every tick is
     // a miss (applying a late one is allowed; the echo check on every state holds either way).
@@ -484,8 +572,12 @@ fn run_suite(tag: &str, words: &[String]) {
         late >= 4,
         "only {late} of 5 ticks without a fresh answer flagged COMMAND_MISSED"
     );
-    answer_with(&mut ck, &mut s, 30, |st| good_command(st, 0.0));
+    answer_with(ck, &mut s, 30, |st| good_command(st, 0.0));
+    s
+}
 
+/// 4. Command loss: the safe state, at rest inside the rail; then leaving it.
+fn command_loss(ck: &mut Checker, mut s: State) {
     // 4. Command loss: answer nothing. COMMAND_MISSED at once, SAFE_STATE within the limit,
     // then the cart at rest inside the rail.
     let lost_at = s.seq;
@@ -559,28 +651,46 @@ fn run_suite(tag: &str, words: &[String]) {
         answers + 2 >= limit,
         "the driver left its safe state after {answers} answers; its watchdog limit is {limit}"
     );
+}
 
-    // 5. Clean shutdown.
+/// 5. SIGTERM: a last state flagged END_OF_RUN, then exit 0.
+fn shutdown(ck: &mut Checker, driver: &mut Reaped) {
+    // 5. Clean shutdown: the last state carries END_OF_RUN, then exit 0.
     driver.signal(libc::SIGTERM);
-    let status = driver.wait_within(TIMEOUT).unwrap();
+    let mut ended = false;
+    let mut exited = None;
+    let stopping = std::time::Instant::now();
+    while !ended {
+        assert!(
+            stopping.elapsed() < TIMEOUT,
+            "the driver neither ended its run nor exited after SIGTERM"
+        );
+        if let Some(st) = ck.bus.try_receive().expect("receive") {
+            ck.check(&st);
+            ck.answer(&st, 0.0);
+            ended = st.flags & StateFlags::END_OF_RUN != 0;
+        } else if exited.is_some() {
+            break;
+        } else {
+            // A state published just before the exit is still read on the next round.
+            exited = driver.try_wait().unwrap();
+            ck.bus
+                .wait_event(std::time::Duration::from_micros(200))
+                .expect("wait for the state-ready event");
+        }
+    }
+    assert!(
+        ended,
+        "no state with END_OF_RUN after SIGTERM (the last seen: {})",
+        ck.last.map_or(0, |l| l.seq)
+    );
+    let status = match exited {
+        Some(status) => status,
+        None => driver.wait_within(TIMEOUT).unwrap(),
+    };
     assert!(
         status.success(),
         "exit after SIGTERM: {status}; stderr:\n{}",
         driver.stderr_text()
-    );
-    // A driver skips a seq only for an overrun, and the contract bounds overruns at one seq
-    // in 200. A buffer of one cannot tell a skipped seq from a late one the next replaced at
-    // once (a catch-up after a stall), so a few proofs are false: the bound, not zero, is
-    // what fails a driver (measured: 0-2 of about 1700 for the shipped plant on a loaded
-    // 2-core machine; the skipping test driver, one in 50, leaves one at every skip).
-    assert!(
-        ck.proven_skips <= (ck.states / 200).max(2),
-        "the driver skipped {} seqs (never published; {} gaps in all)",
-        ck.proven_skips,
-        ck.gaps
-    );
-    eprintln!(
-        "driver contract: {} states checked, {} seq gaps ({} proven skipped), period {period} s",
-        ck.states, ck.gaps, ck.proven_skips
     );
 }

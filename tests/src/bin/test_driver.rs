@@ -4,6 +4,7 @@
 //!
 //! `test_driver --loop NAME --iox-prefix P --iox-root DIR [--defect NAME]`
 
+use std::f64::consts::PI;
 use std::time::{Duration, Instant};
 
 use bus_types::{CONTRACT_VERSION, Command, CommandFlags, LoopName, State, StateFlags};
@@ -19,6 +20,9 @@ enum Defect {
     None,
     /// Legal: stamps `plant_time_s` from its own clock, `SIMULATED` clear.
     HardwareClock,
+    /// Legal: positions only (`VELOCITIES_VALID` clear, zero rates), braking by its own
+    /// knowledge of the cart's speed.
+    PositionsOnly,
     /// Flags the safe state but keeps driving with the last command.
     DrivesInSafeState,
     /// Leaves the safe state on the first fresh command.
@@ -38,6 +42,28 @@ enum Defect {
     /// Runs every fiftieth tick without publishing its state (four times the overruns the
     /// contract allows).
     SkipsSeq,
+    /// Drives the cart the wrong way (reports the command as applied).
+    SignFlip,
+    /// Takes `u` as cm/s^2 (reports the command as applied).
+    WrongUnits,
+    /// Its watchdog never fires.
+    NoSafeState,
+    /// Every hundredth state carries the seq of the one before.
+    RepeatsSeq,
+    /// From state 300 on, rod 2's rate reads NaN.
+    NanState,
+    /// Stamps its states with contract version 1.
+    WrongVersion,
+    /// Never flags COMMAND_MISSED.
+    NoCommandMissed,
+    /// Exits 1 after SIGTERM.
+    BadExitCode,
+    /// Exits on SIGTERM without publishing a last state with END_OF_RUN.
+    NoEndOfRun,
+    /// Never notifies `state-ready`.
+    NoStateReady,
+    /// Rod 2's encoder counts backwards: reads `2 pi - theta2` (and the rate negated).
+    ReversedRod2,
 }
 
 #[derive(Debug, clap::Parser)]
@@ -77,7 +103,7 @@ impl Watchdog {
             }
         } else {
             self.misses += 1;
-            if self.misses >= limit {
+            if self.misses >= limit && defect != Defect::NoSafeState {
                 self.safe = true;
                 self.answers_in_safe = 0;
             }
@@ -92,8 +118,81 @@ fn usable(c: &Command, seq: u64, defect: Defect) -> bool {
     c.seq == seq && version && !hold && c.u.is_finite()
 }
 
+/// What one tick did, for the state that reports it.
+struct Tick {
+    seq: u64,
+    u: f64,
+    fresh: bool,
+    saturated: bool,
+    end_stop: bool,
+    last: bool,
+}
+
+/// The driver's state `tick.seq`, as `defect` reports it.
+fn report(
+    sim: &Simulator,
+    tick: &Tick,
+    dog: &Watchdog,
+    held: Option<(Command, u64)>,
+    started: Instant,
+    defect: Defect,
+) -> State {
+    let positions_only = matches!(defect, Defect::CoastsPositionsOnly | Defect::PositionsOnly);
+    let seq = tick.seq;
+    let mut s = State::zeroed();
+    if defect == Defect::WrongVersion {
+        s.contract_version = 1;
+    }
+    s.seq = if defect == Defect::RepeatsSeq && seq % 100 == 51 {
+        seq - 1
+    } else {
+        seq
+    };
+    s.t_sampled_ns = monotonic_ns();
+    s.plant_time_s = if defect == Defect::HardwareClock {
+        started.elapsed().as_secs_f64()
+    } else {
+        seq as f64 * PERIOD_S
+    };
+    s.x.copy_from_slice(sim.state().as_slice());
+    if positions_only {
+        (s.x[1], s.x[3], s.x[5]) = (0.0, 0.0, 0.0);
+    }
+    if defect == Defect::ReversedRod2 {
+        (s.x[4], s.x[5]) = (2.0 * PI - s.x[4], -s.x[5]);
+    }
+    if defect == Defect::NanState && seq >= 300 {
+        s.x[5] = f64::NAN;
+    }
+    s.u_applied = if seq > 0 { tick.u } else { 0.0 };
+    if let Some((c, received_ns)) = held.filter(|_| !dog.safe) {
+        s.command_seq_applied = c.seq;
+        s.t_command_received_ns = received_ns;
+    }
+    let missed = seq > 0
+        && defect != Defect::NoCommandMissed
+        && (!tick.fresh || defect == Defect::FlagsEveryTickMissed);
+    s.flags = [
+        (!positions_only, StateFlags::VELOCITIES_VALID),
+        (defect != Defect::HardwareClock, StateFlags::SIMULATED),
+        (dog.safe, StateFlags::SAFE_STATE),
+        (missed, StateFlags::COMMAND_MISSED),
+        (tick.end_stop, StateFlags::RAIL_END_STOP),
+        (
+            tick.saturated && defect != Defect::HidesSaturation,
+            StateFlags::ACTUATOR_SATURATED,
+        ),
+        (tick.last, StateFlags::END_OF_RUN),
+    ]
+    .iter()
+    .filter(|(on, _)| *on)
+    .fold(0, |flags, (_, bit)| flags | bit);
+    s
+}
+
 fn main() -> anyhow::Result<()> {
     let args: Args = plant::runtime::flags::parse("test_driver");
+    let defect = args.defect;
     let loop_name = LoopName::new(&args.loop_name).map_err(|e| anyhow::anyhow!("{e}"))?;
     shutdown::install();
     let bus = PlantEndpoint::plant(&loop_name, &args.bus, WaitMode::Spin)?;
@@ -101,70 +200,64 @@ fn main() -> anyhow::Result<()> {
     let limits = Limits::default();
     let hanging = plant::StateVector::from_row_slice(&plant::model::HANGING);
     let mut sim = Simulator::new(Model::default(), limits, 4, hanging);
-    let positions_only = args.defect == Defect::CoastsPositionsOnly;
-    let (mut dog, mut held, mut end_stop) = (Watchdog::default(), None::<Command>, false);
-    let (mut newest, mut received_ns) = (None::<Command>, 0);
+    let (mut dog, mut held, mut end_stop) = (Watchdog::default(), None::<(Command, u64)>, false);
+    let mut newest = None::<(Command, u64)>;
     let started = Instant::now();
     for seq in 0u64.. {
-        if shutdown::requested() {
+        // A signal ends the run with one last state, flagged END_OF_RUN.
+        let last = shutdown::requested();
+        if last && defect == Defect::NoEndOfRun {
             return Ok(());
         }
         while let Some(c) = bus.try_receive()? {
-            newest = Some(c);
-            received_ns = monotonic_ns();
+            newest = Some((c, monotonic_ns()));
         }
-        let fresh = seq > 0 && newest.is_some_and(|c| usable(&c, seq - 1, args.defect));
+        let fresh = seq > 0 && newest.is_some_and(|(c, _)| usable(&c, seq - 1, defect));
         if fresh {
             held = newest;
         }
-        dog.tick(fresh, args.defect);
-        let commanded = held.map_or(0.0, |c| c.u);
+        dog.tick(fresh, defect);
+        let commanded = held.map_or(0.0, |(c, _)| c.u);
+        // The brake knows the cart's speed (a real driver's drive does).
         let brake = (-sim.state()[1] / (5.0 * PERIOD_S)).clamp(-limits.u_max, limits.u_max);
         let saturated = !dog.safe && commanded.abs() > limits.u_max;
-        let u = match (dog.safe, args.defect) {
+        let u = match (dog.safe, defect) {
             (true, Defect::DrivesInSafeState) => commanded,
             (true, Defect::CoastsPositionsOnly) => 0.0,
             (true, _) => brake,
             (false, _) => commanded.clamp(-limits.u_max, limits.u_max),
         };
-        if seq > 0 {
-            end_stop |= sim.step(u, PERIOD_S).hit_end_stop;
-        }
-        let mut s = State::zeroed();
-        s.seq = seq;
-        s.t_sampled_ns = monotonic_ns();
-        s.plant_time_s = if args.defect == Defect::HardwareClock {
-            started.elapsed().as_secs_f64()
-        } else {
-            seq as f64 * PERIOD_S
+        let driven = match defect {
+            Defect::SignFlip => -u,
+            Defect::WrongUnits => u * 0.01,
+            _ => u,
         };
-        s.x.copy_from_slice(sim.state().as_slice());
-        if positions_only {
-            (s.x[1], s.x[3], s.x[5]) = (0.0, 0.0, 0.0);
+        if seq > 0 {
+            end_stop |= sim.step(driven, PERIOD_S).hit_end_stop;
         }
-        s.u_applied = if seq > 0 { u } else { 0.0 };
-        if let Some(c) = held.filter(|_| !dog.safe) {
-            s.command_seq_applied = c.seq;
-            s.t_command_received_ns = received_ns;
-        }
-        let missed = seq > 0 && (!fresh || args.defect == Defect::FlagsEveryTickMissed);
-        s.flags = [
-            (!positions_only, StateFlags::VELOCITIES_VALID),
-            (args.defect != Defect::HardwareClock, StateFlags::SIMULATED),
-            (dog.safe, StateFlags::SAFE_STATE),
-            (missed, StateFlags::COMMAND_MISSED),
-            (end_stop, StateFlags::RAIL_END_STOP),
-            (
-                saturated && args.defect != Defect::HidesSaturation,
-                StateFlags::ACTUATOR_SATURATED,
-            ),
-        ]
-        .iter()
-        .filter(|(on, _)| *on)
-        .fold(0, |flags, (_, bit)| flags | bit);
+        let tick = Tick {
+            seq,
+            u,
+            fresh,
+            saturated,
+            end_stop,
+            last,
+        };
+        let mut s = report(&sim, &tick, &dog, held, started, defect);
         s.t_published_ns = monotonic_ns();
-        if args.defect != Defect::SkipsSeq || seq % 50 != 25 {
+        if defect == Defect::NoStateReady {
+            bus.publish_unnotified(s)?;
+        } else if defect != Defect::SkipsSeq || seq % 50 != 25 {
             bus.send(s)?;
+        }
+        if last {
+            // The answer to the last state, if it comes, changes nothing: a period to read it.
+            std::thread::sleep(Duration::from_secs_f64(PERIOD_S));
+            drop(bus);
+            if defect == Defect::BadExitCode {
+                std::process::exit(1);
+            }
+            return Ok(());
         }
         let deadline = started + Duration::from_secs_f64((seq + 1) as f64 * PERIOD_S);
         std::thread::sleep(deadline.saturating_duration_since(Instant::now()));
