@@ -100,3 +100,40 @@ fn a_truncated_global_management_file_ends_node_creation_with_its_name() {
         "{err}"
     );
 }
+
+#[test]
+fn a_root_another_user_owns_or_a_symlink_is_refused() {
+    let fx = Fixture::new("owner");
+    // SAFETY: no arguments, no side effects.
+    let me = unsafe { libc::geteuid() };
+    // Another user's directory: made so as root (owned by nobody, private to them); any
+    // other user finds one in `/`, which is root's.
+    let theirs = if me == 0 {
+        let dir = fx.dir.join("squatted");
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700)).unwrap();
+        std::os::unix::fs::chown(&dir, Some(65534), Some(65534)).unwrap();
+        dir
+    } else {
+        std::path::PathBuf::from("/")
+    };
+    let owner = std::fs::metadata(&theirs).unwrap().uid();
+    assert_ne!(owner, me);
+    let link = fx.dir.join("link");
+    std::os::unix::fs::symlink(&fx.dir, &link).unwrap();
+    for (root, named) in [
+        (&theirs, format!("owned by uid {owner}")),
+        (&link, "is not a directory (a symlink".to_owned()),
+    ] {
+        let mut p = fx.spawn("plant", plant_on_root(&fx, root));
+        let status = p.wait_within(TIMEOUT).unwrap();
+        let err = p.stderr_text();
+        assert_eq!(status.code(), Some(2), "{err}");
+        assert_eq!(err.lines().count(), 1, "{err}");
+        assert!(
+            err.contains(&*root.to_string_lossy()) && err.contains(&named),
+            "{}: {err}",
+            root.display()
+        );
+    }
+}
