@@ -409,9 +409,12 @@ impl ControllerLoop {
             }
             if quiet >= timeout_ns {
                 bail!(
-                    "no state from the plant for {:.1} s (--peer-timeout); last seq {:?}",
+                    "no state from the plant for {:.1} s (--peer-timeout); last seq {}",
                     self.peer_timeout.as_secs_f64(),
-                    self.last_seq
+                    self.last_seq.map_or_else(
+                        || "none (the plant was lost, or sent none)".into(),
+                        |k| k.to_string()
+                    )
                 );
             }
             match self.bus.wait_mode() {
