@@ -13,7 +13,9 @@
 //! * [`input_file`]: reading the files a user names, regular files within a size limit only.
 //!
 //! Feature `runtime`, shared by both processes: [`runtime`] (bus endpoints, process set-up,
-//! flags, the run record: summaries, counters, histograms, streamed outputs).
+//! flags, the run record: summaries, counters, histograms, streamed outputs) and
+//! [`recording`] (recordings of every bus sample: the plant writes them, `plant replay` and
+//! `controller identify` read them).
 //!
 //! Feature `rapier`: [`rapier_plant`], the second plant, an independent rapier multibody.
 //!
@@ -23,7 +25,6 @@
 //!   command is sorted), which are pure: time is passed in, so they are unit-tested alone.
 //! * [`fault_cli`]: the fault flags of `plant run`.
 //! * [`offline`]: `plant simulate`, an open-loop input integrated offline.
-//! * [`recording`]: recordings of every bus sample, for replay.
 //! * [`replay`]: the replay driver and the `plant replay` / `plant recording` commands.
 //!
 //! `default` is `rapier` and `process`: everything.
@@ -36,6 +37,8 @@ pub mod model;
 pub mod simulator;
 
 #[cfg(feature = "runtime")]
+pub mod recording;
+#[cfg(feature = "runtime")]
 pub mod runtime;
 
 #[cfg(feature = "rapier")]
@@ -45,8 +48,6 @@ pub mod rapier_plant;
 pub mod fault_cli;
 #[cfg(feature = "process")]
 pub mod offline;
-#[cfg(feature = "process")]
-pub mod recording;
 #[cfg(feature = "process")]
 pub mod replay;
 #[cfg(feature = "process")]
