@@ -153,6 +153,43 @@ pub fn identify(rec: &Recording) -> Result<Identified, IdentifyError> {
     })
 }
 
+/// The standard error of each parameter, in the order of [`Params::KEYS`] (0 for `m0` and
+/// `g`, which are not fitted): the fits' standard errors carried through the parameters'
+/// formulas to first order (a central difference over one standard error of each fitted value,
+/// taken as independent of the others). The masses' errors are at the scale of the module
+/// docs; NaN where a value's own error is unknown.
+pub fn std_errors(id: &Identified) -> [f64; 13] {
+    let mut inputs = [Estimate {
+        value: 0.0,
+        std_error: 0.0,
+    }; 10];
+    inputs[..4].copy_from_slice(&id.ratios);
+    inputs[4..8].copy_from_slice(&id.friction_ratios);
+    inputs[8] = id.actuator_tau;
+    inputs[9] = id.actuator_gain;
+    let at = |i: usize, shift: f64| {
+        let mut v = inputs;
+        v[i].value += shift;
+        let r = [v[0], v[1], v[2], v[3]];
+        let f = [v[4], v[5], v[6], v[7]];
+        params_from(r, f, v[8].value, v[9].value).map(|p| p.values())
+    };
+    let mut var = [0.0f64; 13];
+    for (i, e) in inputs.iter().enumerate() {
+        let half = 0.5 * e.std_error;
+        match (at(i, half), at(i, -half)) {
+            // Over a shift of one standard error, the change is the value's error.
+            (Ok(hi), Ok(lo)) if half.is_finite() => {
+                for j in 0..13 {
+                    var[j] += (hi[j] - lo[j]).powi(2);
+                }
+            }
+            _ => var = [f64::NAN; 13],
+        }
+    }
+    var.map(f64::sqrt)
+}
+
 fn check(rec: &Recording) -> Result<(), IdentifyError> {
     let n = rec.x.len();
     if rec.th1.len() != n || rec.th2.len() != n || rec.u.len() != n {

@@ -211,10 +211,12 @@ impl Controller {
 
 pub mod actuator;
 pub mod answer;
+pub mod bus_law;
 pub mod campaign;
 pub mod closed_loop;
 pub mod estimator;
 pub mod excite;
+pub mod excite_run;
 pub mod identify;
 pub mod judge;
 pub mod laws;
@@ -231,5 +233,7 @@ use plant::model::wrap_angle;
 use plant::{Model, StateVector};
 use supervisor::{Supervisor, Why};
 
+pub mod excite_cli;
+pub mod identify_cli;
 pub mod runner;
 pub mod simulate_cli;

@@ -19,6 +19,10 @@ enum Cmd {
     Simulate(controller::simulate_cli::Args),
     /// Run the controller process on the iceoryx2 bus.
     Run(controller::runner::RunArgs),
+    /// A calibration run on the bus: small safe cart motions around hanging, then the run ends.
+    Excite(controller::excite_cli::ExciteArgs),
+    /// Identify the rig from a calibration recording or trajectory CSV; write its model file.
+    Identify(controller::identify_cli::IdentifyArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -26,6 +30,8 @@ fn main() -> std::process::ExitCode {
     let result = match cli.command {
         Cmd::Simulate(args) => controller::simulate_cli::run(args),
         Cmd::Run(args) => controller::runner::run(args),
+        Cmd::Excite(args) => controller::excite_cli::run(args),
+        Cmd::Identify(args) => controller::identify_cli::run(args),
     };
     match result {
         Ok(code) => code,

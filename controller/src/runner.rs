@@ -27,22 +27,26 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use anyhow::{Context, anyhow, bail};
-use bus_types::{CONTRACT_VERSION, Command, LoopName, Stage, State, StateFlags};
+use bus_types::{CONTRACT_VERSION, Command, CommandFlags, LoopName, Stage, State, StateFlags};
 use plant::runtime::bus::LOCKSTEP_YIELD_AFTER_NS;
 use plant::runtime::bus::{BusArgs, ControllerEndpoint, WaitMode, shutdown};
 use plant::runtime::flags::within;
-use plant::runtime::intervals::{self, IntervalTx};
-use plant::runtime::output::{self, OutputError, OutputFile, StreamFile};
+use plant::runtime::intervals::IntervalTx;
+use plant::runtime::output::OutputError;
 use plant::runtime::rt::setup_process;
-use plant::runtime::stream::{self, NoteTx, Writer};
+use plant::runtime::stream::{NoteTx, Writer};
 use plant::runtime::timing::{
     self, ControllerCounters, ControllerSummary, Metric, Outcome, Recorder, Role, RunInfo,
     monotonic_ns,
 };
 
-use crate::answer;
+use crate::bus_law::BusLaw;
 use crate::state_check::StateCheckConfig;
 use crate::{Config, Controller};
+
+mod outputs;
+pub use outputs::ControllerOutputs;
+use outputs::print_report;
 
 /// Arguments of `controller run`.
 #[derive(Debug, Clone, clap::Args)]
@@ -128,10 +132,10 @@ impl Progress {
     }
 }
 
-/// The controller loop: bus, law, guards, records.
-pub struct ControllerLoop {
+/// The controller loop: bus, law (the swing-up unless told another), guards, records.
+pub struct ControllerLoop<L: BusLaw = Controller> {
     bus: ControllerEndpoint,
-    controller: Controller,
+    controller: L,
     estimate_velocities: bool,
     peer_timeout: Duration,
     state_timeout_ns: u64,
@@ -160,7 +164,7 @@ pub struct ControllerLoop {
     progress: Option<NoteTx<Progress>>,
 }
 
-impl std::fmt::Debug for ControllerLoop {
+impl<L: BusLaw> std::fmt::Debug for ControllerLoop<L> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("ControllerLoop")
             .field("counters", &self.counters)
@@ -168,15 +172,15 @@ impl std::fmt::Debug for ControllerLoop {
     }
 }
 
-impl ControllerLoop {
+impl<L: BusLaw> ControllerLoop<L> {
     /// Builds the loop around `controller` (the actuator limit is the controller's own).
     pub fn new(
         bus: ControllerEndpoint,
-        controller: Controller,
+        controller: L,
         estimate_velocities: bool,
         peer_timeout: Duration,
     ) -> Self {
-        let check = controller.config().state_check;
+        let check = controller.state_check();
         Self {
             bus,
             controller,
@@ -245,6 +249,11 @@ impl ControllerLoop {
         self.state_timeout_ns = timeout.as_nanos().max(1) as u64;
     }
 
+    /// The law.
+    pub fn law(&self) -> &L {
+        &self.controller
+    }
+
     /// The counters so far.
     pub fn counters(&self) -> &ControllerCounters {
         &self.counters
@@ -268,13 +277,9 @@ impl ControllerLoop {
     /// answer ([`answer::decide`]) and sends it. Allocation-free.
     pub fn handle(&mut self, state: &State, received_ns: u64) -> anyhow::Result<Handled> {
         let flags = self.note_arrival(state, received_ns);
-        let decision = answer::decide(
-            &self.check,
-            &mut self.controller,
-            self.estimate_velocities,
-            state,
-            received_ns,
-        );
+        let decision =
+            self.controller
+                .decide(&self.check, self.estimate_velocities, state, received_ns);
         // A state refused for what it says is not acted on, its flags included.
         let flags = if decision.distrusts_flags() {
             0
@@ -289,7 +294,10 @@ impl ControllerLoop {
                 .record_span(Metric::ControlLaw, received_ns, t_computed_ns);
         }
         decision.count(&mut self.counters);
-        let command = decision.command(state, received_ns, t_computed_ns);
+        let mut command = decision.command(state, received_ns, t_computed_ns);
+        if self.controller.ends_run() {
+            command.flags |= CommandFlags::SHUTDOWN;
+        }
         self.send(command, state.t_published_ns, received_ns, end_of_run)?;
         Ok(Handled::Answered {
             seq: state.seq,
@@ -499,7 +507,7 @@ impl ControllerLoop {
             estimate_velocities: self.estimate_velocities,
             first_seq: self.first_seq,
             plant_period_s: self.plant_period_s(),
-            controller_period_s: self.controller.config().period_s,
+            controller_period_s: self.controller.period_s(),
             last_seq: self.last_seq,
             last_stage: self.last_stage,
             counters: self.counters,
@@ -527,92 +535,57 @@ impl ControllerLoop {
     }
 }
 
-/// The files of `--out-dir` (`controller-*`, see `plant::runtime::timing`), opened before the run so a
-/// bad directory is refused before any work and is still open at the end.
-#[derive(Debug)]
-pub struct ControllerOutputs {
-    /// The final summary (the writer replaces the file with periodic ones meanwhile).
-    pub summary: OutputFile,
-    /// `controller-histograms.hlog`, until [`ControllerOutputs::start_stream`] hands it to the
-    /// writer.
-    pub histograms: Option<StreamFile>,
-    writer: Option<Writer>,
+/// The flags of a controller process on the bus, whatever its law.
+#[derive(Debug, Clone, Copy)]
+pub struct ProcessFlags<'a> {
+    pub loop_name: &'a LoopName,
+    pub wait: WaitMode,
+    pub cpu: Option<usize>,
+    /// `--peer-timeout` and `--state-timeout`, s.
+    pub peer_timeout: f64,
+    pub state_timeout: f64,
+    pub out_dir: Option<&'a Path>,
+    pub estimate_velocities: bool,
+    pub rt_priority: Option<i32>,
+    pub mlock: bool,
+    pub bus: &'a BusArgs,
 }
 
-impl ControllerOutputs {
-    /// Creates `dir` and opens its files; the error names the flag, the path and the cause.
-    pub fn open(dir: &Path) -> anyhow::Result<Self> {
-        let open = || -> Result<Self, OutputError> {
-            output::create_dir(dir)?;
-            Ok(Self {
-                summary: OutputFile::create(&timing::summary_path(dir, Role::Controller))?,
-                histograms: Some(StreamFile::create(&timing::histograms_path(
-                    dir,
-                    Role::Controller,
-                ))?),
-                writer: None,
-            })
-        };
-        open().with_context(|| format!("--out-dir {}", dir.display()))
-    }
-
-    /// Starts the writer of the periodic summary (`template`: the summary before the run) and
-    /// of the histogram log, and attaches it to `ctl`.
-    pub fn start_stream(
-        &mut self,
-        ctl: &mut ControllerLoop,
-        mut template: ControllerSummary,
-    ) -> anyhow::Result<()> {
-        template.metrics.clear();
-        let path = self.summary.path().to_owned();
-        let log = self.histograms.take().map(|file| {
-            let (tx, log) = intervals::channel(file, Role::Controller);
-            ctl.attach_intervals(tx);
-            log
-        });
-        let (tx, writer) =
-            stream::start_summary_writer("controller", path, template, log, |s, p: &Progress| {
-                p.update(s)
-            })
-            .context("cannot start the controller's file writer")?;
-        ctl.attach_progress(tx);
-        self.writer = Some(writer);
-        Ok(())
-    }
+/// The loop name of `--loop`, checked.
+pub fn loop_name(name: &str) -> anyhow::Result<LoopName> {
+    LoopName::new(name).map_err(|e| anyhow!("--loop {name:?}: {e}"))
 }
 
-/// Runs `controller run`.
-pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
-    let loop_name =
-        LoopName::new(&args.loop_name).map_err(|e| anyhow!("--loop {:?}: {e}", args.loop_name))?;
-    let config = Config::load_with_model(&args.preset, args.model.as_deref())
-        .with_context(|| format!("--preset {:?}", args.preset))?;
-    let controller = Controller::new(config)?;
-    // Before the bus and the peer: a directory that cannot be written is refused now, not
-    // after the run.
-    let mut outputs = args
-        .out_dir
-        .as_deref()
-        .map(ControllerOutputs::open)
-        .transpose()?;
+/// Runs `law` as a controller process on the bus: the files of `--out-dir` opened first (a
+/// directory that cannot be written is refused before the bus and the peer), the process set
+/// up, the plant waited for, states answered until the end of the run; then the outputs and
+/// the report. `preset` names the law in the summary, `what` in the start message; a law's
+/// [`BusLaw::verdict`] against the run makes its outcome an error.
+pub fn serve<L: BusLaw>(
+    flags: &ProcessFlags,
+    preset: &str,
+    what: &str,
+    law: L,
+) -> anyhow::Result<ControllerSummary> {
+    let mut outputs = flags.out_dir.map(ControllerOutputs::open).transpose()?;
     shutdown::install();
-    let (rt_granted, mlock_granted) = setup_process(args.cpu, args.rt_priority, args.mlock)?;
-    let bus = ControllerEndpoint::controller(&loop_name, &args.bus, args.wait)?;
+    let (rt_granted, mlock_granted) = setup_process(flags.cpu, flags.rt_priority, flags.mlock)?;
+    let bus = ControllerEndpoint::controller(flags.loop_name, flags.bus, flags.wait)?;
     let mut ctl = ControllerLoop::new(
         bus,
-        controller,
-        args.estimate_velocities,
-        Duration::from_secs_f64(args.peer_timeout),
+        law,
+        flags.estimate_velocities,
+        Duration::from_secs_f64(flags.peer_timeout),
     );
-    ctl.set_state_timeout(Duration::from_secs_f64(args.state_timeout));
+    ctl.set_state_timeout(Duration::from_secs_f64(flags.state_timeout));
     ctl.wait_for_peer()?;
     let mut info = RunInfo {
-        loop_name: loop_name.as_str().to_owned(),
-        wait: args.wait.as_str().to_owned(),
-        cpu: args.cpu,
-        rt_priority: args.rt_priority,
+        loop_name: flags.loop_name.as_str().to_owned(),
+        wait: flags.wait.as_str().to_owned(),
+        cpu: flags.cpu,
+        rt_priority: flags.rt_priority,
         rt_priority_granted: rt_granted,
-        mlock: args.mlock,
+        mlock: flags.mlock,
         mlock_granted,
         pid: std::process::id(),
         started_ns: 0,
@@ -621,15 +594,60 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         error: None,
     };
     if let Some(files) = &mut outputs {
-        let template = ctl.summary(&args.preset, info.clone());
+        let template = ctl.summary(preset, info.clone());
         files.start_stream(&mut ctl, template)?;
     }
-    eprintln!(
-        "controller: loop {loop_name} running (preset {})",
-        args.preset
-    );
+    eprintln!("controller: loop {} running ({what})", flags.loop_name);
     (info.outcome, info.error) = ctl.run();
-    let mut summary = ctl.summary(&args.preset, info);
+    if info.outcome == Outcome::Completed
+        && let Err(why) = ctl.law().verdict()
+    {
+        (info.outcome, info.error) = (Outcome::Error, Some(why));
+    }
+    let mut summary = ctl.summary(preset, info);
+    if let Some(files) = outputs {
+        // The failures are in the summary, and so in the report and the exit code.
+        ctl.write_outputs(files, &mut summary);
+    }
+    print_report(&summary);
+    Ok(summary)
+}
+
+/// The exit code of a controller process that ran: 0 completed or stopped by a signal, 1
+/// failed (the cause printed).
+pub fn exit_code(summary: &ControllerSummary) -> ExitCode {
+    match summary.run.outcome {
+        Outcome::Completed | Outcome::Signal => ExitCode::SUCCESS,
+        Outcome::Error | Outcome::Running => {
+            eprintln!(
+                "controller: error: {}",
+                summary.run.error.as_deref().unwrap_or("unknown")
+            );
+            ExitCode::from(1)
+        }
+    }
+}
+
+/// Runs `controller run`.
+pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
+    let loop_name = loop_name(&args.loop_name)?;
+    let config = Config::load_with_model(&args.preset, args.model.as_deref())
+        .with_context(|| format!("--preset {:?}", args.preset))?;
+    let controller = Controller::new(config)?;
+    let flags = ProcessFlags {
+        loop_name: &loop_name,
+        wait: args.wait,
+        cpu: args.cpu,
+        peer_timeout: args.peer_timeout,
+        state_timeout: args.state_timeout,
+        out_dir: args.out_dir.as_deref(),
+        estimate_velocities: args.estimate_velocities,
+        rt_priority: args.rt_priority,
+        mlock: args.mlock,
+        bus: &args.bus,
+    };
+    let what = format!("preset {}", args.preset);
+    let summary = serve(&flags, &args.preset, &what, controller)?;
     if let Some(seen) = summary.plant_period_s {
         let tuned = summary.controller_period_s;
         if (seen - tuned).abs() > 0.01 * tuned {
@@ -639,52 +657,5 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
             );
         }
     }
-    if let Some(files) = outputs {
-        // The failures are in the summary, and so in the report and the exit code below.
-        ctl.write_outputs(files, &mut summary);
-    }
-    print_report(&summary);
-    match summary.run.outcome {
-        Outcome::Completed | Outcome::Signal => Ok(ExitCode::SUCCESS),
-        Outcome::Error | Outcome::Running => {
-            eprintln!(
-                "controller: error: {}",
-                summary.run.error.as_deref().unwrap_or("unknown")
-            );
-            Ok(ExitCode::from(1))
-        }
-    }
-}
-
-/// The run's report on stderr: the counters in one line.
-fn print_report(summary: &ControllerSummary) {
-    let c = &summary.counters;
-    eprintln!(
-        "controller: {}, loop {}: {} states, {} answered, {} gaps, {} regressions, {} refused ({} version, {} non-finite, {} out of range, {} stale), {} holds, {} outages, {} plant losses",
-        match summary.run.outcome {
-            Outcome::Completed => "completed",
-            Outcome::Signal => "stopped by signal",
-            Outcome::Error => "failed",
-            Outcome::Running => "running",
-        },
-        summary.run.loop_name,
-        c.states_received,
-        c.states_answered,
-        c.state_seq_gaps,
-        c.state_seq_regressions,
-        c.bad_version_states + c.non_finite_states + c.out_of_range_states + c.stale_states,
-        c.bad_version_states,
-        c.non_finite_states,
-        c.out_of_range_states,
-        c.stale_states,
-        c.hold_commands,
-        c.state_outages,
-        c.plant_losses,
-    );
-    if c.bad_version_states > 0 {
-        eprintln!(
-            "controller: warning: {} states carried another contract version (this controller speaks {CONTRACT_VERSION}) and were answered with HOLD: build the plant against the same bus-types",
-            c.bad_version_states
-        );
-    }
+    Ok(exit_code(&summary))
 }

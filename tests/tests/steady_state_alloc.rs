@@ -1,6 +1,7 @@
 //! The steady-state loops of both processes allocate nothing of their own.
 //!
-//! The plant and controller loops (the same library code the binaries run) each run in their
+//! The plant and controller loops (the controller's with the swing-up and with a calibration
+//! run's excitation) (the same library code the binaries run) each run in their
 //! own thread over a real iceoryx2 bus; a counting global allocator counts the allocations of
 //! each thread over a measured window of iterations. Both stream their files as `--out-dir`
 //! does (the plant its rows and summary, the controller its periodic summary), through rings
@@ -21,6 +22,8 @@ use std::time::Duration;
 
 use bus_types::LoopName;
 use controller::Controller;
+use controller::bus_law::BusLaw;
+use controller::excite_run::ExciteRun;
 use controller::runner::{ControllerLoop, Handled, Progress};
 use plant::runner::{ClockMode, PlantConfig, PlantLoop, TickStatus};
 use plant::runtime::bus::{BusArgs, ControllerEndpoint, PlantEndpoint, WaitMode};
@@ -162,7 +165,7 @@ fn run_plant(
 /// Streams `c`'s periodic summary to `out` as `controller run --out-dir` does (the writer
 /// thread may allocate; the loop's thread, which is the one counted, hands snapshots over a
 /// ring).
-fn controller_stream_to(c: &mut ControllerLoop, out: &Path) -> stream::Writer {
+fn controller_stream_to<L: BusLaw>(c: &mut ControllerLoop<L>, out: &Path) -> stream::Writer {
     let info = running_info("alloc", "spin");
     let template = c.summary("default", info);
     let path = timing::summary_path(out, timing::Role::Controller);
@@ -181,22 +184,23 @@ fn controller_stream_to(c: &mut ControllerLoop, out: &Path) -> stream::Writer {
     writer
 }
 
-/// Answers states, streaming the periodic summary to `out`; with `answer_limit`, stops
+/// Answers states with `law`, streaming the periodic summary to `out`; with `answer_limit`, stops
 /// answering after that many states (to starve the plant) and stays connected until the
 /// plant says it is done (or its thread is gone).
 /// Returns the allocations over the measured states and their number.
-fn run_controller(
+fn run_controller<L: BusLaw>(
     name: &str,
     args: BusArgs,
     wait: WaitMode,
     answer_limit: Option<(u64, mpsc::Receiver<()>)>,
     out: PathBuf,
+    law: L,
 ) -> (u64, u64) {
     let loop_name = LoopName::new(name).unwrap();
     let bus = ControllerEndpoint::controller(&loop_name, &args, wait).unwrap();
-    let mut c = ControllerLoop::new(bus, Controller::default(), false, Duration::from_secs(30));
+    let mut c = ControllerLoop::new(bus, law, false, Duration::from_secs(30));
     c.wait_for_peer().unwrap();
-    let next = |c: &mut ControllerLoop| match c.handle_next().unwrap() {
+    let next = |c: &mut ControllerLoop<L>| match c.handle_next().unwrap() {
         Handled::Answered { end_of_run, .. } => !end_of_run,
         Handled::Nothing => panic!("signal"),
     };
@@ -259,7 +263,7 @@ fn allocations_per_send(fx: &Fixture) -> u64 {
     per_100 / 100
 }
 
-fn lockstep_case(tag: &str, wait: WaitMode) {
+fn lockstep_case<L: BusLaw + Send + 'static>(tag: &str, wait: WaitMode, law: L) {
     let fx = Fixture::new(tag);
     let name = fx.loop_name("a");
     let per_send = allocations_per_send(&fx);
@@ -270,7 +274,7 @@ fn lockstep_case(tag: &str, wait: WaitMode) {
     let plant = std::thread::spawn(move || run_plant(cfg, pa, out));
     let ctl_name = name.clone();
     let ctl_out = fx.out_dir("c");
-    let ctl = std::thread::spawn(move || run_controller(&ctl_name, ca, wait, None, ctl_out));
+    let ctl = std::thread::spawn(move || run_controller(&ctl_name, ca, wait, None, ctl_out, law));
     let (plant_allocs, counters) = plant.join().unwrap();
     let (ctl_allocs, ctl_measured) = ctl.join().unwrap();
     assert_eq!(ctl_measured, MEASURED);
@@ -291,12 +295,19 @@ fn lockstep_case(tag: &str, wait: WaitMode) {
 
 #[test]
 fn lockstep_loops_allocate_nothing_spinning() {
-    lockstep_case("allocspin", WaitMode::Spin);
+    lockstep_case("allocspin", WaitMode::Spin, Controller::default());
 }
 
 #[test]
 fn lockstep_loops_allocate_nothing_blocking_on_events() {
-    lockstep_case("allocevent", WaitMode::Event);
+    lockstep_case("allocevent", WaitMode::Event, Controller::default());
+}
+
+#[test]
+fn the_excitation_loop_allocates_nothing() {
+    // Longer than the run, so every measured state is answered by the excitation itself.
+    let law = ExciteRun::new(20.0, plant::Limits::default().u_max);
+    lockstep_case("allocexc", WaitMode::Spin, law);
 }
 
 #[test]
@@ -325,6 +336,7 @@ fn realtime_plant_allocates_nothing_through_misses_and_the_safe_state() {
             WaitMode::Event,
             Some((300, plant_done)),
             ctl_out,
+            Controller::default(),
         )
     });
     let (plant_allocs, counters) = plant.join().unwrap();
@@ -399,8 +411,16 @@ fn lockstep_plant_allocates_nothing_while_injecting_faults() {
     let plant = std::thread::spawn(move || run_faulted_plant(cfg, pa, &faults));
     let ctl_name = name.clone();
     let ctl_out = fx.out_dir("c");
-    let ctl =
-        std::thread::spawn(move || run_controller(&ctl_name, ca, WaitMode::Spin, None, ctl_out));
+    let ctl = std::thread::spawn(move || {
+        run_controller(
+            &ctl_name,
+            ca,
+            WaitMode::Spin,
+            None,
+            ctl_out,
+            Controller::default(),
+        )
+    });
     let (plant_allocs, published, counters) = plant.join().unwrap();
     let (ctl_allocs, ctl_measured) = ctl.join().unwrap();
     assert_eq!(counters.fault_kicks, 1);
