@@ -9,8 +9,10 @@
 //!   [`plot`]: PNG plots.
 //! * [`harness`]: the binaries, private iceoryx2 namespaces, reaped processes, the launcher
 //!   of a loop's two processes and the watch on its states; the process tests use it too.
+//! * [`calibrate`]: `bench calibrate`, excitation, identification and swing-up in one go.
 //! * [`soak`]: the long real-time run: memory over time, every count, the accounting invariants.
 
+pub mod calibrate;
 pub mod environment;
 pub mod faults_cmd;
 pub mod floor_periodic;

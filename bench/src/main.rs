@@ -29,6 +29,8 @@ enum Cmd {
     Soak(bench::soak::SoakArgs),
     /// Fault-injection campaign: fault classes x seeds, plant and controller as processes.
     Faults(bench::faults_cmd::FaultsArgs),
+    /// Calibrate a rig: excitation run, identification, swing-up with the identified model.
+    Calibrate(bench::calibrate::CalibrateArgs),
     /// The pong side of the ping-pong floor (spawned by the harness).
     #[command(name = "__pong", hide = true)]
     Pong(bench::floor_pingpong::PongArgs),
@@ -43,6 +45,7 @@ fn main() -> ExitCode {
         Cmd::Floors(args) => bench::floors_cmd::run(args),
         Cmd::Faults(args) => bench::faults_cmd::run(args),
         Cmd::Soak(args) => bench::soak::run(args),
+        Cmd::Calibrate(args) => bench::calibrate::run(args),
         Cmd::Pong(args) => bench::floor_pingpong::pong_main(args).map(|()| ExitCode::SUCCESS),
     };
     match result {

@@ -76,6 +76,12 @@ pub struct SwingupArgs {
     /// The plant behind the bus: our RK4 simulator, or the independent rapier multibody.
     #[arg(long, value_enum, default_value_t = plant::backend::BackendKind::Sim)]
     pub backend: plant::backend::BackendKind,
+    /// The rig the plant simulates (`plant run --params`), when it is not Table 1.
+    #[arg(long, value_name = "FILE")]
+    pub plant_params: Option<PathBuf>,
+    /// More `plant run` flags (`bench calibrate`'s encoders), after the others.
+    #[arg(skip)]
+    pub plant_args: Vec<String>,
     /// CPU of the plant [0, 1023].
     #[arg(long, default_value_t = 0, value_parser = within(0usize, 1023))]
     pub plant_cpu: usize,
@@ -262,6 +268,9 @@ pub fn run(args: SwingupArgs) -> anyhow::Result<ExitCode> {
     // The controller would refuse a bad model file too, but only after the floors ran.
     controller::Config::load_with_model(&args.preset, args.model.as_deref())
         .with_context(|| format!("--preset {:?}", args.preset))?;
+    if let Some(p) = &args.plant_params {
+        plant::Params::from_file(p).context("--plant-params")?;
+    }
     let wait = args.wait.unwrap_or(match args.clock {
         Clock::Realtime => WaitMode::Event,
         Clock::Lockstep => WaitMode::Spin,
@@ -322,11 +331,15 @@ pub fn run(args: SwingupArgs) -> anyhow::Result<ExitCode> {
         rt_priority: args.rt_priority,
         mlock: args.mlock,
     };
-    let plant_opts = PlantOptions::new(&out_dir)
+    let mut plant_opts = PlantOptions::new(&out_dir)
         .clock(args.clock.mode())
         .rate(args.rate)
         .duration(args.duration)
         .args(["--init", args.init.as_str(), "--backend", backend]);
+    if let Some(p) = &args.plant_params {
+        plant_opts = plant_opts.args([OsStr::new("--params"), p.as_os_str()]);
+    }
+    plant_opts = plant_opts.args(&args.plant_args);
     let mut lp = launcher.launch(
         &flags.apply(plant_opts, Some(args.plant_cpu)),
         &flags.apply(controller_opts, Some(args.controller_cpu)),

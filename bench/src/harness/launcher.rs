@@ -47,9 +47,11 @@ pub struct PlantOptions {
     pub common: Common,
 }
 
-/// `controller run`'s options.
+/// `controller run`'s options (or another subcommand's that speaks the bus alike).
 #[derive(Debug, Clone, Default)]
 pub struct ControllerOptions {
+    /// The subcommand, `run` when `None` (`excite`: a calibration run).
+    pub subcommand: Option<&'static str>,
     /// `--preset`.
     pub preset: Option<String>,
     pub common: Common,
@@ -161,6 +163,11 @@ impl ControllerOptions {
         self.preset = Some(preset.into());
         self
     }
+    /// `controller excite` instead of `controller run` (a calibration run; no preset).
+    pub fn excite(mut self) -> Self {
+        self.subcommand = Some("excite");
+        self
+    }
 }
 
 /// The flags both processes of a loop get alike (a bench command's loop).
@@ -210,10 +217,10 @@ impl Launcher<'_> {
         cmd
     }
 
-    /// `controller run` with `options` (not started).
+    /// `controller run` (or `options`' subcommand) with `options` (not started).
     pub fn controller_command(&self, options: &ControllerOptions) -> Command {
         let mut cmd = Command::new(&self.binaries.controller);
-        cmd.arg("run");
+        cmd.arg(options.subcommand.unwrap_or("run"));
         if let Some(preset) = &options.preset {
             cmd.arg("--preset").arg(preset);
         }
