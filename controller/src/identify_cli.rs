@@ -48,8 +48,10 @@ pub struct IdentifyArgs {
     pub out: Option<PathBuf>,
 }
 
-/// The largest angle step accepted, rad: an encoder of 2048 counts per turn.
-pub const MAX_ANGLE_STEP: f64 = std::f64::consts::TAU / 2048.0;
+/// The largest angle step accepted, rad: an encoder of 1024 counts per turn. Measured on a rig
+/// with friction and a 12 ms drive (20 s of `controller excite`, lockstep): with 1024 counts
+/// `l1`, `l2` and the four ratios came within 0.7 % of the truth, with 512 counts 4-7 % off.
+pub const MAX_ANGLE_STEP: f64 = std::f64::consts::TAU / 1024.0;
 /// The largest cart step accepted, m.
 pub const MAX_CART_STEP: f64 = 1e-3;
 /// The smallest peak-to-peak motion of each rod, rad, and of the cart, m.
@@ -242,7 +244,8 @@ pub fn check(s: &Samples) -> anyhow::Result<()> {
             .map(|w| (w[1] - w[0]).abs())
             .filter(|d| *d > 0.0)
             .fold(f64::INFINITY, f64::min);
-        if step > max_step {
+        // A whole count, give or take the rounding of the counts times their size.
+        if step > max_step * (1.0 + 1e-6) {
             bail!(
                 "{what}'s encoder is too coarse: it moves in steps of {step:.3e} {unit} (needs {max_step:.3e} {unit} or finer)"
             );
@@ -406,6 +409,13 @@ pub fn table(id: &Identified, truth: Option<&Params>) -> String {
     out
 }
 
+/// Prints `text` and a newline on stdout; a closed stdout (`| head`) is not an error here.
+fn say(text: &str) {
+    let mut out = std::io::stdout().lock();
+    let _ = std::io::Write::write_all(&mut out, text.as_bytes())
+        .and_then(|()| std::io::Write::write_all(&mut out, b"\n"));
+}
+
 /// Runs `controller identify`: exit 0 with the model written, 1 when it could not be written
 /// at the end, 2 on bad input (refused before or instead of the fit).
 pub fn run(args: IdentifyArgs) -> anyhow::Result<ExitCode> {
@@ -421,7 +431,7 @@ pub fn run(args: IdentifyArgs) -> anyhow::Result<ExitCode> {
         (None, None) => bail!("give --recording FILE or --csv FILE"),
     };
     let id = identify_samples(samples).with_context(|| source.display().to_string())?;
-    println!("{}", table(&id, None));
+    say(&table(&id, None));
     let Some(out) = out else {
         return Ok(ExitCode::SUCCESS);
     };
@@ -429,7 +439,7 @@ pub fn run(args: IdentifyArgs) -> anyhow::Result<ExitCode> {
     let path = out.path().to_owned();
     match out.write(|w| std::io::Write::write_all(w, text.as_bytes())) {
         Ok(()) => {
-            println!("wrote {}", path.display());
+            say(&format!("wrote {}", path.display()));
             Ok(ExitCode::SUCCESS)
         }
         Err(e) => {
