@@ -1,8 +1,9 @@
 //! The three-stage sign-switching swing-up controller of Bu & Wang (2023), made to work.
 //!
-//! Pure logic (laws, supervisor, estimator, judge, identification, and `answer`: the answer to
-//! a bus state) has no I/O; the process loop in
-//! `runner` is a thin shell around [`Controller`].
+//! Pure logic (laws, supervisor, estimator, judge, identification, the excitation and its run
+//! on the bus (`excite_run`), and `answer`: the answer to a bus state) has no I/O; the process
+//! loop in `runner` is a thin shell around a [`bus_law::BusLaw`]: [`Controller`] for
+//! `controller run`, the excitation for `controller excite`.
 //!
 //! Where it sits: `bus-types` <- `plant` <- `controller` <- `bench` (`tests` use all). From the
 //! plant it takes the model, integrator, simulator and fault types, and `plant::runtime`, the
