@@ -17,7 +17,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Duration;
 
-use anyhow::{Context, bail};
+use anyhow::Context;
 use bus_types::LoopName;
 use controller::identify_cli;
 use plant::Params;
@@ -44,9 +44,12 @@ pub struct CalibrateArgs {
     /// Seconds of excitation [5, 600].
     #[arg(long, default_value_t = controller::excite::DEFAULT_DURATION_S, value_parser = within(5.0, 600.0))]
     pub duration: f64,
-    /// Seconds of the swing-up with the identified model [1, 600] (0 = no swing-up).
-    #[arg(long, default_value_t = 20.0, value_parser = within(0.0, 600.0))]
+    /// Seconds of the swing-up with the identified model [1, 600].
+    #[arg(long, default_value_t = 20.0, value_parser = within(1.0, 600.0))]
     pub swingup_duration: f64,
+    /// Stop after identification (no swing-up).
+    #[arg(long)]
+    pub no_swingup: bool,
     /// The rig the plant simulates (`plant run --params`): the truth the values are shown
     /// beside (Table 1 when absent).
     #[arg(long, value_name = "FILE")]
@@ -89,12 +92,6 @@ pub fn run(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
         Some(p) => Params::from_file(p).context("--plant-params")?,
         None => Params::TABLE_1,
     };
-    if args.swingup_duration > 0.0 && args.swingup_duration < 1.0 {
-        bail!(
-            "--swingup-duration {}: must be 0 (none) or at least 1 s",
-            args.swingup_duration
-        );
-    }
     let out_dir = args
         .out_dir
         .clone()
@@ -121,7 +118,7 @@ pub fn run(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
     println!("identified (model {}):", model_path.display());
     println!("{}", identify_cli::table(&id, Some(&truth)));
 
-    let swingup = (args.swingup_duration > 0.0)
+    let swingup = (!args.no_swingup)
         .then(|| swing_up(&args, wait, &out_dir, &model_path))
         .transpose()?;
     if let Some(s) = &swingup {

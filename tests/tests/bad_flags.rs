@@ -34,6 +34,18 @@ const SUBCOMMANDS: &[(&str, &str, &[&str])] = &[
         &["cpu", "peer-timeout", "state-timeout", "rt-priority"],
     ),
     (
+        "controller",
+        "excite",
+        &[
+            "duration",
+            "u-max",
+            "cpu",
+            "peer-timeout",
+            "state-timeout",
+            "rt-priority",
+        ],
+    ),
+    (
         "bench",
         "sweep",
         &[
@@ -92,6 +104,11 @@ const SUBCOMMANDS: &[(&str, &str, &[&str])] = &[
         ],
     ),
     ("bench", "faults", &["cases"]),
+    (
+        "bench",
+        "calibrate",
+        &["rate", "duration", "swingup-duration"],
+    ),
 ];
 
 /// A flag's documented range, as its help states it.
