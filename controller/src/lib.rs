@@ -1,8 +1,9 @@
 //! The three-stage sign-switching swing-up controller of Bu & Wang (2023), made to work.
 //!
-//! Pure logic (laws, supervisor, estimator, judge, identification, and `answer`: the answer to
-//! a bus state) has no I/O; the process loop in
-//! `runner` is a thin shell around [`Controller`].
+//! Pure logic (laws, supervisor, estimator, judge, identification, the excitation and its run
+//! on the bus (`excite_run`), and `answer`: the answer to a bus state) has no I/O; the process
+//! loop in `runner` is a thin shell around a [`bus_law::BusLaw`]: [`Controller`] for
+//! `controller run`, the excitation for `controller excite`.
 //!
 //! Where it sits: `bus-types` <- `plant` <- `controller` <- `bench` (`tests` use all). From the
 //! plant it takes the model, integrator, simulator and fault types, and `plant::runtime`, the
@@ -244,10 +245,12 @@ impl Controller {
 
 pub mod actuator;
 pub mod answer;
+pub mod bus_law;
 pub mod campaign;
 pub mod closed_loop;
 pub mod estimator;
 pub mod excite;
+pub mod excite_run;
 pub mod identify;
 pub mod judge;
 pub mod laws;
@@ -264,5 +267,7 @@ use plant::model::wrap_angle;
 use plant::{Model, StateVector};
 use supervisor::{Supervisor, Why};
 
+pub mod excite_cli;
+pub mod identify_cli;
 pub mod runner;
 pub mod simulate_cli;
