@@ -35,6 +35,7 @@ use plant::runtime::intervals::{self, IntervalTx};
 use plant::runtime::output::{self, OutputError, OutputFile, StreamFile};
 use plant::runtime::rt::setup_process;
 use plant::runtime::stream::{self, NoteTx, Writer};
+use plant::runtime::summary;
 use plant::runtime::timing::{
     self, ControllerCounters, ControllerSummary, Metric, Outcome, Recorder, Role, RunInfo,
     monotonic_ns,
@@ -518,11 +519,7 @@ impl ControllerLoop {
         // The periodic writer ends before the final summary, which must be the last one written.
         self.close_progress();
         let mut failures = files.writer.map(Writer::finish).unwrap_or_default();
-        summary.run.add_failures(&failures);
-        if let Err(e) = files.summary.write(|w| timing::write_json_to(w, &*summary)) {
-            summary.run.add_failures(std::slice::from_ref(&e));
-            failures.push(e);
-        }
+        summary::write_final_summary(files.summary, summary, &mut failures);
         failures
     }
 }
@@ -606,20 +603,13 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     );
     ctl.set_state_timeout(Duration::from_secs_f64(args.state_timeout));
     ctl.wait_for_peer()?;
-    let mut info = RunInfo {
-        loop_name: loop_name.as_str().to_owned(),
-        wait: args.wait.as_str().to_owned(),
-        cpu: args.cpu,
-        rt_priority: args.rt_priority,
-        rt_priority_granted: rt_granted,
-        mlock: args.mlock,
-        mlock_granted,
-        pid: std::process::id(),
-        started_ns: 0,
-        ended_ns: 0,
-        outcome: Outcome::Running,
-        error: None,
-    };
+    let mut info = RunInfo::running(
+        loop_name.as_str(),
+        args.wait,
+        args.cpu,
+        (args.rt_priority, rt_granted),
+        (args.mlock, mlock_granted),
+    );
     if let Some(files) = &mut outputs {
         let template = ctl.summary(&args.preset, info.clone());
         files.start_stream(&mut ctl, template)?;

@@ -67,24 +67,8 @@ use crate::runtime::timing::{Outcome, PlantCounters, PlantEvent, PlantSummary, R
 use crate::simulator::{DEFAULT_SUBSTEPS, Limits, Simulator};
 use crate::watchdog::Watchdog;
 
-/// How plant time advances.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum ClockMode {
-    /// Absolute-deadline periodic ticks at `--rate`.
-    Realtime,
-    /// Step only once the command answering the current state has arrived.
-    Lockstep,
-}
-
-impl ClockMode {
-    /// The flag value.
-    pub const fn as_str(self) -> &'static str {
-        match self {
-            ClockMode::Realtime => "realtime",
-            ClockMode::Lockstep => "lockstep",
-        }
-    }
-}
+/// How plant time advances (defined with the run record, which names it).
+pub use crate::runtime::clock::ClockMode;
 
 /// Arguments of `plant run`.
 #[derive(Debug, Clone, clap::Args)]
@@ -497,20 +481,13 @@ pub fn execute<B: Backend>(
         plant.enable_recording(&source);
     }
     plant.wait_for_peer()?;
-    let info = RunInfo {
-        loop_name: cfg.loop_name.as_str().to_owned(),
-        wait: cfg.wait.as_str().to_owned(),
-        cpu: args.cpu,
-        rt_priority: args.rt_priority,
-        rt_priority_granted: rt_granted,
-        mlock: args.mlock,
-        mlock_granted,
-        pid: std::process::id(),
-        started_ns: 0,
-        ended_ns: 0,
-        outcome: Outcome::Running,
-        error: None,
-    };
+    let info = RunInfo::running(
+        cfg.loop_name.as_str(),
+        cfg.wait,
+        args.cpu,
+        (args.rt_priority, rt_granted),
+        (args.mlock, mlock_granted),
+    );
     let template = plant.summary(Outcome::Running, info.clone());
     outputs.start_stream(&mut plant, template)?;
     // One line when the loop starts, so a harness knows the peer was found.
@@ -540,7 +517,7 @@ fn print_report(summary: &PlantSummary, faults: Option<&FaultSpec>) {
             Outcome::Error => "failed",
             Outcome::Running => "running",
         },
-        summary.clock,
+        summary.clock.as_str(),
         summary.run.loop_name,
         c.ticks,
         c.answered,

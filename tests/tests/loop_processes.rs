@@ -95,7 +95,7 @@ fn lockstep_loop_closes_with_exact_counts() {
     fx.run_lockstep(1.0, &[], &[]);
     assert_exact_lockstep(&fx, "p", "c", 1000);
     let p = plant_summary(&fx.out_dir("p"));
-    assert_eq!(p.clock, "lockstep");
+    assert_eq!(p.clock, ClockMode::Lockstep);
     assert!(p.steps_per_s > 0.0);
 }
 
@@ -171,7 +171,7 @@ fn realtime_counts(tag: &str, plant_wait: bench::WaitMode) {
     let p = plant_summary(&fx.out_dir("p"));
     let c = controller_summary(&fx.out_dir("c"));
     let pc = p.counters;
-    assert_eq!(p.clock, "realtime");
+    assert_eq!(p.clock, ClockMode::Realtime);
     assert_eq!(pc.ticks, 1000);
     assert_eq!(pc.states_published, 1001);
     assert_eq!(pc.answered + pc.missed, pc.ticks);

@@ -103,7 +103,7 @@ fn stream_to(p: &mut PlantLoop<plant::backend::SimBackend>, out: &Path) -> strea
         histograms: StreamFile::create(&timing::histograms_path(out, timing::Role::Plant)).unwrap(),
         summary: timing::summary_path(out, timing::Role::Plant),
     };
-    let info = running_info(p.config().loop_name.as_str(), p.config().wait.as_str());
+    let info = running_info(p.config().loop_name.as_str(), p.config().wait);
     let template = p.summary(timing::Outcome::Running, info);
     let (tx, writer) = stream::start(files, template, p.config().dt()).unwrap();
     p.attach_stream(tx);
@@ -163,7 +163,7 @@ fn run_plant(
 /// thread may allocate; the loop's thread, which is the one counted, hands snapshots over a
 /// ring).
 fn controller_stream_to(c: &mut ControllerLoop, out: &Path) -> stream::Writer {
-    let info = running_info("alloc", "spin");
+    let info = running_info("alloc", WaitMode::Spin);
     let template = c.summary("default", info);
     let path = timing::summary_path(out, timing::Role::Controller);
     let hlog = timing::histograms_path(out, timing::Role::Controller);
@@ -468,19 +468,6 @@ fn rotating_histogram_intervals_allocates_nothing() {
 }
 
 /// The run information a streamed summary starts from in these tests.
-fn running_info(loop_name: &str, wait: &str) -> timing::RunInfo {
-    timing::RunInfo {
-        loop_name: loop_name.to_owned(),
-        wait: wait.to_owned(),
-        cpu: None,
-        rt_priority: None,
-        rt_priority_granted: false,
-        mlock: false,
-        mlock_granted: false,
-        pid: std::process::id(),
-        started_ns: 0,
-        ended_ns: 0,
-        outcome: timing::Outcome::Running,
-        error: None,
-    }
+fn running_info(loop_name: &str, wait: WaitMode) -> timing::RunInfo {
+    timing::RunInfo::running(loop_name, wait, None, (None, false), (false, false))
 }

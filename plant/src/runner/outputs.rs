@@ -8,6 +8,7 @@ use super::PlantLoop;
 use crate::backend::Backend;
 use crate::runtime::output::{self, OutputError, OutputFile, StreamFile};
 use crate::runtime::stream::{self, StreamFiles, Writer};
+use crate::runtime::summary;
 use crate::runtime::timing::{self, PlantSummary, Role};
 
 impl<B: Backend> PlantLoop<B> {
@@ -36,11 +37,7 @@ impl<B: Backend> PlantLoop<B> {
         }
         // The records lost to a full ring, known only now that the last one was handed over.
         summary.counters.records_lost = self.counters.records_lost;
-        summary.run.add_failures(&failures);
-        if let Err(e) = files.summary.write(|w| timing::write_json_to(w, &*summary)) {
-            summary.run.add_failures(std::slice::from_ref(&e));
-            failures.push(e);
-        }
+        summary::write_final_summary(files.summary, summary, &mut failures);
         failures
     }
 }

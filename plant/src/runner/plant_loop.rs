@@ -240,7 +240,7 @@ impl<B: Backend> PlantLoop<B> {
             role: Role::Plant,
             contract_version: CONTRACT_VERSION,
             run,
-            clock: self.cfg.clock.as_str().to_owned(),
+            clock: self.cfg.clock,
             rate_hz: self.cfg.rate_hz,
             period_ns: self.period_ns,
             substeps: self.cfg.substeps,
