@@ -38,6 +38,18 @@ pub struct BackendInfo {
     pub limits: Limits,
 }
 
+impl BackendInfo {
+    /// A simulated plant that measures its velocities.
+    pub const fn simulated(name: &'static str, limits: Limits) -> Self {
+        Self {
+            name,
+            simulated: true,
+            velocities_measured: true,
+            limits,
+        }
+    }
+}
+
 /// One reading of the plant.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Reading {
@@ -45,6 +57,21 @@ pub struct Reading {
     pub x: [f64; 6],
     /// [`StateFlags`] bits the backend owns (RAIL_END_STOP, ACTUATOR_SATURATED, ...).
     pub flags: u32,
+}
+
+impl Reading {
+    /// A simulated plant's reading: measured velocities, and the end-stop and saturation
+    /// flags from its own record.
+    pub fn simulated(x: [f64; 6], end_stop_hits: u64, saturated: bool) -> Self {
+        let mut flags = StateFlags::VELOCITIES_VALID | StateFlags::SIMULATED;
+        if end_stop_hits > 0 {
+            flags |= StateFlags::RAIL_END_STOP;
+        }
+        if saturated {
+            flags |= StateFlags::ACTUATOR_SATURATED;
+        }
+        Self { x, flags }
+    }
 }
 
 /// Health of the plant behind the backend.
@@ -124,26 +151,15 @@ fn to_array(s: &StateVector) -> [f64; 6] {
 
 impl Backend for SimBackend {
     fn info(&self) -> BackendInfo {
-        BackendInfo {
-            name: "simulator",
-            simulated: true,
-            velocities_measured: true,
-            limits: *self.sim.limits(),
-        }
+        BackendInfo::simulated("simulator", *self.sim.limits())
     }
 
     fn read(&mut self) -> Reading {
-        let mut flags = StateFlags::VELOCITIES_VALID | StateFlags::SIMULATED;
-        if self.sim.end_stop_hits() > 0 {
-            flags |= StateFlags::RAIL_END_STOP;
-        }
-        if self.saturated {
-            flags |= StateFlags::ACTUATOR_SATURATED;
-        }
-        Reading {
-            x: to_array(self.sim.state()),
-            flags,
-        }
+        Reading::simulated(
+            to_array(self.sim.state()),
+            self.sim.end_stop_hits(),
+            self.saturated,
+        )
     }
 
     fn write(&mut self, u: f64) {

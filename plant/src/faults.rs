@@ -215,13 +215,11 @@ impl FaultSpec {
     /// Reads a fault file (see [`FaultSpec::from_toml_str`]): a regular file of at most
     /// [`CONFIG_LIMIT`](crate::input_file::CONFIG_LIMIT) bytes (1 MiB).
     pub fn from_file(path: &Path) -> Result<Self, FaultSpecError> {
-        let limit = crate::input_file::CONFIG_LIMIT;
-        let text =
-            crate::input_file::read_to_string(path, limit).map_err(|error| FaultSpecError::Io {
-                path: path.display().to_string(),
-                error,
-            })?;
-        Self::from_toml_str(&text, &path.display().to_string())
+        crate::input_file::parse_config(
+            path,
+            |path, error| FaultSpecError::Io { path, error },
+            Self::from_toml_str,
+        )
     }
 
     /// Refuses values that cannot mean anything.

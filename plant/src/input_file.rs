@@ -32,6 +32,20 @@ pub enum InputFileError {
     NotUtf8 { line: usize },
 }
 
+/// Reads a configuration file of at most [`CONFIG_LIMIT`] bytes and parses it with `parse`
+/// (its text and the path as errors show it); a file that cannot be read is `io_error`'s.
+pub fn parse_config<T, E>(
+    path: &Path,
+    io_error: impl FnOnce(String, InputFileError) -> E,
+    parse: impl FnOnce(&str, &str) -> Result<T, E>,
+) -> Result<T, E> {
+    let origin = path.display().to_string();
+    match read_to_string(path, CONFIG_LIMIT) {
+        Ok(text) => parse(&text, &origin),
+        Err(error) => Err(io_error(origin, error)),
+    }
+}
+
 /// Reads the regular file at `path` as UTF-8 text of at most `limit` bytes.
 pub fn read_to_string(path: &Path, limit: u64) -> Result<String, InputFileError> {
     // Checked before opening: opening a FIFO for reading blocks until a writer comes.

@@ -184,13 +184,11 @@ impl Params {
     /// Reads and validates a parameter file (see [`Params::from_toml_str`]): a regular file of
     /// at most [`CONFIG_LIMIT`](crate::input_file::CONFIG_LIMIT) bytes (1 MiB).
     pub fn from_file(path: &Path) -> Result<Self, ParamsError> {
-        let limit = crate::input_file::CONFIG_LIMIT;
-        let text =
-            crate::input_file::read_to_string(path, limit).map_err(|error| ParamsError::Io {
-                path: path.display().to_string(),
-                error,
-            })?;
-        Self::from_toml_str(&text, &path.display().to_string())
+        crate::input_file::parse_config(
+            path,
+            |path, error| ParamsError::Io { path, error },
+            Self::from_toml_str,
+        )
     }
 
     /// The physical range of each key, `(key, lower, upper, unit)`, in the order of

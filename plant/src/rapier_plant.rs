@@ -80,7 +80,6 @@
 //! joint-space mass matrix, clones in its energy guard when the rods move); this wrapper itself
 //! allocates nothing per step.
 
-use bus_types::StateFlags;
 use rapier2d_f64::prelude::{
     FixedJointBuilder, JointAxis, MassProperties, MultibodyJointHandle, PhysicsWorld,
     PrismaticJointBuilder, RevoluteJointBuilder, RigidBodyBuilder, RigidBodyHandle, Vector,
@@ -456,16 +455,7 @@ impl RapierPlant {
     /// Advances by `dt` with the command `u` (cart acceleration) held, clamped to the actuator
     /// limit; `substeps` engine steps of `dt / substeps`.
     pub fn step(&mut self, u: f64, dt: f64) -> StepReport {
-        let u_max = self.limits.u_max;
-        let clamped = if u.is_finite() {
-            u.clamp(-u_max, u_max)
-        } else {
-            0.0
-        };
-        let mut report = StepReport {
-            saturated: clamped != u,
-            hit_end_stop: false,
-        };
+        let (clamped, mut report) = StepReport::clamp(u, self.limits.u_max);
         let rail = self.limits.rail_half_length;
         let h = dt / f64::from(self.substeps);
         self.world.integration_parameters.dt = h;
@@ -584,27 +574,16 @@ impl RapierBackend {
 
 impl Backend for RapierBackend {
     fn info(&self) -> BackendInfo {
-        BackendInfo {
-            name: "rapier",
-            simulated: true,
-            velocities_measured: true,
-            limits: *self.plant.limits(),
-        }
+        BackendInfo::simulated("rapier", *self.plant.limits())
     }
 
     fn read(&mut self) -> Reading {
-        let mut flags = StateFlags::VELOCITIES_VALID | StateFlags::SIMULATED;
-        if self.plant.end_stop_hits() > 0 {
-            flags |= StateFlags::RAIL_END_STOP;
-        }
-        if self.saturated {
-            flags |= StateFlags::ACTUATOR_SATURATED;
-        }
         let s = self.plant.state();
-        Reading {
-            x: [s[0], s[1], s[2], s[3], s[4], s[5]],
-            flags,
-        }
+        Reading::simulated(
+            [s[0], s[1], s[2], s[3], s[4], s[5]],
+            self.plant.end_stop_hits(),
+            self.saturated,
+        )
     }
 
     fn write(&mut self, u: f64) {

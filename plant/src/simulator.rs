@@ -50,6 +50,23 @@ pub struct StepReport {
     pub hit_end_stop: bool,
 }
 
+impl StepReport {
+    /// The command a step applies, `u` clamped to `[-u_max, u_max]` (0 when it is not
+    /// finite), and the report of a step that has not hit an end stop yet.
+    pub fn clamp(u: f64, u_max: f64) -> (f64, Self) {
+        let clamped = if u.is_finite() {
+            u.clamp(-u_max, u_max)
+        } else {
+            0.0
+        };
+        let report = Self {
+            saturated: clamped != u,
+            hit_end_stop: false,
+        };
+        (clamped, report)
+    }
+}
+
 /// The cart and pendulum with the rig's limits.
 ///
 /// At a rail end the cart meets an end stop: its velocity drops to zero in an instant (the rods
@@ -128,16 +145,7 @@ impl Simulator {
 
     /// Advances by `dt` with the command `u` held, clamped to the actuator limit.
     pub fn step(&mut self, u: f64, dt: f64) -> StepReport {
-        let u_max = self.limits.u_max;
-        let clamped = if u.is_finite() {
-            u.clamp(-u_max, u_max)
-        } else {
-            0.0
-        };
-        let mut report = StepReport {
-            saturated: clamped != u,
-            hit_end_stop: false,
-        };
+        let (clamped, mut report) = StepReport::clamp(u, self.limits.u_max);
         let rail = self.limits.rail_half_length;
         let h = dt / f64::from(self.substeps);
         let params = self.model.params();
