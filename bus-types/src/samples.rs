@@ -64,66 +64,66 @@ impl CommandFlags {
     pub const SHUTDOWN: u32 = 1 << 2;
 }
 
-/// Why a command carries [`CommandFlags::HOLD`] ([`Command::hold_reason`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[repr(u32)]
-pub enum HoldReason {
-    /// Not a HOLD.
-    None = 0,
-    /// The state carried another contract version (its flags were not acted on either).
-    ContractVersion = 1,
-    /// A NaN or an infinity in a value the controller reads.
-    NonFinite = 2,
-    /// A finite value beyond the controller's bounds of a believable state.
-    OutOfRange = 3,
-    /// Real time: the state was sampled too long before it arrived.
-    Stale = 4,
-    /// The controller's own law produced no usable command.
-    ControllerFault = 5,
+/// A `u32` enum of the wire: its variants with their wire values, and `from_wire`, the
+/// variant for a wire value (`None` for a value this contract does not define).
+macro_rules! wire_enum {
+    (
+        $(#[$meta:meta])*
+        pub enum $name:ident {
+            $($(#[$variant_meta:meta])* $variant:ident = $value:literal,)+
+        }
+    ) => {
+        $(#[$meta])*
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+        #[repr(u32)]
+        pub enum $name {
+            $($(#[$variant_meta])* $variant = $value,)+
+        }
+
+        impl $name {
+            /// The variant for a wire value, or `None` for a value this contract does not
+            /// define.
+            pub const fn from_wire(value: u32) -> Option<Self> {
+                match value {
+                    $($value => Some(Self::$variant),)+
+                    _ => None,
+                }
+            }
+        }
+    };
 }
 
-impl HoldReason {
-    /// The reason for a wire value, or `None` for a value this contract does not define.
-    pub const fn from_wire(value: u32) -> Option<Self> {
-        match value {
-            0 => Some(Self::None),
-            1 => Some(Self::ContractVersion),
-            2 => Some(Self::NonFinite),
-            3 => Some(Self::OutOfRange),
-            4 => Some(Self::Stale),
-            5 => Some(Self::ControllerFault),
-            _ => None,
-        }
+wire_enum! {
+    /// Why a command carries [`CommandFlags::HOLD`] ([`Command::hold_reason`]).
+    pub enum HoldReason {
+        /// Not a HOLD.
+        None = 0,
+        /// The state carried another contract version (its flags were not acted on either).
+        ContractVersion = 1,
+        /// A NaN or an infinity in a value the controller reads.
+        NonFinite = 2,
+        /// A finite value beyond the controller's bounds of a believable state.
+        OutOfRange = 3,
+        /// Real time: the state was sampled too long before it arrived.
+        Stale = 4,
+        /// The controller's own law produced no usable command.
+        ControllerFault = 5,
     }
 }
 
-/// Which stage of the swing-up produced a command.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[repr(u32)]
-pub enum Stage {
-    /// No law is active (start-up, hold, or a refused state).
-    Idle = 0,
-    /// Stage 1: energy swing of rod 1.
-    SwingRod1 = 1,
-    /// Stage 2: hold rod 1 upright while the quasi-car swings rod 2.
-    SwingRod2 = 2,
-    /// Stage 3: hold both rods upright.
-    Balance = 3,
-    /// The rail guard overrides the law to keep the cart inside the rail.
-    RailGuard = 4,
-}
-
-impl Stage {
-    /// The stage for a wire value, or `None` for a value this contract does not define.
-    pub const fn from_wire(value: u32) -> Option<Self> {
-        match value {
-            0 => Some(Self::Idle),
-            1 => Some(Self::SwingRod1),
-            2 => Some(Self::SwingRod2),
-            3 => Some(Self::Balance),
-            4 => Some(Self::RailGuard),
-            _ => None,
-        }
+wire_enum! {
+    /// Which stage of the swing-up produced a command.
+    pub enum Stage {
+        /// No law is active (start-up, hold, or a refused state).
+        Idle = 0,
+        /// Stage 1: energy swing of rod 1.
+        SwingRod1 = 1,
+        /// Stage 2: hold rod 1 upright while the quasi-car swings rod 2.
+        SwingRod2 = 2,
+        /// Stage 3: hold both rods upright.
+        Balance = 3,
+        /// The rail guard overrides the law to keep the cart inside the rail.
+        RailGuard = 4,
     }
 }
 
