@@ -5,6 +5,7 @@
 //!
 //! * [`floor_periodic`], [`floor_pingpong`]: the floors every figure is reported against.
 //! * [`environment`]: what the figures were measured on.
+//! * [`histogram_logs`]: both processes' histogram logs of a run, read back.
 //! * [`stats`]: percentile summaries; [`report`]: the JSON report and the terminal table;
 //!   [`plot`]: PNG plots.
 //! * [`harness`]: the binaries, private iceoryx2 namespaces, reaped processes, the launcher
@@ -17,6 +18,7 @@ pub mod floor_periodic;
 pub mod floor_pingpong;
 pub mod floors_cmd;
 pub mod harness;
+pub mod histogram_logs;
 pub mod loop_cmd;
 pub mod plot;
 pub mod report;

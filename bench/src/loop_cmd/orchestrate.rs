@@ -1,0 +1,179 @@
+//! The processes of `bench loop`: the floors (in this process and its pong), then the plant
+//! and the controller, pinned, until the plant's run ends.
+
+use std::path::Path;
+use std::time::Duration;
+
+use bus_types::LoopName;
+use plant::runner::ClockMode;
+
+use super::LoopOptions;
+use crate::WaitMode;
+use crate::environment::Granted;
+use crate::floor_periodic::{self, PeriodicRecord, SleepMethod};
+use crate::floor_pingpong::{self, PingPongConfig, PingPongRecord};
+use crate::harness::{
+    Binaries, ControllerOptions, Launcher, Loop, LoopFlags, Namespace, PlantOptions,
+};
+use crate::report::Floors;
+
+/// The tick schedule both the floors and the loop keep.
+#[derive(Debug, Clone, Copy)]
+pub struct Schedule {
+    pub rate: f64,
+    pub wait: WaitMode,
+    pub period_ns: u64,
+    pub warmup_ticks: u64,
+    pub ticks: u64,
+}
+
+/// The floors: their summaries for the report, and the runs behind them (histograms, series).
+#[derive(Debug)]
+pub struct MeasuredFloors {
+    pub summaries: Floors,
+    pub periodic: PeriodicRecord,
+    pub pingpong: PingPongRecord,
+}
+
+fn say(progress: bool, what: &str) {
+    if progress {
+        eprintln!("bench: {what}");
+    }
+}
+
+/// The floors, on the same cores, at the same rate, with the same wake-up; records in
+/// `granted` whether SCHED_FIFO was granted.
+pub fn measure_floors(
+    opts: &LoopOptions,
+    schedule: &Schedule,
+    granted: &mut Granted,
+    progress: bool,
+) -> anyhow::Result<MeasuredFloors> {
+    let &Schedule {
+        rate,
+        wait,
+        period_ns,
+        warmup_ticks,
+        ticks,
+    } = schedule;
+    let method = SleepMethod::for_wait(wait);
+    if let Some(p) = opts.rt_priority {
+        granted.rt_priority_granted = crate::rt::try_rt_priority(p);
+    }
+    say(
+        progress,
+        &format!(
+            "periodic floor ({} s + {} s warm-up, {method:?}, cpu {})",
+            opts.seconds, opts.warmup, opts.plant_cpu
+        ),
+    );
+    let periodic =
+        floor_periodic::measure(method, Some(opts.plant_cpu), period_ns, warmup_ticks, ticks)?;
+    let pp_cfg = PingPongConfig {
+        wait,
+        rate_hz: rate,
+        warmup_ticks,
+        ticks,
+        ping_cpu: Some(opts.plant_cpu),
+        pong_cpu: Some(opts.controller_cpu),
+        rt_priority: opts.rt_priority,
+        mlock: opts.mlock,
+    };
+    say(
+        progress,
+        &format!(
+            "ping-pong floor ({} s, {}, cpus {} <-> {})",
+            opts.seconds,
+            wait.as_str(),
+            opts.plant_cpu,
+            opts.controller_cpu
+        ),
+    );
+    let pingpong = floor_pingpong::measure(&pp_cfg)?;
+    if opts.rt_priority.is_some() {
+        crate::rt::reset_scheduler();
+    }
+    Ok(MeasuredFloors {
+        summaries: Floors {
+            periodic: periodic.summary(method, Some(opts.plant_cpu), warmup_ticks),
+            pingpong: pingpong.summary(&pp_cfg),
+        },
+        periodic,
+        pingpong,
+    })
+}
+
+/// Runs the loop's two processes on a loop name of their own until the plant ends; returns
+/// the loop name.
+pub fn run_loop(
+    opts: &LoopOptions,
+    schedule: &Schedule,
+    binaries: &Binaries,
+    out_dir: &Path,
+    progress: bool,
+) -> anyhow::Result<String> {
+    say(
+        progress,
+        &format!(
+            "loop: plant on cpu {}, controller on cpu {}, {} s + {} s warm-up",
+            opts.plant_cpu, opts.controller_cpu, opts.seconds, opts.warmup
+        ),
+    );
+    let ns = Namespace::new("lp")?;
+    let loop_name = LoopName::new(&format!("bench-{}", std::process::id()))?;
+    let duration = opts.seconds + opts.warmup;
+    let launcher = Launcher {
+        binaries,
+        ns: &ns,
+        loop_name: loop_name.clone(),
+    };
+    let flags = LoopFlags {
+        wait: schedule.wait,
+        peer_timeout_s: 10.0,
+        rt_priority: opts.rt_priority,
+        mlock: opts.mlock,
+    };
+    let plant_opts = PlantOptions::new(out_dir)
+        .clock(ClockMode::Realtime)
+        .rate(schedule.rate)
+        .duration(duration);
+    let mut lp = launcher.launch(
+        &flags.apply(plant_opts, Some(opts.plant_cpu)),
+        &flags.apply(
+            ControllerOptions::new(out_dir).preset(&opts.preset),
+            Some(opts.controller_cpu),
+        ),
+    )?;
+    wait_for_loop(&mut lp, duration, progress)?;
+    drop(lp);
+    drop(launcher);
+    drop(ns);
+    Ok(loop_name.as_str().to_owned())
+}
+
+/// Waits for the plant to finish (with a progress bar), then for the controller.
+fn wait_for_loop(lp: &mut Loop, duration: f64, progress: bool) -> anyhow::Result<()> {
+    let bar = if progress && duration >= 3.0 {
+        let bar = indicatif::ProgressBar::new((duration * 10.0).ceil() as u64);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template("  loop [{bar:40}] {elapsed}/{msg}")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+                .progress_chars("=> "),
+        );
+        bar.set_message(format!("{duration:.0}s"));
+        Some(bar)
+    } else {
+        None
+    };
+    // Peer discovery, start-up and the run itself, with room for a loaded machine.
+    let limit = Duration::from_secs_f64(duration + 30.0);
+    let plant_status = lp.wait_for_plant(limit, Duration::from_millis(50), |elapsed| {
+        if let Some(bar) = &bar {
+            bar.set_position((elapsed.as_secs_f64() * 10.0) as u64);
+        }
+    })?;
+    if let Some(bar) = bar {
+        bar.finish_and_clear();
+    }
+    lp.check_exits(plant_status)
+}
