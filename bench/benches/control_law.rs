@@ -9,7 +9,8 @@ use controller::estimator::Estimator;
 use controller::laws::{self, Stage1State, Stage2State};
 use controller::supervisor::Supervisor;
 use controller::{Config, Controller, Measurement};
-use criterion::{BatchSize, Criterion, criterion_group, criterion_main};
+use criterion::measurement::WallTime;
+use criterion::{BatchSize, BenchmarkGroup, Criterion, criterion_group, criterion_main};
 use plant::{Model, StateVector};
 
 /// States of a nominal in-process swing-up, every 10th step, angles wrapped as the law sees them.
@@ -32,14 +33,25 @@ fn trajectory_states() -> (Vec<f64>, Vec<StateVector>) {
 
 fn benches(c: &mut Criterion) {
     let config = Config::load("default").expect("default preset");
+    let (times, states) = trajectory_states();
+    let mut group = c.benchmark_group("control_law");
+    bench_stages(&mut group, &config, &times, &states);
+    bench_controller(&mut group, &config, &times, &states);
+    group.finish();
+}
+
+/// Each stage's law, the supervisor and the estimator alone, on states along the swing-up.
+fn bench_stages(
+    group: &mut BenchmarkGroup<'_, WallTime>,
+    config: &Config,
+    times: &[f64],
+    states: &[StateVector],
+) {
     let model = Model::new(config.model);
     let lqr = *controller::Controller::new(config.clone())
         .expect("LQR gain")
         .lqr_gain();
-    let (times, states) = trajectory_states();
     let n = states.len();
-    let mut group = c.benchmark_group("control_law");
-
     let mut i = 0usize;
     let mut st1 = Stage1State::default();
     group.bench_function("stage1_energy_relay", |b| {
@@ -99,10 +111,20 @@ fn benches(c: &mut Criterion) {
             black_box(est.update(black_box([s[0], s[2], s[4]]), 1.0))
         })
     });
-    // A whole step along the swing-up, in order (the supervisor sees a consistent history).
+}
+
+/// A whole step along the swing-up, in order (the supervisor sees a consistent history), with
+/// measured and with estimated velocities.
+fn bench_controller(
+    group: &mut BenchmarkGroup<'_, WallTime>,
+    config: &Config,
+    times: &[f64],
+    states: &[StateVector],
+) {
+    let n = states.len();
     let measurements: Vec<Measurement> = times
         .iter()
-        .zip(&states)
+        .zip(states)
         .map(|(t, s)| Measurement {
             t: *t,
             x: [s[0], s[1], s[2], s[3], s[4], s[5]],
@@ -137,7 +159,6 @@ fn benches(c: &mut Criterion) {
             black_box(out)
         })
     });
-    group.finish();
 }
 
 criterion_group!(control_law, benches);

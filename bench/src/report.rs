@@ -232,8 +232,16 @@ fn header(out: &mut String, title: &str, ratio_title: &str) {
 
 /// The readable table of a loop report (times in us).
 pub fn table(r: &LoopReport) -> String {
-    use std::fmt::Write as _;
     let mut out = String::new();
+    settings_lines(&mut out, r);
+    figure_rows(&mut out, r);
+    budget_lines(&mut out, r);
+    out
+}
+
+/// What was asked for, the machine, the pinning and what was granted.
+fn settings_lines(out: &mut String, r: &LoopReport) {
+    use std::fmt::Write as _;
     let e = &r.environment;
     let s = &r.settings;
     let _ = writeln!(
@@ -282,80 +290,67 @@ pub fn table(r: &LoopReport) -> String {
         );
     }
     let _ = writeln!(out, "times in us; ratio = ours / floor at p50 / p99\n");
+}
+
+/// The loop's figures beside their floors, then the floors themselves.
+fn figure_rows(out: &mut String, r: &LoopReport) {
+    use std::fmt::Write as _;
     let f = &r.loop_figures;
     let fl = &r.floors;
-    header(&mut out, "loop", "ratio to floor");
-    row(
-        &mut out,
-        "tick lateness (vs schedule)",
-        &f.tick_lateness,
-        Some(&fl.periodic.lateness),
-    );
-    row(
-        &mut out,
-        "tick interval jitter",
-        &f.tick_interval_jitter,
-        Some(&fl.periodic.interval_jitter),
-    );
-    row(
-        &mut out,
-        "state -> controller",
-        &f.state_to_controller,
-        Some(&fl.pingpong.ping_to_pong),
-    );
-    row(
-        &mut out,
-        "command -> plant",
-        &f.command_to_plant,
-        Some(&fl.pingpong.pong_to_ping),
-    );
-    row(
-        &mut out,
-        "round trip",
-        &f.round_trip,
-        Some(&fl.pingpong.round_trip),
-    );
-    row(&mut out, "control law", &f.control_law, None);
-    row(&mut out, "controller cycle", &f.controller_cycle, None);
-    row(&mut out, "plant step", &f.plant_step, None);
+    header(out, "loop", "ratio to floor");
+    let periodic_lateness = format!("periodic lateness ({:?})", fl.periodic.method).to_lowercase();
+    let loop_rows: [(&str, &Stats, Option<&Stats>); 8] = [
+        (
+            "tick lateness (vs schedule)",
+            &f.tick_lateness,
+            Some(&fl.periodic.lateness),
+        ),
+        (
+            "tick interval jitter",
+            &f.tick_interval_jitter,
+            Some(&fl.periodic.interval_jitter),
+        ),
+        (
+            "state -> controller",
+            &f.state_to_controller,
+            Some(&fl.pingpong.ping_to_pong),
+        ),
+        (
+            "command -> plant",
+            &f.command_to_plant,
+            Some(&fl.pingpong.pong_to_ping),
+        ),
+        ("round trip", &f.round_trip, Some(&fl.pingpong.round_trip)),
+        ("control law", &f.control_law, None),
+        ("controller cycle", &f.controller_cycle, None),
+        ("plant step", &f.plant_step, None),
+    ];
+    for (name, stats, floor) in loop_rows {
+        row(out, name, stats, floor);
+    }
     let _ = writeln!(out);
-    header(&mut out, "floors (same run, same pinning)", "");
-    row(
-        &mut out,
-        &format!("periodic lateness ({:?})", fl.periodic.method).to_lowercase(),
-        &fl.periodic.lateness,
-        None,
-    );
-    row(
-        &mut out,
-        "periodic interval jitter",
-        &fl.periodic.interval_jitter,
-        None,
-    );
-    row(
-        &mut out,
-        "ping-pong round trip",
-        &fl.pingpong.round_trip,
-        None,
-    );
-    row(
-        &mut out,
-        "ping-pong ping -> pong",
-        &fl.pingpong.ping_to_pong,
-        None,
-    );
-    row(
-        &mut out,
-        "ping-pong pong -> ping",
-        &fl.pingpong.pong_to_ping,
-        None,
-    );
-    row(
-        &mut out,
-        "ping-pong ping-side lateness",
-        &fl.pingpong.ping_ticks.lateness,
-        None,
-    );
+    header(out, "floors (same run, same pinning)", "");
+    let floor_rows: [(&str, &Stats); 6] = [
+        (&periodic_lateness, &fl.periodic.lateness),
+        ("periodic interval jitter", &fl.periodic.interval_jitter),
+        ("ping-pong round trip", &fl.pingpong.round_trip),
+        ("ping-pong ping -> pong", &fl.pingpong.ping_to_pong),
+        ("ping-pong pong -> ping", &fl.pingpong.pong_to_ping),
+        (
+            "ping-pong ping-side lateness",
+            &fl.pingpong.ping_ticks.lateness,
+        ),
+    ];
+    for (name, stats) in floor_rows {
+        row(out, name, stats, None);
+    }
+}
+
+/// The deadline budget, the misses beside the floors', and the targets.
+fn budget_lines(out: &mut String, r: &LoopReport) {
+    use std::fmt::Write as _;
+    let f = &r.loop_figures;
+    let fl = &r.floors;
     let b = &r.budget;
     let _ = writeln!(
         out,
@@ -403,7 +398,6 @@ pub fn table(r: &LoopReport) -> String {
         fmt_us(t.control_law_p99_ns),
         yes(t.no_misses_beyond_floor)
     );
-    out
 }
 
 /// Writes tagged histograms as one interval each (values in ns) in the HdrHistogram log format,

@@ -103,68 +103,15 @@ pub fn run(args: SweepArgs) -> anyhow::Result<ExitCode> {
             let point_dir = out_dir.join(&dir);
             let point = match loop_cmd::run_once(&args.opts, *rate, *wait, &point_dir, false) {
                 Ok(mut run) => {
-                    for failure in loop_cmd::write_outputs(&mut run, &point_dir, true) {
-                        write_failures.push(failure);
-                    }
-                    let r = &run.report;
-                    let scaled = r.budget.misses as f64 - r.ratios.misses_beyond_floor;
-                    SweepPoint {
-                        rate_hz: *rate,
-                        wait: *wait,
-                        ticks: r.loop_figures.ticks,
-                        loop_misses: r.budget.misses,
-                        loop_miss_share: r.budget.miss_share,
-                        floor_misses_scaled: scaled,
-                        misses_beyond_floor: r.ratios.misses_beyond_floor,
-                        misses_beyond_pingpong_floor: r.ratios.misses_beyond_pingpong_floor,
-                        // The loop adds no misses beyond the floor's, and the floor itself
-                        // keeps the rate (misses under 10 %): a rate the machine cannot hold
-                        // even bare is not clean, whatever the loop does.
-                        clean: r.ratios.misses_beyond_floor <= 0.0
-                            && r.floors.periodic.miss_share < MAX_FLOOR_MISS_SHARE,
-                        round_trip_p50_ns: r.loop_figures.round_trip.p50,
-                        floor_round_trip_p50_ns: r.floors.pingpong.round_trip.p50,
-                        round_trip_p50_ratio: r.ratios.round_trip_vs_pingpong.p50,
-                        lateness_p99_ns: r.loop_figures.tick_lateness.p99,
-                        floor_lateness_p99_ns: r.floors.periodic.lateness.p99,
-                        dir,
-                        error: None,
-                    }
+                    write_failures.extend(loop_cmd::write_outputs(&mut run, &point_dir, true));
+                    point_of(&run.report, *rate, *wait, dir)
                 }
-                Err(e) => SweepPoint {
-                    rate_hz: *rate,
-                    wait: *wait,
-                    ticks: 0,
-                    loop_misses: 0,
-                    loop_miss_share: 0.0,
-                    floor_misses_scaled: 0.0,
-                    misses_beyond_floor: 0.0,
-                    misses_beyond_pingpong_floor: 0.0,
-                    clean: false,
-                    round_trip_p50_ns: 0,
-                    floor_round_trip_p50_ns: 0,
-                    round_trip_p50_ratio: None,
-                    lateness_p99_ns: 0,
-                    floor_lateness_p99_ns: 0,
-                    dir,
-                    error: Some(format!("{e:#}")),
-                },
+                Err(e) => failed_point(*rate, *wait, dir, &e),
             };
             points.push(point);
         }
     }
-    let highest_clean_rate_hz = args
-        .waits
-        .iter()
-        .map(|w| {
-            let best = points
-                .iter()
-                .filter(|p| p.wait == *w && p.clean && p.error.is_none())
-                .map(|p| p.rate_hz)
-                .fold(None, |a: Option<f64>, r| Some(a.map_or(r, |a| a.max(r))));
-            (w.as_str().to_owned(), best)
-        })
-        .collect();
+    let highest_clean_rate_hz = highest_clean_rates(&args.waits, &points);
     let report = SweepReport {
         schema_version: crate::report::SCHEMA_VERSION,
         command: "sweep".to_owned(),
@@ -191,6 +138,73 @@ pub fn run(args: SweepArgs) -> anyhow::Result<ExitCode> {
     }
     println!("wrote {}", out_dir.display());
     Ok(ExitCode::SUCCESS)
+}
+
+/// The point of a loop run at `rate` and `wait`, its files in `dir`.
+fn point_of(r: &crate::report::LoopReport, rate: f64, wait: WaitMode, dir: String) -> SweepPoint {
+    let scaled = r.budget.misses as f64 - r.ratios.misses_beyond_floor;
+    SweepPoint {
+        rate_hz: rate,
+        wait,
+        ticks: r.loop_figures.ticks,
+        loop_misses: r.budget.misses,
+        loop_miss_share: r.budget.miss_share,
+        floor_misses_scaled: scaled,
+        misses_beyond_floor: r.ratios.misses_beyond_floor,
+        misses_beyond_pingpong_floor: r.ratios.misses_beyond_pingpong_floor,
+        // The loop adds no misses beyond the floor's, and the floor itself keeps the rate
+        // (misses under 10 %): a rate the machine cannot hold even bare is not clean, whatever
+        // the loop does.
+        clean: r.ratios.misses_beyond_floor <= 0.0
+            && r.floors.periodic.miss_share < MAX_FLOOR_MISS_SHARE,
+        round_trip_p50_ns: r.loop_figures.round_trip.p50,
+        floor_round_trip_p50_ns: r.floors.pingpong.round_trip.p50,
+        round_trip_p50_ratio: r.ratios.round_trip_vs_pingpong.p50,
+        lateness_p99_ns: r.loop_figures.tick_lateness.p99,
+        floor_lateness_p99_ns: r.floors.periodic.lateness.p99,
+        dir,
+        error: None,
+    }
+}
+
+/// The point of a loop run that failed with `e`.
+fn failed_point(rate: f64, wait: WaitMode, dir: String, e: &anyhow::Error) -> SweepPoint {
+    SweepPoint {
+        rate_hz: rate,
+        wait,
+        ticks: 0,
+        loop_misses: 0,
+        loop_miss_share: 0.0,
+        floor_misses_scaled: 0.0,
+        misses_beyond_floor: 0.0,
+        misses_beyond_pingpong_floor: 0.0,
+        clean: false,
+        round_trip_p50_ns: 0,
+        floor_round_trip_p50_ns: 0,
+        round_trip_p50_ratio: None,
+        lateness_p99_ns: 0,
+        floor_lateness_p99_ns: 0,
+        dir,
+        error: Some(format!("{e:#}")),
+    }
+}
+
+/// Per wake-up mode, the highest rate whose point was clean.
+fn highest_clean_rates(
+    waits: &[WaitMode],
+    points: &[SweepPoint],
+) -> std::collections::BTreeMap<String, Option<f64>> {
+    waits
+        .iter()
+        .map(|w| {
+            let best = points
+                .iter()
+                .filter(|p| p.wait == *w && p.clean && p.error.is_none())
+                .map(|p| p.rate_hz)
+                .fold(None, |a: Option<f64>, r| Some(a.map_or(r, |a| a.max(r))));
+            (w.as_str().to_owned(), best)
+        })
+        .collect()
 }
 
 /// The terminal table of a sweep.
