@@ -2,36 +2,25 @@
 //! controller (in stage 3) and the plant at a plant time read off the bus, restarts them, and
 //! judges each case. Lockstep; counts, events and verdicts only, no wall-clock assertion.
 
-use std::process::Command;
+mod common;
 
 #[test]
 fn kill_cases_are_braked_detected_and_recovered() {
     let dir = std::env::temp_dir().join(format!("dip-faults-cli-{}", std::process::id()));
     let json = dir.join("faults.json");
-    let out = Command::new(env!("CARGO_BIN_EXE_bench"))
-        .args([
+    let out_dir = dir.join("out");
+    common::bench_ok(
+        &[
             "faults",
             "--classes",
             "controller-kill,plant-kill,command-burst",
             "--cases",
             "1",
             "--quiet",
-            "--json",
-        ])
-        .arg(&json)
-        .arg("--out-dir")
-        .arg(dir.join("out"))
-        .output()
-        .expect("bench runs");
-    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
-    assert!(
-        out.status.success(),
-        "bench faults failed: {}\n{stdout}",
-        String::from_utf8_lossy(&out.stderr)
+        ],
+        &[("--json", &json), ("--out-dir", &out_dir)],
     );
-    let report: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).expect("json written"))
-            .expect("json parses");
+    let report = common::read_json(&json);
     let _ = std::fs::remove_dir_all(&dir);
     let cases = report["cases"].as_array().expect("cases");
     assert_eq!(cases.len(), 3, "{report:#}");

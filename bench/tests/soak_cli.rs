@@ -4,9 +4,10 @@
 //! Counts and invariants only: no wall-clock or memory threshold.
 
 use std::path::Path;
-use std::process::Command;
 
 use serde_json::Value;
+
+mod common;
 
 fn u(v: &Value, path: &str) -> u64 {
     path.split('.')
@@ -20,35 +21,13 @@ fn a_short_soak_counts_everything_and_every_invariant_holds() {
     let dir = std::env::temp_dir().join(format!("bench-soak-test-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let json = dir.join("soak.json");
-    let out = Command::new(env!("CARGO_BIN_EXE_bench"))
-        .args([
-            "soak",
-            "--duration-s",
-            "3",
-            "--floor-s",
-            "0.5",
-            "--quiet",
-            "--out-dir",
-        ])
-        .arg(&dir)
-        .arg("--json")
-        .arg(&json)
-        .output()
-        .expect("bench runs");
-    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
-    assert!(
-        out.status.success(),
-        "bench soak failed ({}):\n{stdout}\n{}",
-        out.status,
-        String::from_utf8_lossy(&out.stderr)
+    let stdout = common::bench_ok(
+        &["soak", "--duration-s", "3", "--floor-s", "0.5", "--quiet"],
+        &[("--out-dir", &dir), ("--json", &json)],
     );
-    let r: Value = serde_json::from_str(&std::fs::read_to_string(&json).expect("--json written"))
-        .expect("the report is JSON");
+    let r = common::read_json(&json);
     // The copy in the output directory is the same report.
-    let again: Value = serde_json::from_str(
-        &std::fs::read_to_string(dir.join("soak-summary.json")).expect("soak-summary.json"),
-    )
-    .unwrap();
+    let again = common::read_json(&dir.join("soak-summary.json"));
     assert_eq!(r, again);
 
     assert_eq!(r["command"], "soak");
@@ -148,10 +127,7 @@ fn a_short_soak_counts_everything_and_every_invariant_holds() {
 
     // Nothing left behind: both processes reaped, the iceoryx2 namespace removed.
     for role in ["plant", "controller"] {
-        let s: Value = serde_json::from_str(
-            &std::fs::read_to_string(dir.join(format!("{role}-summary.json"))).unwrap(),
-        )
-        .unwrap();
+        let s = common::read_json(&dir.join(format!("{role}-summary.json")));
         let pid = s["run"]["pid"].as_u64().unwrap();
         let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
         assert!(

@@ -11,20 +11,11 @@ fn writes_the_summary_json_and_the_trajectory_csv() {
     let dir = std::env::temp_dir().join(format!("ctrl-sim-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let (json, csv) = (dir.join("s.json"), dir.join("t.csv"));
-    let out = controller()
-        .args(["simulate", "--duration", "2", "--kick", "1,2,0.5", "--json"])
-        .arg(&json)
-        .arg("--csv")
-        .arg(&csv)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let csv_arg = csv.display().to_string();
+    let v = simulate_ok(
+        &["--duration", "2", "--kick", "1,2,0.5", "--csv", &csv_arg],
+        &json,
     );
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     for key in [
         "success",
         "upright_time_s",
@@ -78,15 +69,10 @@ fn bad_input_gets_a_one_line_error_and_exit_code_2() {
 
 #[test]
 fn a_rig_with_friction_a_lag_and_positions_only_encoders_runs() {
-    let dir = std::env::temp_dir().join(format!("ctrl-rig-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let rig = dir.join("rig.toml");
-    std::fs::write(
-        &rig,
+    let (dir, rig_arg) = rig_file(
+        "ctrl-rig",
         "joint1_viscous = 0.001\njoint2_coulomb = 0.0015\nactuator_tau = 0.01\nactuator_gain = 0.9\n",
-    )
-    .unwrap();
-    let rig_arg = rig.display().to_string();
+    );
     let run = |extra: &[&str], name: &str| {
         let mut args = vec!["--duration", "2", "--plant-params", &rig_arg];
         args.extend_from_slice(extra);
@@ -110,15 +96,10 @@ fn a_rig_with_friction_a_lag_and_positions_only_encoders_runs() {
 
 #[test]
 fn the_model_file_replaces_what_the_controller_believes() {
-    let dir = std::env::temp_dir().join(format!("ctrl-model-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let rig = dir.join("rig.toml");
-    std::fs::write(
-        &rig,
+    let (dir, rig_arg) = rig_file(
+        "ctrl-model",
         "l2 = 0.2\nactuator_tau = 0.005\njoint1_viscous = 0.001\n",
-    )
-    .unwrap();
-    let rig_arg = rig.display().to_string();
+    );
     let untold = ["--duration", "3", "--plant-params", &rig_arg];
     let told = [
         "--duration",
@@ -136,14 +117,29 @@ fn the_model_file_replaces_what_the_controller_believes() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// A fresh directory `<name>-<pid>` under the temporary directory holding `rig.toml` with
+/// `text`, and the file's path as a flag value.
+fn rig_file(name: &str, text: &str) -> (std::path::PathBuf, String) {
+    let dir = std::env::temp_dir().join(format!("{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let rig = dir.join("rig.toml");
+    std::fs::write(&rig, text).unwrap();
+    let rig_arg = rig.display().to_string();
+    (dir, rig_arg)
+}
+
 /// The final state of `controller simulate ARGS`, from its JSON summary written into `dir`.
 fn final_state(dir: &std::path::Path, args: &[&str], name: &str) -> serde_json::Value {
-    let json = dir.join(name);
+    simulate_ok(args, &dir.join(name))["final_state"].clone()
+}
+
+/// The JSON summary of `controller simulate ARGS --json JSON`, which must exit 0.
+fn simulate_ok(args: &[&str], json: &std::path::Path) -> serde_json::Value {
     let out = controller()
         .arg("simulate")
         .args(args)
         .arg("--json")
-        .arg(&json)
+        .arg(json)
         .output()
         .unwrap();
     assert!(
@@ -151,7 +147,5 @@ fn final_state(dir: &std::path::Path, args: &[&str], name: &str) -> serde_json::
         "{args:?}: {}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
-    v["final_state"].clone()
+    serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap()
 }
