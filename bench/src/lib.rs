@@ -11,6 +11,12 @@
 //! * [`harness`]: the binaries, private iceoryx2 namespaces, reaped processes, the launcher
 //!   of a loop's two processes and the watch on its states; the process tests use it too.
 //! * [`soak`]: the long real-time run: memory over time, every count, the accounting invariants.
+//!
+//! Each command with processes ([`swingup`], [`loop_cmd`], [`soak`], [`faults_cmd`]) is a
+//! directory of the same parts: `orchestrate` starts and waits for the processes, `collect`
+//! reads what they wrote, the analysis (`analyse`, or what the figures are of: `trajectory`,
+//! `memory`) makes the figures from that data alone, so it has unit tests, and `render`
+//! writes the tables, plots and JSON.
 
 pub mod environment;
 pub mod faults_cmd;
