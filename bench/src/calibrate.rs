@@ -182,7 +182,7 @@ fn excite(args: &CalibrateArgs, wait: WaitMode, out_dir: &Path) -> anyhow::Resul
     let recording = dir.join("calibration.diprec");
     eprintln!(
         "bench calibrate: excitation, {} at {:.0} Hz for {} s, recorded to {}",
-        args.clock.mode().as_str(),
+        args.clock.as_str(),
         args.rate,
         args.duration,
         recording.display()
@@ -200,7 +200,7 @@ fn excite(args: &CalibrateArgs, wait: WaitMode, out_dir: &Path) -> anyhow::Resul
     };
     // The plant runs past the excitation, which ends the run when it is done.
     let plant = PlantOptions::new(&dir)
-        .clock(args.clock.mode())
+        .clock(args.clock)
         .rate(args.rate)
         .duration(args.duration + 1.0)
         .args([

@@ -5,12 +5,19 @@
 //!
 //! * [`floor_periodic`], [`floor_pingpong`]: the floors every figure is reported against.
 //! * [`environment`]: what the figures were measured on.
+//! * [`histogram_logs`]: both processes' histogram logs of a run, read back.
 //! * [`stats`]: percentile summaries; [`report`]: the JSON report and the terminal table;
 //!   [`plot`]: PNG plots.
 //! * [`harness`]: the binaries, private iceoryx2 namespaces, reaped processes, the launcher
 //!   of a loop's two processes and the watch on its states; the process tests use it too.
 //! * [`calibrate`]: `bench calibrate`, excitation, identification and swing-up in one go.
 //! * [`soak`]: the long real-time run: memory over time, every count, the accounting invariants.
+//!
+//! Each command with processes ([`swingup`], [`loop_cmd`], [`soak`], [`faults_cmd`]) is a
+//! directory of the same parts: `orchestrate` starts and waits for the processes, `collect`
+//! reads what they wrote, the analysis (`analyse`, or what the figures are of: `trajectory`,
+//! `memory`) makes the figures from that data alone, so it has unit tests, and `render`
+//! writes the tables, plots and JSON.
 
 pub mod calibrate;
 pub mod environment;
@@ -19,6 +26,7 @@ pub mod floor_periodic;
 pub mod floor_pingpong;
 pub mod floors_cmd;
 pub mod harness;
+pub mod histogram_logs;
 pub mod loop_cmd;
 pub mod plot;
 pub mod report;

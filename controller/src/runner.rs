@@ -35,9 +35,9 @@ use plant::runtime::intervals::IntervalTx;
 use plant::runtime::output::OutputError;
 use plant::runtime::rt::setup_process;
 use plant::runtime::stream::{NoteTx, Writer};
+use plant::runtime::summary;
 use plant::runtime::timing::{
-    self, ControllerCounters, ControllerSummary, Metric, Outcome, Recorder, Role, RunInfo,
-    monotonic_ns,
+    ControllerCounters, ControllerSummary, Metric, Outcome, Recorder, Role, RunInfo, monotonic_ns,
 };
 
 use crate::bus_law::BusLaw;
@@ -529,11 +529,7 @@ impl<L: BusLaw> ControllerLoop<L> {
         // The periodic writer ends before the final summary, which must be the last one written.
         self.close_progress();
         let mut failures = files.writer.map(Writer::finish).unwrap_or_default();
-        summary.run.add_failures(&failures);
-        if let Err(e) = files.summary.write(|w| timing::write_json_to(w, &*summary)) {
-            summary.run.add_failures(std::slice::from_ref(&e));
-            failures.push(e);
-        }
+        summary::write_final_summary(files.summary, summary, &mut failures);
         failures
     }
 }
@@ -582,20 +578,13 @@ pub fn serve<L: BusLaw>(
     );
     ctl.set_state_timeout(Duration::from_secs_f64(flags.state_timeout));
     ctl.wait_for_peer()?;
-    let mut info = RunInfo {
-        loop_name: flags.loop_name.as_str().to_owned(),
-        wait: flags.wait.as_str().to_owned(),
-        cpu: flags.cpu,
-        rt_priority: flags.rt_priority,
-        rt_priority_granted: rt_granted,
-        mlock: flags.mlock,
-        mlock_granted,
-        pid: std::process::id(),
-        started_ns: 0,
-        ended_ns: 0,
-        outcome: Outcome::Running,
-        error: None,
-    };
+    let mut info = RunInfo::running(
+        flags.loop_name.as_str(),
+        flags.wait,
+        flags.cpu,
+        (flags.rt_priority, rt_granted),
+        (flags.mlock, mlock_granted),
+    );
     if let Some(files) = &mut outputs {
         let template = ctl.summary(preset, info.clone());
         files.start_stream(&mut ctl, template)?;

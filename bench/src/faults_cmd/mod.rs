@@ -1,0 +1,277 @@
+//! `bench faults`: a fault-injection campaign over a matrix of fault classes x seeds, with the
+//! plant and controller as processes.
+//!
+//! Lockstep by default, so a case is fast and its outcome reproducible. The classes of the
+//! controller's robustness campaign (`mismatch`, `delay`, `noise`, `kick`, `combined`, and
+//! `rig`: a random rig with friction, an actuator lag and gain and the rig's encoders; see
+//! [`controller::campaign`]) are also run in-process with the same case and seed, and the
+//! outcome of both is reported side by side (in lockstep they must agree). The other classes
+//! exist only on the bus (dropped and delayed samples, a command outage past the watchdog) or
+//! only between processes: the harness SIGKILLs the controller or the plant at a plant time it
+//! reads off the bus, and starts a new one after a delay.
+//!
+//! ```text
+//! bench faults                       # every class, 4 seeds each
+//! bench faults --cases 20 --classes noise,kick --json out/faults.json
+//! ```
+//!
+//! The command in its parts: [`class`] builds the cases, [`orchestrate`] runs the processes of
+//! one case, [`collect`] reads what they wrote, [`analyse`] judges it (pure), [`render`] prints
+//! the table.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::{Context, bail};
+use controller::campaign::{self, Case, KICK_T};
+use plant::Params;
+use plant::runner::ClockMode;
+use plant::runtime::flags::within;
+use serde::Serialize;
+
+use crate::harness::{Binaries, Build};
+
+pub mod analyse;
+pub mod class;
+pub mod collect;
+pub mod orchestrate;
+pub mod render;
+
+pub use class::{FaultClass, make_case};
+
+/// Which process a kill case ends.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum KillTarget {
+    Controller,
+    Plant,
+}
+
+/// A SIGKILL the harness sends at a plant time, and the restart after it.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct KillPlan {
+    pub target: KillTarget,
+    /// Plant time of the kill, s (the harness kills once it sees this state on the bus).
+    pub at_s: f64,
+    /// Wall time from the kill to the start of the new process, s.
+    pub restart_after_s: f64,
+}
+
+/// Run length of the plant that replaces a killed one, s.
+pub const RESTARTED_PLANT_S: f64 = 15.0;
+
+/// Real time: ticks a SIGKILL may take to land after the newest state the harness saw.
+pub const REALTIME_KILL_SLACK: u64 = 5;
+
+/// Plant time a restarted controller gets to swing the rods up again, s.
+pub const KILL_RECOVERY_S: f64 = 30.0;
+
+/// Run length of every case, s of plant time (the kick comes at [`KICK_T`]).
+pub const DURATION_S: f64 = KICK_T + 10.0;
+
+/// Arguments of `bench faults`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct FaultsArgs {
+    /// Seeds per fault class (the Monte Carlo size) [1, 100000].
+    #[arg(long, default_value_t = 4, value_parser = within(1u64, 100_000))]
+    pub cases: u64,
+    /// Comma-separated classes to run (default: all of them).
+    #[arg(long, value_delimiter = ',', value_parser = clap::builder::ValueParser::new(str::parse::<FaultClass>))]
+    pub classes: Vec<FaultClass>,
+    /// First seed; case i of a class uses seed `seed + i`.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Plant clock: lockstep (fast, reproducible) or realtime (1 kHz).
+    #[arg(long, value_enum, default_value_t = ClockMode::Lockstep)]
+    pub clock: ClockMode,
+    /// Controller preset.
+    #[arg(long, default_value = "default")]
+    pub preset: String,
+    /// Write every case and the per-class rates as JSON here.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Where the processes write their outputs (default: a fresh `out/faults-<stamp>`).
+    #[arg(long)]
+    pub out_dir: Option<PathBuf>,
+    /// Skip the in-process reference runs of the campaign classes.
+    #[arg(long)]
+    pub no_reference: bool,
+    /// No progress lines.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// One case of the matrix: what the plant and controller are told.
+#[derive(Debug, Clone, Serialize)]
+pub struct FaultCase {
+    pub class: FaultClass,
+    pub seed: u64,
+    /// Human-readable fault.
+    pub fault: String,
+    /// Extra `plant run` flags.
+    pub plant_flags: Vec<String>,
+    /// The plant's true parameters, when they differ from the controller's.
+    #[serde(skip)]
+    pub plant_params: Option<Params>,
+    pub estimate_velocities: bool,
+    /// When the fault starts, s (for the recovery time), if it has a start.
+    pub fault_at_s: Option<f64>,
+    /// A process kill carried out by the harness.
+    pub kill: Option<KillPlan>,
+    /// Run length of the plant, s.
+    pub duration_s: f64,
+    /// The same case for the in-process closed loop, for the classes it supports.
+    #[serde(skip)]
+    pub reference: Option<Case>,
+    /// Both runs are judged by the reference case's own deadline and hold ([`Case::judge`])
+    /// instead of by the swing-up's success alone.
+    #[serde(skip)]
+    pub judged_by_case: bool,
+}
+
+/// What one case did.
+#[derive(Debug, Clone, Serialize)]
+pub struct CaseResult {
+    pub class: FaultClass,
+    pub seed: u64,
+    pub fault: String,
+    pub success: bool,
+    pub upright_time_s: Option<f64>,
+    pub max_abs_x_m: f64,
+    pub rail_touched: bool,
+    pub safe_state_entries: u64,
+    /// From the fault's start until the rods are back in the upright band for good (0 when
+    /// they never left it); `None` when they never came back, or the fault has no start.
+    pub recovery_s: Option<f64>,
+    pub missed: u64,
+    pub states_withheld: u64,
+    pub commands_dropped: u64,
+    pub kicks: u64,
+    /// Kill cases: the seq the kill landed at (the plant's first unanswered tick after a
+    /// controller kill; the last state seen from a killed plant).
+    pub kill_seq: Option<u64>,
+    /// Controller kills: ticks from the loss to the safe state (at most the watchdog limit).
+    pub safe_after_periods: Option<u64>,
+    /// Controller kills: the cart came to rest inside the rail before a controller came back.
+    pub cart_stopped: Option<bool>,
+    /// Kill cases: how long the loop ran without the killed side, s (plant time without a
+    /// controller; wall time from a plant's kill to its replacement's start).
+    pub outage_s: Option<f64>,
+    /// Plant kills: times the controller found the plant gone.
+    pub plant_losses: Option<u64>,
+    /// The in-process closed loop on the same case and seed: its success, and whether its
+    /// final state equals the bus run's bit for bit.
+    pub in_process_success: Option<bool>,
+    pub in_process_identical: Option<bool>,
+    pub wall_s: f64,
+}
+
+/// Success rate of one class.
+#[derive(Debug, Clone, Serialize)]
+pub struct ClassRate {
+    pub class: FaultClass,
+    pub cases: u64,
+    pub successes: u64,
+    pub success_rate: f64,
+    /// Cases whose in-process outcome differs from the bus outcome.
+    pub in_process_disagreements: u64,
+}
+
+/// The campaign's JSON.
+#[derive(Debug, Clone, Serialize)]
+pub struct FaultsReport {
+    pub command: String,
+    pub clock: ClockMode,
+    pub preset: String,
+    pub duration_s: f64,
+    pub cases: Vec<CaseResult>,
+    pub classes: Vec<ClassRate>,
+}
+
+/// Runs `bench faults`.
+pub fn run(args: FaultsArgs) -> anyhow::Result<ExitCode> {
+    if args.cases == 0 {
+        bail!("--cases must be at least 1");
+    }
+    let classes: Vec<FaultClass> = if args.classes.is_empty() {
+        FaultClass::ALL.to_vec()
+    } else {
+        args.classes.clone()
+    };
+    let mut cases = Vec::new();
+    for &class in &classes {
+        for i in 0..args.cases {
+            cases.push(make_case(class, args.seed + i)?);
+        }
+    }
+    controller::Config::load(&args.preset)
+        .with_context(|| format!("--preset {:?}", args.preset))?;
+    let out_root = args
+        .out_dir
+        .clone()
+        .unwrap_or_else(|| crate::loop_cmd::default_out_dir("faults"));
+    crate::loop_cmd::prepare_outputs(&out_root, args.json.as_deref())?;
+    let bins = Binaries::locate(Build::WhenStale)?;
+    if !args.quiet {
+        eprintln!(
+            "bench faults: {} cases ({} classes x {} seeds), {} clock, {DURATION_S} s each (kill cases longer, rig cases {} s), outputs in {}",
+            cases.len(),
+            classes.len(),
+            args.cases,
+            args.clock.as_str(),
+            campaign::RIG_DURATION_S,
+            out_root.display()
+        );
+    }
+    let started = Instant::now();
+    let mut results = Vec::with_capacity(cases.len());
+    for (i, case) in cases.iter().enumerate() {
+        let r = run_case(&bins, &args, case, i, &out_root)?;
+        if !args.quiet {
+            render::progress_line(i, cases.len(), &r);
+        }
+        results.push(r);
+    }
+    let rates = analyse::class_rates(&classes, &results);
+    render::print_table(&results, &rates);
+    if !args.quiet {
+        eprintln!(
+            "bench faults: {:.1} s in all",
+            started.elapsed().as_secs_f64()
+        );
+    }
+    let report = FaultsReport {
+        command: std::env::args().collect::<Vec<_>>().join(" "),
+        clock: args.clock,
+        preset: args.preset.clone(),
+        duration_s: DURATION_S,
+        cases: results,
+        classes: rates,
+    };
+    if let Some(path) = &args.json {
+        plant::runtime::timing::write_json(path, &report).context("--json")?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// One case: its processes, what they wrote, the in-process reference, the verdict.
+fn run_case(
+    bins: &Binaries,
+    args: &FaultsArgs,
+    case: &FaultCase,
+    index: usize,
+    out_root: &std::path::Path,
+) -> anyhow::Result<CaseResult> {
+    let started = Instant::now();
+    let ran = orchestrate::run_processes(bins, args.clock, &args.preset, case, index, out_root)?;
+    let written = collect::read_case(&ran.dir)?;
+    let reference = if args.no_reference {
+        None
+    } else {
+        orchestrate::run_reference(case, &args.preset)?
+    };
+    let mut result = analyse::case_result(case, &ran, &written, reference.as_ref());
+    result.wall_s = started.elapsed().as_secs_f64();
+    Ok(result)
+}
