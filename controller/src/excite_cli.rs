@@ -4,14 +4,12 @@
 //! asks the plant to end the run. Record the run on the plant's side (`plant run --record
 //! FILE`) and give the file to `controller identify`.
 
-use std::path::PathBuf;
 use std::process::ExitCode;
 
-use plant::runtime::bus::{BusArgs, WaitMode};
 use plant::runtime::flags::within;
 
 use crate::excite_run::{CART_LIMIT_M, ExciteRun};
-use crate::runner::{self, ProcessFlags};
+use crate::runner::{self, ProcessArgs};
 
 /// Arguments of `controller excite`.
 #[derive(Debug, Clone, clap::Args)]
@@ -25,30 +23,8 @@ pub struct ExciteArgs {
     /// Largest command, m/s^2 (the excitation needs about 5) [0.1, 1000].
     #[arg(long, default_value_t = plant::Limits::default().u_max, value_parser = within(0.1, 1000.0))]
     pub u_max: f64,
-    /// How to wait for states: busy-poll, or block on the plant's event.
-    #[arg(long, value_enum, default_value_t = WaitMode::Spin)]
-    pub wait: WaitMode,
-    /// Pin the process to this CPU [0, 1023].
-    #[arg(long, value_parser = within(0usize, 1023))]
-    pub cpu: Option<usize>,
-    /// Seconds to wait for the plant to appear, and for each state once running
-    /// [0.001, 3600].
-    #[arg(long, default_value_t = 5.0, value_parser = within(0.001, 3600.0))]
-    pub peer_timeout: f64,
-    /// Seconds without a state before the plant's liveness is checked [0.001, 3600].
-    #[arg(long, default_value_t = 0.25, value_parser = within(0.001, 3600.0))]
-    pub state_timeout: f64,
-    /// Where to write the summary and histograms.
-    #[arg(long)]
-    pub out_dir: Option<PathBuf>,
-    /// Ask for SCHED_FIFO at this priority [1, 99] (carries on when not granted).
-    #[arg(long, value_parser = within(1, 99))]
-    pub rt_priority: Option<i32>,
-    /// Lock memory with mlockall (carries on when not granted).
-    #[arg(long)]
-    pub mlock: bool,
     #[command(flatten)]
-    pub bus: BusArgs,
+    pub process: ProcessArgs,
 }
 
 /// Runs `controller excite`: exit 0 when the excitation ran its duration (or the plant ended
@@ -56,18 +32,8 @@ pub struct ExciteArgs {
 /// on bad flags or no plant.
 pub fn run(args: ExciteArgs) -> anyhow::Result<ExitCode> {
     let loop_name = runner::loop_name(&args.loop_name)?;
-    let flags = ProcessFlags {
-        loop_name: &loop_name,
-        wait: args.wait,
-        cpu: args.cpu,
-        peer_timeout: args.peer_timeout,
-        state_timeout: args.state_timeout,
-        out_dir: args.out_dir.as_deref(),
-        estimate_velocities: true,
-        rt_priority: args.rt_priority,
-        mlock: args.mlock,
-        bus: &args.bus,
-    };
+    // The excitation needs positions only: a driver without velocities serves it.
+    let flags = args.process.flags(&loop_name, true);
     let what = format!(
         "excitation for {} s, stops if |x| reaches {CART_LIMIT_M} m or a rod comes above the horizontal",
         args.duration

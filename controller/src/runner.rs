@@ -62,6 +62,16 @@ pub struct RunArgs {
     /// it means for the plant (Table 1, no friction, an ideal drive), not the preset's belief.
     #[arg(long, value_name = "FILE")]
     pub model: Option<PathBuf>,
+    /// Ignore measured velocities and estimate them from the positions.
+    #[arg(long)]
+    pub estimate_velocities: bool,
+    #[command(flatten)]
+    pub process: ProcessArgs,
+}
+
+/// The flags every controller process on the bus takes (`controller run`, `controller excite`).
+#[derive(Debug, Clone, clap::Args)]
+pub struct ProcessArgs {
     /// How to wait for states: busy-poll, or block on the plant's event.
     #[arg(long, value_enum, default_value_t = WaitMode::Spin)]
     pub wait: WaitMode,
@@ -81,9 +91,6 @@ pub struct RunArgs {
     /// Where to write the summary and histograms.
     #[arg(long)]
     pub out_dir: Option<PathBuf>,
-    /// Ignore measured velocities and estimate them from the positions.
-    #[arg(long)]
-    pub estimate_velocities: bool,
     /// Ask for SCHED_FIFO at this priority [1, 99] (carries on when not granted).
     #[arg(long, value_parser = within(1, 99))]
     pub rt_priority: Option<i32>,
@@ -92,6 +99,28 @@ pub struct RunArgs {
     pub mlock: bool,
     #[command(flatten)]
     pub bus: BusArgs,
+}
+
+impl ProcessArgs {
+    /// What [`serve`] needs to run a law for loop `loop_name`.
+    pub fn flags<'a>(
+        &'a self,
+        loop_name: &'a LoopName,
+        estimate_velocities: bool,
+    ) -> ProcessFlags<'a> {
+        ProcessFlags {
+            loop_name,
+            wait: self.wait,
+            cpu: self.cpu,
+            peer_timeout: self.peer_timeout,
+            state_timeout: self.state_timeout,
+            out_dir: self.out_dir.as_deref(),
+            estimate_velocities,
+            rt_priority: self.rt_priority,
+            mlock: self.mlock,
+            bus: &self.bus,
+        }
+    }
 }
 
 /// The default `--state-timeout`.
@@ -626,18 +655,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     let config = Config::load_with_model(&args.preset, args.model.as_deref())
         .with_context(|| format!("--preset {:?}", args.preset))?;
     let controller = Controller::new(config)?;
-    let flags = ProcessFlags {
-        loop_name: &loop_name,
-        wait: args.wait,
-        cpu: args.cpu,
-        peer_timeout: args.peer_timeout,
-        state_timeout: args.state_timeout,
-        out_dir: args.out_dir.as_deref(),
-        estimate_velocities: args.estimate_velocities,
-        rt_priority: args.rt_priority,
-        mlock: args.mlock,
-        bus: &args.bus,
-    };
+    let flags = args.process.flags(&loop_name, args.estimate_velocities);
     let what = format!("preset {}", args.preset);
     let summary = serve(&flags, &args.preset, &what, controller)?;
     if let Some(seen) = summary.plant_period_s {
