@@ -149,30 +149,20 @@ pub fn histograms(
             histograms.insert(tag.to_owned(), h.clone());
         }
     }
-    histograms.insert(
-        "floor_periodic_lateness".to_owned(),
-        floors.periodic.lateness.clone(),
-    );
-    histograms.insert(
-        "floor_periodic_interval".to_owned(),
-        floors.periodic.interval.clone(),
-    );
-    histograms.insert(
-        "floor_pingpong_round_trip".to_owned(),
-        floors.pingpong.round_trip.clone(),
-    );
-    histograms.insert(
-        "floor_pingpong_ping_to_pong".to_owned(),
-        floors.pingpong.ping_to_pong.clone(),
-    );
-    histograms.insert(
-        "floor_pingpong_pong_to_ping".to_owned(),
-        floors.pingpong.pong_to_ping.clone(),
-    );
-    histograms.insert(
-        "floor_pingpong_ping_lateness".to_owned(),
-        floors.pingpong.ping_ticks.lateness.clone(),
-    );
+    let floor = [
+        ("floor_periodic_lateness", &floors.periodic.lateness),
+        ("floor_periodic_interval", &floors.periodic.interval),
+        ("floor_pingpong_round_trip", &floors.pingpong.round_trip),
+        ("floor_pingpong_ping_to_pong", &floors.pingpong.ping_to_pong),
+        ("floor_pingpong_pong_to_ping", &floors.pingpong.pong_to_ping),
+        (
+            "floor_pingpong_ping_lateness",
+            &floors.pingpong.ping_ticks.lateness,
+        ),
+    ];
+    for (tag, h) in floor {
+        histograms.insert(tag.to_owned(), h.clone());
+    }
     histograms
 }
 
