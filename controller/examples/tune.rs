@@ -64,7 +64,7 @@ fn main() -> anyhow::Result<()> {
                 11 => c.stage2.near_top = (c.stage2.near_top * f).min(1.5),
                 12 => c.stage2.kxi *= f,
                 13 => c.stage2.kxi_dot *= f,
-                14 => c.stage2.tilt_max = (c.stage2.tilt_max * f).min(0.185),
+                14 => c.stage2.tilt_max = (c.stage2.tilt_max * f).min(0.5),
                 15 => c.stage2.tilt_tau *= f,
                 16 => {
                     c.stage2.fade_start *= f;
