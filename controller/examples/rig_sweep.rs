@@ -40,8 +40,19 @@ fn report(label: &str, cases: &[Case], out: &[Outcome], verbose: bool) {
             );
         }
     }
+    // Over all rigs, a failure counting as never upright.
+    let mut all: Vec<f64> = out
+        .iter()
+        .map(|r| match (r.success, r.upright_time_s) {
+            (true, Some(t)) => t,
+            _ => f64::INFINITY,
+        })
+        .collect();
+    all.sort_by(f64::total_cmp);
+    let median_all = all.get(all.len() / 2).copied().unwrap_or(f64::NAN);
     println!(
-        "{label}: {ok}/{} ({:.1} %), upright time of successes p50 {median:.2} s p90 {p90:.2} s",
+        "{label}: {ok}/{} ({:.1} %), upright time of successes p50 {median:.2} s p90 {p90:.2} s, \
+         of all rigs (a failure never) p50 {median_all:.2} s",
         cases.len(),
         100.0 * ok as f64 / cases.len().max(1) as f64
     );
