@@ -9,10 +9,10 @@
 //! (woken by the state-ready event), and checks, by counts and invariants only (never wall
 //! time):
 //! 1. every state: contract version, finite numbers, only defined flags, seq strictly
-//!    increasing and skipped only for an overrun (at most one seq in 200 proven never
-//!    published), plant time consistent with seq (exact for a simulator; for a driver's own clock,
-//!    strictly increasing, the period its mean), timestamps ordered, and `COMMAND_MISSED` set exactly when the
-//!    tick did not run on the answer to the state before it (the driver's own echo);
+//!    increasing (consecutive in lockstep, where every gap is a seq never published), plant
+//!    time consistent with seq (exact for a simulator; for a driver's own clock, strictly
+//!    increasing, the period its mean), timestamps ordered, and `COMMAND_MISSED` set exactly
+//!    when the tick did not run on the answer to the state before it (the driver's own echo);
 //! 2. the response to a known open-loop input (sign and units): `u = +2 m/s^2` from hanging at
 //!    rest moves the cart, swings rod 1 to angles below pi and moves rod 2 as the model says,
 //!    given what the driver reports it applied (and the measured rates too, where the driver
@@ -29,6 +29,12 @@
 //! 5. SIGTERM ends it cleanly: a last state flagged END_OF_RUN, then exit code 0;
 //! 6. every state is announced on `state-ready` (the suite sleeps on that event).
 //!
+//! A lockstep driver (`DRIVER_LOCKSTEP_CMD`, or the built-in `plant run --clock lockstep`
+//! when neither variable is set) is also run through 1, 5 and 6 for 500 states: there the
+//! suite sees every state the driver publishes, so a skipped seq is proven by count. In real
+//! time the gaps are only reported (a buffer of one cannot tell them from states the suite
+//! missed while the host descheduled it).
+//!
 //! Without `DRIVER_CMD` the built-in simulator (`plant run`) is the driver under test.
 
 use std::f64::consts::PI;
@@ -36,19 +42,14 @@ use std::process::Command as Process;
 
 use bus_types::{CONTRACT_VERSION, Command, LoopName, State, StateFlags};
 use plant::model::Model;
-use plant::runtime::bus::{ControllerEndpoint, WaitMode, Wake};
+use plant::runtime::bus::{ControllerEndpoint, WaitMode};
 use plant::runtime::timing::monotonic_ns;
 use plant::simulator::{DEFAULT_SUBSTEPS, Limits, Simulator};
 use tests::{Fixture, Reaped, TIMEOUT, bin};
 
-const DEFINED_STATE_FLAGS: u32 = StateFlags::VELOCITIES_VALID
-    | StateFlags::RAIL_END_STOP
-    | StateFlags::SAFE_STATE
-    | StateFlags::ACTUATOR_SATURATED
-    | StateFlags::SIMULATED
-    | StateFlags::LOCKSTEP
-    | StateFlags::COMMAND_MISSED
-    | StateFlags::END_OF_RUN;
+#[path = "driver_contract/checker.rs"]
+mod checker;
+use checker::Checker;
 
 /// `DRIVER_CMD`, or the built-in simulator with `default_extra` flags.
 fn driver_words(default_extra: &[&str]) -> Vec<String> {
@@ -82,157 +83,6 @@ fn watchdog_periods() -> u64 {
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(20)
-}
-
-/// The suite's side of the bus, with the checks every state must pass.
-struct Checker {
-    bus: ControllerEndpoint,
-    first: Option<State>,
-    last: Option<State>,
-    period_s: Option<f64>,
-    states: u64,
-    gaps: u64,
-    /// When the suite last found the state service empty, ns.
-    last_empty_ns: u64,
-    /// The earliest a state was sampled relative to its seq's slot, ns (the schedule's offset).
-    min_lateness_ns: Option<i64>,
-    /// Gaps proven to be the driver's: see [`Checker::skipped`].
-    proven_skips: u64,
-    /// Waits that the driver's `state-ready` notification ended.
-    notified: u64,
-}
-
-impl Checker {
-    /// The next state, woken by the driver's state-ready event (so the suite leaves the
-    /// driver its CPU); the driver's absence is a failure after `TIMEOUT`.
-    fn next(&mut self) -> State {
-        let started = std::time::Instant::now();
-        let s = loop {
-            if let Some(s) = self.bus.try_receive().expect("receive") {
-                break s;
-            }
-            self.last_empty_ns = monotonic_ns();
-            assert!(started.elapsed() < TIMEOUT, "no state from the driver");
-            // A short wait: the suite looks often enough to tell a skipped seq from one it
-            // missed (see `skipped`).
-            let wake = self
-                .bus
-                .wait_notification(std::time::Duration::from_micros(200))
-                .expect("wait for the state-ready event");
-            self.notified += u64::from(wake == Wake::Notified);
-        };
-        self.check(&s);
-        s
-    }
-
-    fn check(&mut self, s: &State) {
-        assert_eq!(
-            s.contract_version, CONTRACT_VERSION,
-            "contract version of {s:?}"
-        );
-        assert!(
-            s.x.iter().all(|v| v.is_finite())
-                && s.plant_time_s.is_finite()
-                && s.u_applied.is_finite(),
-            "non-finite number in {s:?}"
-        );
-        assert_eq!(
-            s.flags & !DEFINED_STATE_FLAGS,
-            0,
-            "undefined flag bits in {s:?}"
-        );
-        assert!(
-            s.t_sampled_ns > 0 && s.t_published_ns >= s.t_sampled_ns,
-            "timestamps of {s:?}"
-        );
-        assert!(
-            s.t_published_ns <= monotonic_ns(),
-            "state published in the future: {s:?}"
-        );
-        if let Some(prev) = self.last {
-            assert!(s.seq > prev.seq, "seq {} after {}", s.seq, prev.seq);
-            assert!(
-                s.t_sampled_ns > prev.t_sampled_ns,
-                "sample time went back at seq {}",
-                s.seq
-            );
-            self.gaps += s.seq - prev.seq - 1;
-            if s.seq > prev.seq + 1 && self.skipped(s) {
-                self.proven_skips += 1;
-            }
-            let dt = (s.plant_time_s - prev.plant_time_s) / (s.seq - prev.seq) as f64;
-            match self.period_s {
-                None => {
-                    assert!(dt > 0.0, "plant time does not advance at seq {}", s.seq);
-                    self.period_s = Some(dt);
-                }
-                // A simulator's time is exact; a hardware driver stamps its own clock, which
-                // jitters from tick to tick.
-                Some(p) if s.flags & StateFlags::SIMULATED != 0 => assert!(
-                    (dt - p).abs() <= 1e-6 * p.max(1e-3),
-                    "plant time per seq {dt} s, earlier {p} s (seq {})",
-                    s.seq
-                ),
-                // The period is then the mean over the run so far.
-                Some(_) => {
-                    assert!(dt > 0.0, "plant time does not advance at seq {}", s.seq);
-                    let first = self.first.expect("a first state");
-                    self.period_s =
-                        Some((s.plant_time_s - first.plant_time_s) / (s.seq - first.seq) as f64);
-                }
-            }
-            if s.flags & StateFlags::SIMULATED != 0 {
-                let p = self.period_s.unwrap();
-                assert!(
-                    (s.plant_time_s - s.seq as f64 * p).abs() < 1e-9,
-                    "simulated plant time {} is not seq {} x period {p}",
-                    s.plant_time_s,
-                    s.seq
-                );
-            }
-        }
-        // COMMAND_MISSED says exactly whether the tick ran on the answer to the state before it
-        // (the driver's own echo tells), outside the safe state where commands are ignored.
-        if s.seq > 0 && s.flags & StateFlags::SAFE_STATE == 0 {
-            let fresh = s.command_seq_applied == s.seq - 1;
-            let missed = s.flags & StateFlags::COMMAND_MISSED != 0;
-            assert!(
-                fresh != missed || s.command_seq_applied == u64::MAX,
-                "COMMAND_MISSED is {missed} but the command applied answers seq {} (state {})",
-                s.command_seq_applied,
-                s.seq
-            );
-        }
-        self.states += 1;
-        self.first.get_or_insert(*s);
-        self.last = Some(*s);
-    }
-
-    /// Whether the seq before `s`, which the suite did not see, was (most likely) never
-    /// published. With a
-    /// buffer of one, a state published and not yet read is there until the next replaces it:
-    /// so an empty look at the service after the missing state's slot and before `s` was
-    /// published proves it never came, provided the missing state was due at least half a
-    /// period before `s` (that is, `s` is on the driver's schedule, not a late tick catching
-    /// up). A state the suite missed because it was itself descheduled leaves no such look.
-    fn skipped(&mut self, s: &State) -> bool {
-        let (Some(first), Some(period)) = (self.first, self.period_s) else {
-            return false;
-        };
-        let period_ns = period * 1e9;
-        let slot = first.t_sampled_ns as f64 + (s.seq - first.seq) as f64 * period_ns;
-        let lateness = (s.t_sampled_ns as f64 - slot) as i64;
-        let min = *self.min_lateness_ns.get_or_insert(lateness);
-        self.min_lateness_ns = Some(min.min(lateness));
-        let on_schedule = ((lateness - min.min(lateness)) as f64) < 0.25 * period_ns;
-        let looked = self.last_empty_ns as f64 > s.t_published_ns as f64 - 0.5 * period_ns
-            && self.last_empty_ns < s.t_published_ns;
-        on_schedule && looked
-    }
-
-    fn answer(&self, s: &State, u: f64) {
-        self.bus.send(good_command(s, u)).expect("send command");
-    }
 }
 
 /// How the suite answers one state.
@@ -288,7 +138,7 @@ fn the_suite_passes_a_correct_driver_and_catches_each_broken_rule() {
     }
     // Each broken driver, and what the suite's failure must say (`a|b`: either): the rule it
     // broke, not whatever else went wrong on the way.
-    let broken: [(&str, &str); 20] = [
+    let broken: [(&str, &str); 19] = [
         (
             "drives-in-safe-state",
             "did not brake the cart inside the rail",
@@ -309,7 +159,6 @@ fn the_suite_passes_a_correct_driver_and_catches_each_broken_rule() {
             "hides-saturation",
             "not clamped and flagged ACTUATOR_SATURATED",
         ),
-        ("skips-seq", "seqs (never published"),
         ("sign-flip", "(sign or units)"),
         ("wrong-units", "(sign or units)"),
         ("no-safe-state", "not in the safe state"),
@@ -329,17 +178,95 @@ fn the_suite_passes_a_correct_driver_and_catches_each_broken_rule() {
         let failure = std::panic::catch_unwind(|| run_suite(&tag, &words));
         let message = match &failure {
             Ok(()) => "passed".to_owned(),
-            Err(payload) => payload
-                .downcast_ref::<String>()
-                .cloned()
-                .or_else(|| payload.downcast_ref::<&str>().map(|s| (*s).to_owned()))
-                .unwrap_or_default(),
+            Err(payload) => panic_message(&**payload),
         };
         if !rule.split('|').any(|r| message.contains(r)) {
             wrong.push(format!("{defect}: expected {rule:?}, got: {message}"));
         }
     }
+    // In lockstep: the correct driver passes, the one that skips a seq in 50 fails.
+    let lockstep = |defect: &str| {
+        let mut words = driver(defect);
+        words.push("--lockstep".to_owned());
+        words
+    };
+    run_lockstep_suite("okls", &lockstep("none"));
+    let words = lockstep("skips-seq");
+    let failure = std::panic::catch_unwind(|| run_lockstep_suite("br-skips", &words));
+    match failure {
+        Ok(()) => wrong.push("skips-seq: passed the lockstep suite".to_owned()),
+        Err(payload) => {
+            let message = panic_message(&*payload);
+            if !message.contains("seqs never published") {
+                wrong.push(format!(
+                    "skips-seq: expected \"seqs never published\", got: {message}"
+                ));
+            }
+        }
+    }
     assert!(wrong.is_empty(), "{}", wrong.join("\n"));
+}
+
+/// The text of a caught panic.
+fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
+    payload
+        .downcast_ref::<String>()
+        .cloned()
+        .or_else(|| payload.downcast_ref::<&str>().map(|s| (*s).to_owned()))
+        .unwrap_or_default()
+}
+
+/// The lockstep driver of `DRIVER_LOCKSTEP_CMD`, or the built-in simulator in lockstep;
+/// `None` when only `DRIVER_CMD` names a driver (a hardware driver has no lockstep).
+fn lockstep_driver_words() -> Option<Vec<String>> {
+    match (
+        std::env::var("DRIVER_LOCKSTEP_CMD"),
+        std::env::var_os("DRIVER_CMD"),
+    ) {
+        (Ok(cmd), _) => Some(cmd.split_whitespace().map(str::to_owned).collect()),
+        (Err(_), Some(_)) => None,
+        (Err(_), None) => Some(
+            [bin("plant").display().to_string().as_str(), "run"]
+                .iter()
+                .chain(&["--clock", "lockstep", "--duration", "60"])
+                .map(|w| w.to_string())
+                .collect(),
+        ),
+    }
+}
+
+#[test]
+fn the_driver_keeps_the_contract_in_lockstep() {
+    if let Some(words) = lockstep_driver_words() {
+        run_lockstep_suite("lockstep", &words);
+    }
+}
+
+/// The rules a lockstep driver must keep besides the real-time ones, judged by count: every
+/// state checked as in [`run_suite`], seq consecutive (the check of every state), plant time
+/// exactly `seq x period`, and a clean end on SIGTERM.
+fn run_lockstep_suite(tag: &str, words: &[String]) {
+    let _one = ONE_AT_A_TIME
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    let fx = Fixture::new(tag);
+    let name = fx.loop_name("d");
+    let loop_name = LoopName::new(&name).unwrap();
+    let bus = ControllerEndpoint::controller(&loop_name, &fx.bus_args(), WaitMode::Event).unwrap();
+    let mut driver = fx.spawn("driver", driver_command(&fx, &name, words));
+    let mut ck = Checker::new(bus);
+    let mut s = ck.next();
+    assert!(
+        s.flags & StateFlags::LOCKSTEP != 0 && s.flags & StateFlags::SIMULATED != 0,
+        "a lockstep driver flags its states SIMULATED | LOCKSTEP: {s:?}"
+    );
+    let first = s.seq;
+    while s.seq < first + 500 {
+        ck.answer(&s, 0.0);
+        s = ck.next();
+    }
+    shutdown(&mut ck, &mut driver);
+    assert_eq!(ck.gaps, 0, "lockstep: seq gaps");
 }
 
 /// Answers states with `command(s)` until `n` states came; returns the states seen after the
@@ -375,18 +302,7 @@ fn run_suite(tag: &str, words: &[String]) {
     let bus_args = fx.bus_args();
     let bus = ControllerEndpoint::controller(&loop_name, &bus_args, WaitMode::Event).unwrap();
     let mut driver = fx.spawn("driver", driver_command(&fx, &name, words));
-    let mut ck = Checker {
-        bus,
-        first: None,
-        last: None,
-        period_s: None,
-        states: 0,
-        gaps: 0,
-        last_empty_ns: 0,
-        min_lateness_ns: None,
-        proven_skips: 0,
-        notified: 0,
-    };
+    let mut ck = Checker::new(bus);
 
     // 1. Hold still (u = 0) for 200 states: every state checked.
     let first = ck.next();
@@ -408,17 +324,10 @@ fn run_suite(tag: &str, words: &[String]) {
     command_loss(&mut ck, s);
     shutdown(&mut ck, &mut driver);
 
-    // A driver skips a seq only for an overrun, and the contract bounds overruns at one seq
-    // in 200. A buffer of one cannot tell a skipped seq from a late one the next replaced at
-    // once (a catch-up after a stall), so a few proofs are false: the bound, not zero, is
-    // what fails a driver (measured: 0-2 of about 1700 for the shipped plant on a loaded
-    // 2-core machine; the skipping test driver, one in 50, leaves one at every skip).
-    assert!(
-        ck.proven_skips <= (ck.states / 200).max(2),
-        "the driver skipped {} seqs (never published; {} gaps in all)",
-        ck.proven_skips,
-        ck.gaps
-    );
+    // Seq gaps are reported, not judged: in real time a buffer of one cannot tell a seq never
+    // published from one the next replaced while the host descheduled the suite, so any bound
+    // on them fails correct drivers on a loaded machine. The lockstep suite
+    // (`run_lockstep_suite`) proves the rule by count.
     // Every state is announced on `state-ready`; a driver that never notifies leaves the
     // suite's every wait to its timeout.
     assert!(
@@ -428,8 +337,8 @@ fn run_suite(tag: &str, words: &[String]) {
         ck.states
     );
     eprintln!(
-        "driver contract: {} states checked, {} seq gaps ({} proven skipped), {} woken by state-ready, period {period} s",
-        ck.states, ck.gaps, ck.proven_skips, ck.notified
+        "driver contract: {} states checked, {} seq gaps, {} woken by state-ready, period {period} s",
+        ck.states, ck.gaps, ck.notified
     );
 }
 

@@ -2,7 +2,7 @@
 //! conformance suite: correct by default, or broken in one rule with `--defect NAME`, so the
 //! suite's own tests prove it catches each broken rule and accepts each legal variant.
 //!
-//! `test_driver --loop NAME --iox-prefix P --iox-root DIR [--defect NAME]`
+//! `test_driver --loop NAME --iox-prefix P --iox-root DIR [--defect NAME] [--lockstep]`
 
 use std::f64::consts::PI;
 use std::time::{Duration, Instant};
@@ -74,6 +74,9 @@ struct Args {
     bus: BusArgs,
     #[arg(long, value_enum, default_value_t = Defect::None)]
     defect: Defect,
+    /// Steps only once the answer to the state before is in (`SIMULATED | LOCKSTEP`).
+    #[arg(long)]
+    lockstep: bool,
 }
 
 const PERIOD_S: f64 = 1e-3;
@@ -136,6 +139,7 @@ fn report(
     held: Option<(Command, u64)>,
     started: Instant,
     defect: Defect,
+    lockstep: bool,
 ) -> State {
     let positions_only = matches!(defect, Defect::CoastsPositionsOnly | Defect::PositionsOnly);
     let seq = tick.seq;
@@ -175,6 +179,7 @@ fn report(
     s.flags = [
         (!positions_only, StateFlags::VELOCITIES_VALID),
         (defect != Defect::HardwareClock, StateFlags::SIMULATED),
+        (lockstep, StateFlags::LOCKSTEP),
         (dog.safe, StateFlags::SAFE_STATE),
         (missed, StateFlags::COMMAND_MISSED),
         (tick.end_stop, StateFlags::RAIL_END_STOP),
@@ -190,12 +195,37 @@ fn report(
     s
 }
 
+/// Reads commands until one answers state `seq` (or a signal asks to stop); returns the newest.
+fn wait_for_answer(
+    bus: &PlantEndpoint,
+    seq: u64,
+    mut newest: Option<(Command, u64)>,
+) -> anyhow::Result<Option<(Command, u64)>> {
+    while !shutdown::requested() {
+        while let Some(c) = bus.try_receive()? {
+            newest = Some((c, monotonic_ns()));
+        }
+        // Any answer, usable or refused, lets the plant step.
+        if newest.is_some_and(|(c, _)| c.seq >= seq) {
+            break;
+        }
+        bus.wait_event(Duration::from_millis(1))?;
+    }
+    Ok(newest)
+}
+
 fn main() -> anyhow::Result<()> {
     let args: Args = plant::runtime::flags::parse("test_driver");
     let defect = args.defect;
     let loop_name = LoopName::new(&args.loop_name).map_err(|e| anyhow::anyhow!("{e}"))?;
     shutdown::install();
-    let bus = PlantEndpoint::plant(&loop_name, &args.bus, WaitMode::Spin)?;
+    // In lockstep the driver sleeps on `command-ready` while it waits for each answer.
+    let wait = if args.lockstep {
+        WaitMode::Event
+    } else {
+        WaitMode::Spin
+    };
+    let bus = PlantEndpoint::plant(&loop_name, &args.bus, wait)?;
     bus.wait_for_peer(Duration::from_secs(60), shutdown::flag())?;
     let limits = Limits::default();
     let hanging = plant::StateVector::from_row_slice(&plant::model::HANGING);
@@ -243,11 +273,12 @@ fn main() -> anyhow::Result<()> {
             end_stop,
             last,
         };
-        let mut s = report(&sim, &tick, &dog, held, started, defect);
+        let mut s = report(&sim, &tick, &dog, held, started, defect, args.lockstep);
         s.t_published_ns = monotonic_ns();
+        let published = defect != Defect::SkipsSeq || seq % 50 != 25;
         if defect == Defect::NoStateReady {
             bus.publish_unnotified(s)?;
-        } else if defect != Defect::SkipsSeq || seq % 50 != 25 {
+        } else if published {
             bus.send(s)?;
         }
         if last {
@@ -258,6 +289,14 @@ fn main() -> anyhow::Result<()> {
                 std::process::exit(1);
             }
             return Ok(());
+        }
+        if args.lockstep {
+            // No schedule: the next tick waits for the answer to this state (one not
+            // published has none to wait for).
+            if published {
+                newest = wait_for_answer(&bus, seq, newest)?;
+            }
+            continue;
         }
         let deadline = started + Duration::from_secs_f64((seq + 1) as f64 * PERIOD_S);
         std::thread::sleep(deadline.saturating_duration_since(Instant::now()));
