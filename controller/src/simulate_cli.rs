@@ -139,6 +139,16 @@ pub fn run_config(args: &Args) -> anyhow::Result<RunConfig> {
     cfg.estimate_velocities = args.estimate_velocities || args.positions_only;
     cfg.encoders = encoders;
     cfg.kick = args.kick.as_deref().map(parse_kick).transpose()?;
+    if let (Some(kick), Some(text)) = (cfg.kick, &args.kick)
+        && kick.t >= args.duration
+    {
+        // It would never fire: the run ends first.
+        bail!(
+            "--kick {text:?}: at {} s, not within the run (--duration {} s)",
+            kick.t,
+            args.duration
+        );
+    }
     cfg.seed = args.seed;
     cfg.duration_s = args.duration;
     cfg.record = args.csv.is_some();

@@ -163,6 +163,52 @@ impl FaultArgs {
         }
         Ok((!spec.is_empty()).then_some(spec))
     }
+
+    /// [`Self::resolve`] for a run of `duration_s` s: a fault timed at or after the run's end
+    /// would never act, so it is refused, naming the flag (or the file's field) and the
+    /// duration.
+    pub fn resolve_within(&self, duration_s: f64) -> anyhow::Result<Option<FaultSpec>> {
+        let Some(spec) = self.resolve()? else {
+            return Ok(None);
+        };
+        let from_flags = spec.kicks.len() - self.kick.len();
+        let mut times: Vec<(String, f64)> = Vec::new();
+        for (i, kick) in spec.kicks.iter().enumerate() {
+            times.push(match i.checked_sub(from_flags) {
+                Some(j) => (format!("--kick {:?}", self.kick[j]), kick.t_s),
+                None => (format!("fault kicks[{i}].t_s"), kick.t_s),
+            });
+        }
+        let named = |flag: &str, given: &Option<String>, field: &str| match given {
+            Some(text) => format!("--{flag} {text:?}"),
+            None => format!("fault {field}"),
+        };
+        if let Some(stuck) = &spec.stuck {
+            times.push((named("stuck", &self.stuck, "stuck.from_s"), stuck.from_s));
+        }
+        for (flag, given, field, drops) in [
+            (
+                "state-drop-burst",
+                &self.state_drop_burst,
+                "state_drops.burst_at_s",
+                &spec.state_drops,
+            ),
+            (
+                "command-drop-burst",
+                &self.command_drop_burst,
+                "command_drops.burst_at_s",
+                &spec.command_drops,
+            ),
+        ] {
+            if let Some(at) = drops.burst_at_s {
+                times.push((named(flag, given, field), at));
+            }
+        }
+        if let Some((what, t)) = times.into_iter().find(|(_, t)| *t >= duration_s) {
+            bail!("{what}: at {t} s, not within the run (--duration {duration_s} s)");
+        }
+        Ok(Some(spec))
+    }
 }
 
 #[cfg(test)]
@@ -265,5 +311,32 @@ mod tests {
         );
         assert!(error(|a| a.quantize = Some("0,nan".into())).contains("encoders.cart_step_m"));
         assert!(error(|a| a.quantize = Some("0,1".into())).contains("encoders.cart_step_m"));
+    }
+
+    #[test]
+    fn faults_after_the_run_are_refused_naming_the_flag_and_the_duration() {
+        let within = |f: fn(&mut FaultArgs)| args(f).resolve_within(20.0);
+        let error = |f: fn(&mut FaultArgs)| format!("{:#}", within(f).unwrap_err());
+        let e = error(|a| a.kick = vec!["1,2,1".into(), "20,2,2".into()]);
+        assert!(
+            e.contains("--kick \"20,2,2\"") && e.contains("--duration 20 s"),
+            "{e}"
+        );
+        assert!(error(|a| a.stuck = Some("theta1,25".into())).contains("--stuck"));
+        assert!(
+            error(|a| a.command_drop_burst = Some("30,5".into())).contains("--command-drop-burst")
+        );
+        assert!(
+            error(|a| a.state_drop_burst = Some("20.5,5".into())).contains("--state-drop-burst")
+        );
+        // Inside the run: accepted as before.
+        let spec = within(|a| {
+            a.kick = vec!["19.9,2,2".into()];
+            a.stuck = Some("theta1,5,30".into());
+        })
+        .unwrap()
+        .unwrap();
+        assert_eq!(spec.kicks[0].t_s, 19.9);
+        assert!(within(|_| {}).unwrap().is_none());
     }
 }

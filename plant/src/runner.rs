@@ -480,7 +480,7 @@ pub fn execute<B: Backend>(
     backend: B,
     keep_records: bool,
 ) -> anyhow::Result<(PlantLoop<B>, PlantSummary)> {
-    let faults = args.faults.resolve()?;
+    let faults = args.faults.resolve_within(args.duration)?;
     // Before the bus and the peer: a path that cannot be written is refused now, not after
     // the run, when everything recorded would be lost.
     let mut outputs = PlantOutputs::open(args.out_dir.as_deref(), args.record.as_deref())?;

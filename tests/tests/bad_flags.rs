@@ -272,3 +272,63 @@ fn an_initial_state_beyond_its_range_is_refused_by_both_plant_commands() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// A fault timed at or after the run's end would never act: `plant run` and `controller
+/// simulate` refuse it before anything runs, in one line naming the flag (or the fault file's
+/// field) and the duration, exit 2.
+#[test]
+fn a_fault_timed_after_the_run_is_refused_naming_the_flag_and_the_duration() {
+    let dir = std::env::temp_dir().join(format!("dip-late-fault-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("faults.toml");
+    std::fs::write(&file, "[[kicks]]\nt_s = 7.5\nrod = 2\nrate = 1.0\n").unwrap();
+    let plant_run = |extra: &[&str]| {
+        // A short peer timeout: were the fault accepted, the run would fail later, for want
+        // of a controller, with another message.
+        Command::new(tests::bin("plant"))
+            .args([
+                "run",
+                "--duration",
+                "5",
+                "--peer-timeout",
+                "0.2",
+                "--iox-root",
+            ])
+            .arg(dir.join("iox"))
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let faults = file.display().to_string();
+    let cases = [
+        (plant_run(&["--kick", "20,2,2"]), "--kick \"20,2,2\""),
+        (plant_run(&["--kick", "5,1,1"]), "--kick \"5,1,1\""),
+        (plant_run(&["--stuck", "theta1,6"]), "--stuck \"theta1,6\""),
+        (
+            plant_run(&["--state-drop-burst", "9,3"]),
+            "--state-drop-burst \"9,3\"",
+        ),
+        (
+            plant_run(&["--command-drop-burst", "5.5,3"]),
+            "--command-drop-burst \"5.5,3\"",
+        ),
+        (plant_run(&["--faults", &faults]), "fault kicks[0].t_s"),
+        (
+            Command::new(tests::bin("controller"))
+                .args(["simulate", "--duration", "5", "--kick", "12,2,2"])
+                .output()
+                .unwrap(),
+            "--kick \"12,2,2\"",
+        ),
+    ];
+    for (out, named) in cases {
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{named}: {err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{named}: {err}");
+        assert!(
+            err.contains(named) && err.contains("--duration 5 s"),
+            "{named}: {err}"
+        );
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
