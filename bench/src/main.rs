@@ -48,11 +48,5 @@ fn main() -> ExitCode {
         Cmd::Calibrate(args) => bench::calibrate::run(args),
         Cmd::Pong(args) => bench::floor_pingpong::pong_main(args).map(|()| ExitCode::SUCCESS),
     };
-    match result {
-        Ok(code) => code,
-        Err(e) => {
-            eprintln!("bench: error: {e:#}");
-            ExitCode::from(2)
-        }
-    }
+    plant::runtime::flags::exit_code("bench", result)
 }

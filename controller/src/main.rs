@@ -33,11 +33,5 @@ fn main() -> std::process::ExitCode {
         Cmd::Excite(args) => controller::excite_cli::run(args),
         Cmd::Identify(args) => controller::identify_cli::run(args),
     };
-    match result {
-        Ok(code) => code,
-        Err(e) => {
-            eprintln!("controller: error: {e:#}");
-            std::process::ExitCode::from(2)
-        }
-    }
+    plant::runtime::flags::exit_code("controller", result)
 }

@@ -30,14 +30,15 @@ use anyhow::{Context, anyhow, bail};
 use bus_types::{CONTRACT_VERSION, Command, CommandFlags, LoopName, Stage, State, StateFlags};
 use plant::runtime::bus::LOCKSTEP_YIELD_AFTER_NS;
 use plant::runtime::bus::{BusArgs, ControllerEndpoint, WaitMode, shutdown};
-use plant::runtime::flags::within;
+use plant::runtime::flags::{RtArgs, within};
 use plant::runtime::intervals::IntervalTx;
 use plant::runtime::output::OutputError;
 use plant::runtime::rt::setup_process;
 use plant::runtime::stream::{NoteTx, Writer};
 use plant::runtime::summary;
 use plant::runtime::timing::{
-    ControllerCounters, ControllerSummary, Metric, Outcome, Recorder, Role, RunInfo, monotonic_ns,
+    ControllerCounters, ControllerSummary, Metric, Outcome, Recorder, Role, RtGrant, RunInfo,
+    monotonic_ns,
 };
 
 use crate::bus_law::BusLaw;
@@ -91,12 +92,8 @@ pub struct ProcessArgs {
     /// Where to write the summary and histograms.
     #[arg(long)]
     pub out_dir: Option<PathBuf>,
-    /// Ask for SCHED_FIFO at this priority [1, 99] (carries on when not granted).
-    #[arg(long, value_parser = within(1, 99))]
-    pub rt_priority: Option<i32>,
-    /// Lock memory with mlockall (carries on when not granted).
-    #[arg(long)]
-    pub mlock: bool,
+    #[command(flatten)]
+    pub rt: RtArgs,
     #[command(flatten)]
     pub bus: BusArgs,
 }
@@ -116,8 +113,8 @@ impl ProcessArgs {
             state_timeout: self.state_timeout,
             out_dir: self.out_dir.as_deref(),
             estimate_velocities,
-            rt_priority: self.rt_priority,
-            mlock: self.mlock,
+            rt_priority: self.rt.rt_priority,
+            mlock: self.rt.mlock,
             bus: &self.bus,
         }
     }
@@ -611,8 +608,12 @@ pub fn serve<L: BusLaw>(
         flags.loop_name.as_str(),
         flags.wait,
         flags.cpu,
-        (flags.rt_priority, rt_granted),
-        (flags.mlock, mlock_granted),
+        RtGrant {
+            rt_priority: flags.rt_priority,
+            rt_priority_granted: rt_granted,
+            mlock: flags.mlock,
+            mlock_granted,
+        },
     );
     if let Some(files) = &mut outputs {
         let template = ctl.summary(preset, info.clone());

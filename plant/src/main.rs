@@ -37,11 +37,5 @@ fn main() -> std::process::ExitCode {
         Cmd::Replay(args) => plant::replay::run(args),
         Cmd::Recording(args) => plant::replay::recording_command(args),
     };
-    match result {
-        Ok(code) => code,
-        Err(e) => {
-            eprintln!("plant: error: {e:#}");
-            std::process::ExitCode::from(2)
-        }
-    }
+    plant::runtime::flags::exit_code("plant", result)
 }

@@ -17,6 +17,7 @@ use crate::backend::{Backend, BackendInfo, BackendKind, Health, Reading};
 use crate::recording::Recording;
 use crate::runner::{ClockMode, PlantConfig, RunArgs, execute};
 use crate::runtime::bus::{BusArgs, WaitMode};
+use crate::runtime::flags::RtArgs;
 use crate::runtime::output::OutputFile;
 use crate::simulator::Limits;
 
@@ -158,8 +159,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         watchdog_periods: 1,
         peer_timeout: args.peer_timeout,
         out_dir: args.out_dir.clone(),
-        rt_priority: None,
-        mlock: false,
+        rt: RtArgs::default(),
         record: args.record.clone(),
         // A replay feeds back exactly what was recorded: no faults on top.
         faults: Default::default(),

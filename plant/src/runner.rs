@@ -59,11 +59,13 @@ use crate::rapier_plant::{self, DEFAULT_ENGINE_SUBSTEPS, RapierBackend, RapierPl
 use crate::recording::Recording;
 use crate::runtime::bus::LOCKSTEP_YIELD_AFTER_NS;
 use crate::runtime::bus::{BusArgs, PlantEndpoint, WaitMode, shutdown};
-use crate::runtime::flags::within;
+use crate::runtime::flags::{RtArgs, within};
 use crate::runtime::rt::setup_process;
 use crate::runtime::stream::StreamTx;
 use crate::runtime::stream::TickRecord;
-use crate::runtime::timing::{Outcome, PlantCounters, PlantEvent, PlantSummary, Recorder, RunInfo};
+use crate::runtime::timing::{
+    Outcome, PlantCounters, PlantEvent, PlantSummary, Recorder, RtGrant, RunInfo,
+};
 use crate::simulator::{DEFAULT_SUBSTEPS, Limits, Simulator};
 use crate::watchdog::Watchdog;
 
@@ -120,12 +122,8 @@ pub struct RunArgs {
     /// Where to write the summary, histograms and trajectory.
     #[arg(long)]
     pub out_dir: Option<PathBuf>,
-    /// Ask for SCHED_FIFO at this priority [1, 99] (carries on when not granted).
-    #[arg(long, value_parser = within(1, 99))]
-    pub rt_priority: Option<i32>,
-    /// Lock memory with mlockall (carries on when not granted).
-    #[arg(long)]
-    pub mlock: bool,
+    #[command(flatten)]
+    pub rt: RtArgs,
     /// Record every state published and every command received to this file (`.diprec`,
     /// see `plant::recording`), for `plant replay`.
     #[arg(long)]
@@ -485,7 +483,7 @@ pub fn execute<B: Backend>(
     // the run, when everything recorded would be lost.
     let mut outputs = PlantOutputs::open(args.out_dir.as_deref(), args.record.as_deref())?;
     shutdown::install();
-    let (rt_granted, mlock_granted) = setup_process(args.cpu, args.rt_priority, args.mlock)?;
+    let (rt_granted, mlock_granted) = setup_process(args.cpu, args.rt.rt_priority, args.rt.mlock)?;
     let bus = PlantEndpoint::plant(&cfg.loop_name, &args.bus, cfg.wait)?;
     let mut plant = PlantLoop::new(cfg.clone(), backend, bus)?;
     if keep_records {
@@ -507,8 +505,12 @@ pub fn execute<B: Backend>(
         cfg.loop_name.as_str(),
         cfg.wait,
         args.cpu,
-        (args.rt_priority, rt_granted),
-        (args.mlock, mlock_granted),
+        RtGrant {
+            rt_priority: args.rt.rt_priority,
+            rt_priority_granted: rt_granted,
+            mlock: args.rt.mlock,
+            mlock_granted,
+        },
     );
     let template = plant.summary(Outcome::Running, info.clone());
     outputs.start_stream(&mut plant, template)?;

@@ -489,5 +489,5 @@ fn rotating_histogram_intervals_allocates_nothing() {
 
 /// The run information a streamed summary starts from in these tests.
 fn running_info(loop_name: &str, wait: WaitMode) -> timing::RunInfo {
-    timing::RunInfo::running(loop_name, wait, None, (None, false), (false, false))
+    timing::RunInfo::running(loop_name, wait, None, timing::RtGrant::default())
 }

@@ -51,8 +51,8 @@ pub fn read_outputs(out_dir: &Path, failures: &mut Vec<String>) -> Collected {
             error: ps.run.error.clone(),
             last_seq: ps.last_seq,
             steps_per_s: ps.steps_per_s,
-            rt_priority_granted: ps.run.rt_priority_granted,
-            mlock_granted: ps.run.mlock_granted,
+            rt_priority_granted: ps.run.rt.rt_priority_granted,
+            mlock_granted: ps.run.rt.mlock_granted,
             counters: ps.counters,
             trajectory_rows: traj.as_ref().ok().map(|r| r.0),
             ticks_rows: ticks.as_ref().ok().map(|r| r.0),
@@ -64,8 +64,8 @@ pub fn read_outputs(out_dir: &Path, failures: &mut Vec<String>) -> Collected {
         error: cs.run.error.clone(),
         first_seq: cs.first_seq,
         last_seq: cs.last_seq,
-        rt_priority_granted: cs.run.rt_priority_granted,
-        mlock_granted: cs.run.mlock_granted,
+        rt_priority_granted: cs.run.rt.rt_priority_granted,
+        mlock_granted: cs.run.rt.mlock_granted,
         counters: cs.counters,
     });
     Collected {

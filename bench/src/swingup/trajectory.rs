@@ -126,8 +126,8 @@ pub fn summarise(args: &SwingupArgs, wait: WaitMode, written: &Written) -> Swing
     summary.tick_lateness = h.plant_stats(Metric::TickLateness);
     summary.plant_cpu = args.plant_cpu;
     summary.controller_cpu = args.controller_cpu;
-    summary.rt_priority_granted = ps.run.rt_priority_granted && cs.run.rt_priority_granted;
-    summary.mlock_granted = ps.run.mlock_granted && cs.run.mlock_granted;
+    summary.rt_priority_granted = ps.run.rt.rt_priority_granted && cs.run.rt.rt_priority_granted;
+    summary.mlock_granted = ps.run.rt.mlock_granted && cs.run.rt.mlock_granted;
     summary
 }
 

@@ -80,6 +80,30 @@ impl<T: Bounded> TypedValueParser for Within<T> {
     }
 }
 
+/// The real-time settings of a loop process (`plant run`, `controller run`, `controller
+/// excite`): both carry on when the host does not grant them.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct RtArgs {
+    /// Ask for SCHED_FIFO at this priority [1, 99] (carries on when not granted).
+    #[arg(long, value_parser = within(1, 99))]
+    pub rt_priority: Option<i32>,
+    /// Lock memory with mlockall (carries on when not granted).
+    #[arg(long)]
+    pub mlock: bool,
+}
+
+/// The exit code of binary `bin`'s command: its own on success; an error is one line on
+/// stderr with its causes (exit 2), as [`parse`] reports a bad flag.
+pub fn exit_code(
+    bin: &str,
+    result: anyhow::Result<std::process::ExitCode>,
+) -> std::process::ExitCode {
+    result.unwrap_or_else(|e| {
+        eprintln!("{bin}: error: {e:#}");
+        std::process::ExitCode::from(2)
+    })
+}
+
 /// Parses the command line of binary `bin`; help and version go to stdout (exit 0), an error
 /// is one line on stderr naming the flag (exit 2).
 pub fn parse<C: clap::Parser>(bin: &str) -> C {

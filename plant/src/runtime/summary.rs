@@ -39,12 +39,9 @@ pub struct RunInfo {
     pub wait: WaitMode,
     /// `--cpu`, if given (pinning failure is an error, so a value here was granted).
     pub cpu: Option<usize>,
-    /// `--rt-priority`, if given, and whether SCHED_FIFO was granted.
-    pub rt_priority: Option<i32>,
-    pub rt_priority_granted: bool,
-    /// `--mlock` given, and whether mlockall was granted.
-    pub mlock: bool,
-    pub mlock_granted: bool,
+    /// The real-time settings asked for and granted (their keys at this level of the JSON).
+    #[serde(flatten)]
+    pub rt: RtGrant,
     /// Process id (for matching logs).
     pub pid: u32,
     /// CLOCK_MONOTONIC ns when the loop started (after peer discovery) and ended.
@@ -55,24 +52,26 @@ pub struct RunInfo {
     pub error: Option<String>,
 }
 
+/// `--rt-priority` and `--mlock` as asked for, and whether the system granted them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct RtGrant {
+    /// `--rt-priority`, if given, and whether SCHED_FIFO was granted.
+    pub rt_priority: Option<i32>,
+    pub rt_priority_granted: bool,
+    /// `--mlock` given, and whether mlockall was granted.
+    pub mlock: bool,
+    pub mlock_granted: bool,
+}
+
 impl RunInfo {
     /// A run about to start: what the process was asked for and granted, the loop window and
     /// the outcome still to come.
-    pub fn running(
-        loop_name: &str,
-        wait: WaitMode,
-        cpu: Option<usize>,
-        rt_priority: (Option<i32>, bool),
-        mlock: (bool, bool),
-    ) -> Self {
+    pub fn running(loop_name: &str, wait: WaitMode, cpu: Option<usize>, rt: RtGrant) -> Self {
         Self {
             loop_name: loop_name.to_owned(),
             wait,
             cpu,
-            rt_priority: rt_priority.0,
-            rt_priority_granted: rt_priority.1,
-            mlock: mlock.0,
-            mlock_granted: mlock.1,
+            rt,
             pid: std::process::id(),
             started_ns: 0,
             ended_ns: 0,

@@ -46,7 +46,7 @@ use crate::runtime::intervals::IntervalTx;
 /// The summaries and their JSON, which readers have always found here.
 pub use crate::runtime::summary::{
     ControllerCounters, ControllerSummary, Outcome, PlantCounters, PlantEvent, PlantEventKind,
-    PlantSummary, RunInfo, read_json, write_json, write_json_to,
+    PlantSummary, RtGrant, RunInfo, read_json, write_json, write_json_to,
 };
 
 /// Now on `CLOCK_MONOTONIC`, ns: the one clock domain of every timestamp on the bus.
