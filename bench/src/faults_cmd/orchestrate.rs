@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
-use bus_types::LoopName;
+use bus_types::{LoopName, StateFlags};
 use controller::closed_loop;
 use plant::runner::ClockMode;
 
@@ -89,8 +89,8 @@ pub fn run_processes(
         plant_outage_s: None,
     };
     if let Some(kill) = case.kill {
-        let watch = StateWatch::open(&ns, &loop_name)?;
-        ran.kill_seq = wait_for_kill_time(watch, &mut plant, &kill, limit, case, index)?;
+        let mut watch = StateWatch::open(&ns, &loop_name)?;
+        ran.kill_seq = wait_for_kill_time(&mut watch, &mut plant, &kill, limit, case, index)?;
         let victim = match kill.target {
             KillTarget::Controller => &mut controller,
             KillTarget::Plant => &mut plant,
@@ -98,10 +98,20 @@ pub fn run_processes(
         victim.signal(libc::SIGKILL);
         let _ = victim.wait_timeout(Duration::from_secs(20))?;
         let killed_at = Instant::now();
-        std::thread::sleep(Duration::from_secs_f64(kill.restart_after_s));
+        let restart_at = killed_at + Duration::from_secs_f64(kill.restart_after_s);
         match kill.target {
-            KillTarget::Controller => controller = spawn_controller()?,
+            KillTarget::Controller => {
+                wait_for_brake(&mut watch, &mut plant, limit, case, index)?;
+                std::thread::sleep(restart_at.saturating_duration_since(Instant::now()));
+                controller = spawn_controller()?;
+            }
             KillTarget::Plant => {
+                std::thread::sleep(restart_at.saturating_duration_since(Instant::now()));
+                // The replacement is a plant lost and found again only once the controller
+                // has seen the loss; before, it would pass for the same plant's next states.
+                controller
+                    .wait_for_stderr(PLANT_GONE, limit)
+                    .with_context(|| format!("case {index} ({})", case.fault))?;
                 plant = spawn_plant(RESTARTED_PLANT_S)?;
                 ran.plant_outage_s = Some(killed_at.elapsed().as_secs_f64());
             }
@@ -122,10 +132,38 @@ fn write_plant_params(case: &FaultCase, dir: &Path) -> anyhow::Result<Option<Pat
     Ok(Some(path))
 }
 
+/// What the controller prints when it finds the plant gone (its node dead or closed).
+const PLANT_GONE: &str = "the plant is gone";
+
+/// Waits until the plant, its controller killed, is in the safe state with the cart at rest
+/// inside the rail: the restarted controller comes back to a braked cart however slowly the
+/// host let the plant tick meanwhile. An error when the plant ends first or at `limit`.
+fn wait_for_brake(
+    watch: &mut StateWatch,
+    plant: &mut Reaped,
+    limit: Duration,
+    case: &FaultCase,
+    index: usize,
+) -> anyhow::Result<()> {
+    let rail = plant::Limits::default().rail_half_length;
+    let mut plant_ended = || plant.try_wait().ok().flatten().is_some();
+    let braked = watch.wait_until(limit, &mut plant_ended, |s| {
+        s.flags & StateFlags::SAFE_STATE != 0 && s.x[1].abs() < 1e-9 && s.x[0].abs() < rail
+    })?;
+    if braked.is_none() {
+        bail!(
+            "case {index} ({}): the plant never braked the cart in its safe state:\n{}",
+            case.fault,
+            plant.stderr_text()
+        );
+    }
+    Ok(())
+}
+
 /// Waits until the plant's state reaches the kill's time; returns the newest seq seen then
 /// (the loss lands at or just after it). An error when the plant ends first.
 fn wait_for_kill_time(
-    mut watch: StateWatch,
+    watch: &mut StateWatch,
     plant: &mut Reaped,
     kill: &KillPlan,
     limit: Duration,
