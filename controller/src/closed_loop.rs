@@ -1,20 +1,27 @@
-//! The in-process closed loop: the plant simulator and the controller at a fixed control rate
-//! with zero-order hold, optional pure command delay, sensor noise, plant-parameter mismatch,
-//! velocity estimation and an impulse kick.
+//! The in-process closed loop: a plant backend (the simulator, or any [`Backend`]) and the
+//! controller at a fixed control rate with zero-order hold, optional pure command delay, sensor
+//! noise, plant-parameter mismatch, velocity estimation and an impulse kick.
 //!
-//! The loop is exactly: for k = 0, 1, ...: measurement at `t = k as f64 * dt` from the simulator
-//! state (plus noise), `u = controller.step(..).u`, then `sim.step(u, dt)` (through the delay
-//! line when one is configured). Nothing else sits between the controller and the simulator, so
-//! a lockstep run over the bus can reproduce it bit for bit.
+//! The loop is exactly: for k = 0, 1, ...: the kick, if due at k, into the backend, measurement
+//! at `t = k as f64 * dt` from the backend's state through the sensor path, `u =
+//! controller.step(..).u`, then `write(u)` and `advance(dt)` through the actuator path. The
+//! sensor and actuator faults are a [`FaultSpec`] driven through the [`FaultInjector`] of the
+//! bus runs, called where the plant runner calls it, and without faults nothing at all sits
+//! between the controller and the backend, so a lockstep run over the bus reproduces it bit for
+//! bit.
+//!
+//! The kick keeps its own rule: it lands on the first tick at or after its time, where the
+//! injector's kick lands on the nearest tick. The two agree for a time on the tick grid (the
+//! campaigns' kicks); off the grid (`--kick 12.0003,..` at 1 kHz) the injector's rule would
+//! kick one tick earlier than this loop always has.
 
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::BTreeMap;
 
 use bus_types::Stage;
-use plant::faults::Encoders;
+use plant::backend::{Backend, SimBackend};
+use plant::faults::{Encoders, FaultInjector, FaultSpec, Sensed};
 use plant::simulator::DEFAULT_SUBSTEPS;
 use plant::{Limits, Model, Params, Simulator, StateVector};
-use rand::SeedableRng;
-use rand_distr::{Distribution, Normal};
 use serde::Serialize;
 
 use crate::judge::{Judge, Verdict};
@@ -84,6 +91,33 @@ impl RunConfig {
     pub fn with_delay_ms(mut self, ms: f64) -> Self {
         self.delay_steps = (ms * 1e-3 / self.controller.period_s).round() as usize;
         self
+    }
+
+    /// The run's sensor and actuator faults as the bus runs take them (`plant run`'s flags):
+    /// noise on both angles and on the cart, the command delay, the encoders, seeded by `seed`
+    /// (the kick is the loop's own: see the module's doc).
+    pub fn fault_spec(&self) -> FaultSpec {
+        let mut spec = FaultSpec {
+            seed: self.seed,
+            command_delay_periods: u32::try_from(self.delay_steps).unwrap_or(u32::MAX),
+            encoders: self.encoders,
+            ..FaultSpec::default()
+        };
+        // A negative deviation has always meant none.
+        spec.noise.theta1 = self.noise_rad.max(0.0);
+        spec.noise.theta2 = self.noise_rad.max(0.0);
+        spec.noise.x = self.noise_x_m.max(0.0);
+        spec
+    }
+
+    /// The simulator of this run's plant (`plant`, `limits`, `substeps`, `initial`).
+    pub fn simulator(&self) -> Simulator {
+        Simulator::new(
+            Model::new(self.plant),
+            self.limits,
+            self.substeps,
+            StateVector::from_column_slice(&self.initial),
+        )
     }
 }
 
@@ -178,129 +212,164 @@ const STAGES: [Stage; 5] = [
     Stage::RailGuard,
 ];
 
-/// Runs the closed loop.
+/// Runs the closed loop on the simulator of `cfg`.
 pub fn run(cfg: &RunConfig) -> anyhow::Result<RunResult> {
+    run_on(cfg, SimBackend::new(cfg.simulator()))
+}
+
+/// Per-stage counts of a run, on the true state (not on what the controller saw).
+struct Tally {
+    stage_steps: [usize; 5],
+    sign_changes: [usize; 5],
+    du_sum: [f64; 5],
+    du_max: [f64; 5],
+    max_u: f64,
+    prev_u: f64,
+}
+
+impl Tally {
+    fn new() -> Self {
+        Self {
+            stage_steps: [0; 5],
+            sign_changes: [0; 5],
+            du_sum: [0.0; 5],
+            du_max: [0.0; 5],
+            max_u: 0.0,
+            prev_u: 0.0,
+        }
+    }
+
+    /// Counts step `k`'s command `u` in `stage`.
+    fn count(&mut self, k: usize, u: f64, stage: Stage) {
+        let i = stage as usize;
+        self.stage_steps[i] += 1;
+        if k > 0 {
+            if u * self.prev_u < 0.0 {
+                self.sign_changes[i] += 1;
+            }
+            let du = (u - self.prev_u).abs();
+            self.du_sum[i] += du;
+            self.du_max[i] = self.du_max[i].max(du);
+        }
+        self.prev_u = u;
+        self.max_u = self.max_u.max(u.abs());
+    }
+
+    /// Time in each stage visited and its chattering measures, by stage name.
+    fn stages(&self, dt: f64) -> (BTreeMap<&'static str, f64>, BTreeMap<&'static str, Chatter>) {
+        let mut stage_times_s = BTreeMap::new();
+        let mut chattering = BTreeMap::new();
+        for stage in STAGES {
+            let i = stage as usize;
+            let n = self.stage_steps[i];
+            if n == 0 {
+                continue;
+            }
+            let time = n as f64 * dt;
+            stage_times_s.insert(stage_name(stage), time);
+            chattering.insert(
+                stage_name(stage),
+                Chatter {
+                    sign_changes_per_s: self.sign_changes[i] as f64 / time,
+                    mean_abs_du: self.du_sum[i] / n as f64,
+                    max_abs_du: self.du_max[i],
+                },
+            );
+        }
+        (stage_times_s, chattering)
+    }
+}
+
+/// Runs the closed loop on `plant`, any backend that simulates (its own parameters, limits
+/// and initial state: `cfg`'s `plant`, `limits`, `substeps` and `initial` describe only the
+/// simulator [`run`] builds). Kicks need a backend that can take them.
+pub fn run_on<B: Backend>(cfg: &RunConfig, mut plant: B) -> anyhow::Result<RunResult> {
     let mut controller = Controller::new(cfg.controller.clone())?;
     let dt = cfg.controller.period_s;
-    let mut sim = Simulator::new(
-        Model::new(cfg.plant),
-        cfg.limits,
-        cfg.substeps,
-        StateVector::from_column_slice(&cfg.initial),
-    );
-    let mut rng = rand::rngs::StdRng::seed_from_u64(cfg.seed);
-    let angle_noise = Normal::new(0.0, cfg.noise_rad.max(0.0))?;
-    let x_noise = Normal::new(0.0, cfg.noise_x_m.max(0.0))?;
+    let spec = cfg.fault_spec();
+    // As the plant runner: no injector at all for a run without faults.
+    let mut faults = if spec.is_empty() {
+        None
+    } else {
+        Some(FaultInjector::new(&spec, dt)?)
+    };
+    if cfg.kick.is_some() && !plant.info().simulated {
+        anyhow::bail!(
+            "a kick needs a backend that can inject impulses; {} cannot",
+            plant.info().name
+        );
+    }
+    let mut kick = cfg.kick;
     let steps = (cfg.duration_s / dt).round() as usize;
-    let mut delay_line: VecDeque<f64> = std::iter::repeat_n(0.0, cfg.delay_steps).collect();
-    let mut kicked = false;
     let estimate = cfg.estimate_velocities || cfg.encoders.positions_only;
+    let limits = plant.info().limits;
 
     let mut trajectory = Vec::with_capacity(if cfg.record { steps } else { 0 });
-    let mut stage_steps = [0usize; 5];
-    let mut sign_changes = [0usize; 5];
-    let mut du_sum = [0.0f64; 5];
-    let mut du_max = [0.0f64; 5];
-    let mut max_u = 0.0f64;
-    let mut judge = Judge::new(cfg.limits.rail_half_length);
-    let mut prev_u = 0.0;
+    let mut tally = Tally::new();
+    let mut judge = Judge::new(limits.rail_half_length);
+    // What the controller last answered, held over a sample the sensor path withheld; what
+    // the actuator path last applied, held over a command it dropped.
+    let (mut answer, mut applied) = ((0.0, Stage::Idle), 0.0);
 
     for k in 0..steps {
         let t = k as f64 * dt;
-        if let Some(kick) = cfg.kick
-            && !kicked
-            && t >= kick.t
-        {
-            sim.kick(kick.rod, kick.rate);
-            kicked = true;
+        if let Some(due) = kick.filter(|kick| t >= kick.t) {
+            plant.inject_impulse(due.rod, due.rate);
+            kick = None;
         }
-        let s = *sim.state();
-        let mut y = s;
-        if cfg.noise_rad > 0.0 {
-            y[2] += angle_noise.sample(&mut rng);
-            y[4] += angle_noise.sample(&mut rng);
-        }
-        if cfg.noise_x_m > 0.0 {
-            y[0] += x_noise.sample(&mut rng);
-        }
-        cfg.encoders.read(&mut y);
-        if estimate {
-            y[1] = 0.0;
-            y[3] = 0.0;
-            y[5] = 0.0;
-        }
-        let out = controller.step(&Measurement {
-            t,
-            x: [y[0], y[1], y[2], y[3], y[4], y[5]],
-            velocities_valid: !estimate,
-        });
-        let u = out.u;
-        let applied = if cfg.delay_steps > 0 {
-            delay_line.push_back(u);
-            delay_line.pop_front().unwrap_or(0.0)
-        } else {
-            u
+        // The true state at t; the controller sees it through the sensor path.
+        let s = plant.read().x;
+        let sensed = match faults.as_mut() {
+            None => Some((k as u64, s)),
+            Some(f) => match f.sense(k as u64, &StateVector::from_column_slice(&s)) {
+                Sensed::Publish { tick, x: y } => {
+                    Some((tick, [y[0], y[1], y[2], y[3], y[4], y[5]]))
+                }
+                Sensed::Drop => None,
+            },
         };
-        sim.step(applied, dt);
-
-        // Bookkeeping on the true state at t (not on what the controller saw).
-        let i = out.stage as usize;
-        stage_steps[i] += 1;
-        if k > 0 {
-            if u * prev_u < 0.0 {
-                sign_changes[i] += 1;
+        if let Some((tick, mut x)) = sensed {
+            if estimate {
+                (x[1], x[3], x[5]) = (0.0, 0.0, 0.0);
             }
-            let du = (u - prev_u).abs();
-            du_sum[i] += du;
-            du_max[i] = du_max[i].max(du);
-        }
-        prev_u = u;
-        max_u = max_u.max(u.abs());
-        judge.sample(t, &[s[0], s[1], s[2], s[3], s[4], s[5]]);
-        if cfg.record {
-            trajectory.push(Row {
-                t,
-                x: [s[0], s[1], s[2], s[3], s[4], s[5]],
-                u,
-                stage: out.stage,
+            let out = controller.step(&Measurement {
+                t: tick as f64 * dt,
+                x,
+                velocities_valid: !estimate,
             });
+            answer = (out.u, out.stage);
+        }
+        let (u, stage) = answer;
+        applied = match faults.as_mut() {
+            None => u,
+            Some(f) => f.actuate(k as u64, u).unwrap_or(applied),
+        };
+        plant.write(applied);
+        plant.advance(dt);
+
+        tally.count(k, u, stage);
+        judge.sample(t, &s);
+        if cfg.record {
+            trajectory.push(Row { t, x: s, u, stage });
         }
     }
     let end_t = steps as f64 * dt;
-    let verdict = judge.verdict(end_t, sim.end_stop_hits());
-    let mut stage_times_s = BTreeMap::new();
-    let mut chattering = BTreeMap::new();
-    for stage in STAGES {
-        let i = stage as usize;
-        let n = stage_steps[i];
-        if n == 0 {
-            continue;
-        }
-        let time = n as f64 * dt;
-        stage_times_s.insert(stage_name(stage), time);
-        chattering.insert(
-            stage_name(stage),
-            Chatter {
-                sign_changes_per_s: sign_changes[i] as f64 / time,
-                mean_abs_du: du_sum[i] / n as f64,
-                max_abs_du: du_max[i],
-            },
-        );
-    }
+    let end_stop_hits = plant.health().end_stop_hits;
+    let verdict = judge.verdict(end_t, end_stop_hits);
+    let (stage_times_s, chattering) = tally.stages(dt);
     let log = controller.supervisor().log();
-    let fs = sim.state();
     let summary = Summary {
         success: verdict.success,
         upright_time_s: verdict.upright_time_s,
         held_from_upright: verdict.held_from_upright,
         max_abs_x_m: verdict.max_abs_x_m,
-        max_abs_u: max_u,
+        max_abs_u: tally.max_u,
         stage_times_s,
         rail_touched: verdict.rail_touched,
-        end_stop_hits: sim.end_stop_hits(),
+        end_stop_hits,
         held_at_end: verdict.held_at_end,
         duration_s: end_t,
-        final_state: [fs[0], fs[1], fs[2], fs[3], fs[4], fs[5]],
+        final_state: plant.read().x,
         chattering,
         transitions: log
             .entries()
