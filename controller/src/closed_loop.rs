@@ -280,6 +280,18 @@ impl Tally {
     }
 }
 
+/// The sensor path of tick `k` for the true state `s`: the sample the controller sees and the
+/// tick it was taken at, or `None` when the path withholds it.
+fn sense(faults: Option<&mut FaultInjector>, k: u64, s: [f64; 6]) -> Option<(u64, [f64; 6])> {
+    let Some(f) = faults else {
+        return Some((k, s));
+    };
+    match f.sense(k, &StateVector::from_column_slice(&s)) {
+        Sensed::Publish { tick, x: y } => Some((tick, [y[0], y[1], y[2], y[3], y[4], y[5]])),
+        Sensed::Drop => None,
+    }
+}
+
 /// Runs the closed loop on `plant`, any backend that simulates (its own parameters, limits
 /// and initial state: `cfg`'s `plant`, `limits`, `substeps` and `initial` describe only the
 /// simulator [`run`] builds). Kicks need a backend that can take them.
@@ -319,16 +331,7 @@ pub fn run_on<B: Backend>(cfg: &RunConfig, mut plant: B) -> anyhow::Result<RunRe
         }
         // The true state at t; the controller sees it through the sensor path.
         let s = plant.read().x;
-        let sensed = match faults.as_mut() {
-            None => Some((k as u64, s)),
-            Some(f) => match f.sense(k as u64, &StateVector::from_column_slice(&s)) {
-                Sensed::Publish { tick, x: y } => {
-                    Some((tick, [y[0], y[1], y[2], y[3], y[4], y[5]]))
-                }
-                Sensed::Drop => None,
-            },
-        };
-        if let Some((tick, mut x)) = sensed {
+        if let Some((tick, mut x)) = sense(faults.as_mut(), k as u64, s) {
             if estimate {
                 (x[1], x[3], x[5]) = (0.0, 0.0, 0.0);
             }
