@@ -29,6 +29,8 @@ enum Cmd {
     Soak(bench::soak::SoakArgs),
     /// Fault-injection campaign: fault classes x seeds, plant and controller as processes.
     Faults(bench::faults_cmd::FaultsArgs),
+    /// Join the JSON reports of a campaign's shards (`bench faults --shard K/N`) into one.
+    FaultsMerge(bench::faults_cmd::shard::MergeArgs),
     /// Calibrate a rig: excitation run, identification, swing-up with the identified model.
     Calibrate(bench::calibrate::CalibrateArgs),
     /// The pong side of the ping-pong floor (spawned by the harness).
@@ -44,6 +46,7 @@ fn main() -> ExitCode {
         Cmd::Loop(args) => bench::loop_cmd::run(args),
         Cmd::Floors(args) => bench::floors_cmd::run(args),
         Cmd::Faults(args) => bench::faults_cmd::run(args),
+        Cmd::FaultsMerge(args) => bench::faults_cmd::shard::run(args),
         Cmd::Soak(args) => bench::soak::run(args),
         Cmd::Calibrate(args) => bench::calibrate::run(args),
         Cmd::Pong(args) => bench::floor_pingpong::pong_main(args).map(|()| ExitCode::SUCCESS),

@@ -6,12 +6,12 @@ use std::str::FromStr;
 use anyhow::Context;
 use controller::campaign::{self, Case, KICK_T, RigRanges};
 use controller::closed_loop::Kick;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::{DURATION_S, FaultCase, KILL_RECOVERY_S, KillPlan, KillTarget};
 
 /// A fault class: what is wrong in every case of its row of the matrix.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum FaultClass {
     Nominal,

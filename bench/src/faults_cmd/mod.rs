@@ -13,11 +13,13 @@
 //! ```text
 //! bench faults                       # every class, 4 seeds each
 //! bench faults --cases 20 --classes noise,kick --json out/faults.json
+//! bench faults --cases 200 --shard 3/8 --json shard-3.json   # one job of eight
+//! bench faults-merge shard-*.json --json faults.json          # the report one run gives
 //! ```
 //!
 //! The command in its parts: [`class`] builds the cases, [`orchestrate`] runs the processes of
 //! one case, [`collect`] reads what they wrote, [`analyse`] judges it (pure), [`render`] prints
-//! the table.
+//! the table; [`shard`] splits a campaign across machines and merges it back.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -28,7 +30,7 @@ use controller::campaign::{self, Case, KICK_T};
 use plant::Params;
 use plant::runner::ClockMode;
 use plant::runtime::flags::within;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::harness::{Binaries, Build};
 
@@ -37,8 +39,10 @@ pub mod class;
 pub mod collect;
 pub mod orchestrate;
 pub mod render;
+pub mod shard;
 
 pub use class::{FaultClass, make_case};
+pub use shard::Shard;
 
 /// Which process a kill case ends.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -100,6 +104,10 @@ pub struct FaultsArgs {
     /// No progress lines.
     #[arg(long)]
     pub quiet: bool,
+    /// Run only shard K of N: every N-th case of the matrix from the K-th (1 <= K <= N <=
+    /// 100000); `bench faults-merge` joins the shards' `--json` reports.
+    #[arg(long, value_name = "K/N")]
+    pub shard: Option<Shard>,
 }
 
 /// One case of the matrix: what the plant and controller are told.
@@ -131,7 +139,7 @@ pub struct FaultCase {
 }
 
 /// What one case did.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CaseResult {
     pub class: FaultClass,
     pub seed: u64,
@@ -168,7 +176,7 @@ pub struct CaseResult {
 }
 
 /// Success rate of one class.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ClassRate {
     pub class: FaultClass,
     pub cases: u64,
@@ -179,12 +187,15 @@ pub struct ClassRate {
 }
 
 /// The campaign's JSON.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct FaultsReport {
     pub command: String,
     pub clock: ClockMode,
     pub preset: String,
     pub duration_s: f64,
+    /// The shard this run was (absent for a whole campaign).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shard: Option<Shard>,
     pub cases: Vec<CaseResult>,
     pub classes: Vec<ClassRate>,
 }
@@ -199,11 +210,16 @@ pub fn run(args: FaultsArgs) -> anyhow::Result<ExitCode> {
     } else {
         args.classes.clone()
     };
+    // Each case keeps its position in the whole matrix (its output directory's number).
     let mut cases = Vec::new();
     for &class in &classes {
         for i in 0..args.cases {
-            cases.push(make_case(class, args.seed + i)?);
+            let position = cases.len();
+            cases.push((position, make_case(class, args.seed + i)?));
         }
+    }
+    if let Some(shard) = args.shard {
+        cases.retain(|(position, _)| shard.takes(*position));
     }
     controller::Config::load(&args.preset)
         .with_context(|| format!("--preset {:?}", args.preset))?;
@@ -215,10 +231,11 @@ pub fn run(args: FaultsArgs) -> anyhow::Result<ExitCode> {
     let bins = Binaries::locate(Build::WhenStale)?;
     if !args.quiet {
         eprintln!(
-            "bench faults: {} cases ({} classes x {} seeds), {} clock, {DURATION_S} s each (kill cases longer, rig cases {} s), outputs in {}",
+            "bench faults: {} cases ({} classes x {} seeds{}), {} clock, {DURATION_S} s each (kill cases longer, rig cases {} s), outputs in {}",
             cases.len(),
             classes.len(),
             args.cases,
+            args.shard.map_or(String::new(), |s| format!(", shard {s}")),
             args.clock.as_str(),
             campaign::RIG_DURATION_S,
             out_root.display()
@@ -226,8 +243,8 @@ pub fn run(args: FaultsArgs) -> anyhow::Result<ExitCode> {
     }
     let started = Instant::now();
     let mut results = Vec::with_capacity(cases.len());
-    for (i, case) in cases.iter().enumerate() {
-        let r = run_case(&bins, &args, case, i, &out_root)?;
+    for (i, (position, case)) in cases.iter().enumerate() {
+        let r = run_case(&bins, &args, case, *position, &out_root)?;
         if !args.quiet {
             render::progress_line(i, cases.len(), &r);
         }
@@ -246,6 +263,7 @@ pub fn run(args: FaultsArgs) -> anyhow::Result<ExitCode> {
         clock: args.clock,
         preset: args.preset.clone(),
         duration_s: DURATION_S,
+        shard: args.shard,
         cases: results,
         classes: rates,
     };
