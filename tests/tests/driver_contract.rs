@@ -246,15 +246,8 @@ fn the_driver_keeps_the_contract_in_lockstep() {
 /// state checked as in [`run_suite`], seq consecutive (the check of every state), plant time
 /// exactly `seq x period`, and a clean end on SIGTERM.
 fn run_lockstep_suite(tag: &str, words: &[String]) {
-    let _one = ONE_AT_A_TIME
-        .lock()
-        .unwrap_or_else(std::sync::PoisonError::into_inner);
-    let fx = Fixture::new(tag);
-    let name = fx.loop_name("d");
-    let loop_name = LoopName::new(&name).unwrap();
-    let bus = ControllerEndpoint::controller(&loop_name, &fx.bus_args(), WaitMode::Event).unwrap();
-    let mut driver = fx.spawn("driver", driver_command(&fx, &name, words));
-    let mut ck = Checker::new(bus);
+    let _one = one_at_a_time();
+    let (_fx, mut ck, mut driver) = start(tag, words);
     let mut s = ck.next();
     assert!(
         s.flags & StateFlags::LOCKSTEP != 0 && s.flags & StateFlags::SIMULATED != 0,
@@ -291,18 +284,28 @@ fn answer_with(
 /// 2-core machine starve each other of answers.
 static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
-/// The suite against the driver `words` (program and arguments); panics at the first rule broken.
-fn run_suite(tag: &str, words: &[String]) {
-    let _one = ONE_AT_A_TIME
+/// The turn of one suite (a suite that failed before leaves the turn free, not poisoned).
+fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME
         .lock()
-        .unwrap_or_else(std::sync::PoisonError::into_inner);
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+/// The suite's side on a loop of its own, up before the driver `words` starts: the fixture
+/// (kept until the end: it owns the namespace), the checker on the bus, the driver.
+fn start(tag: &str, words: &[String]) -> (Fixture, Checker, Reaped) {
     let fx = Fixture::new(tag);
     let name = fx.loop_name("d");
     let loop_name = LoopName::new(&name).unwrap();
-    let bus_args = fx.bus_args();
-    let bus = ControllerEndpoint::controller(&loop_name, &bus_args, WaitMode::Event).unwrap();
-    let mut driver = fx.spawn("driver", driver_command(&fx, &name, words));
-    let mut ck = Checker::new(bus);
+    let bus = ControllerEndpoint::controller(&loop_name, &fx.bus_args(), WaitMode::Event).unwrap();
+    let driver = fx.spawn("driver", driver_command(&fx, &name, words));
+    (fx, Checker::new(bus), driver)
+}
+
+/// The suite against the driver `words` (program and arguments); panics at the first rule broken.
+fn run_suite(tag: &str, words: &[String]) {
+    let _one = one_at_a_time();
+    let (_fx, mut ck, mut driver) = start(tag, words);
 
     // 1. Hold still (u = 0) for 200 states: every state checked.
     let first = ck.next();
