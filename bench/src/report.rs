@@ -7,7 +7,7 @@ use std::path::Path;
 use std::time::Duration;
 
 use hdrhistogram::Histogram;
-use hdrhistogram::serialization::V2Serializer;
+use hdrhistogram::serialization::V2DeflateSerializer;
 use hdrhistogram::serialization::interval_log::{IntervalLogWriterBuilder, Tag};
 use serde::{Deserialize, Serialize};
 
@@ -419,7 +419,9 @@ fn write_interval_log_to(
     run: Duration,
     histograms: &[(&str, &Histogram<u64>)],
 ) -> io::Result<()> {
-    let mut serializer = V2Serializer::new();
+    // The compressed encoding is the one interval-log readers (HistogramLogProcessor, the
+    // Python `hdrhistogram` package) accept; the plain V2 one they refuse.
+    let mut serializer = V2DeflateSerializer::new();
     {
         let mut writer = IntervalLogWriterBuilder::new()
             .add_comment(comment)

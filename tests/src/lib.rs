@@ -17,6 +17,8 @@ use bench::harness::{Binaries, Build, Launcher, Namespace};
 pub use bench::harness::{ControllerOptions, Loop, Options, PlantOptions, Reaped, StateWatch};
 use bus_types::LoopName;
 
+pub mod python;
+
 /// Default timeout of every wait in the tests: generous, since the machine is shared and
 /// noisy; reaching it fails the test with what the process wrote.
 pub const TIMEOUT: Duration = Duration::from_secs(120);
