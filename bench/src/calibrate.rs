@@ -255,6 +255,7 @@ fn swing_up(
         out_dir: Some(dir.clone()),
         quiet: true,
         no_plots: true,
+        no_mcap: true,
         floor_s: 0.0,
     };
     eprintln!("bench calibrate: swing-up with the identified model");

@@ -11,6 +11,8 @@
 //! * [`harness`]: the binaries, private iceoryx2 namespaces, reaped processes, the launcher
 //!   of a loop's two processes and the watch on its states; the process tests use it too.
 //! * [`calibrate`]: `bench calibrate`, excitation, identification and swing-up in one go.
+//! * [`monitor`]: `bench monitor`, an observer that records a running loop to MCAP
+//!   ([`mcap_record`]: the file, its channels and schemas for Foxglove).
 //! * [`soak`]: the long real-time run: memory over time, every count, the accounting invariants.
 //!
 //! Each command with processes ([`swingup`], [`loop_cmd`], [`soak`], [`faults_cmd`]) is a
@@ -28,6 +30,8 @@ pub mod floors_cmd;
 pub mod harness;
 pub mod histogram_logs;
 pub mod loop_cmd;
+pub mod mcap_record;
+pub mod monitor;
 pub mod plot;
 pub mod report;
 pub mod rt;

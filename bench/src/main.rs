@@ -31,6 +31,8 @@ enum Cmd {
     Faults(bench::faults_cmd::FaultsArgs),
     /// Calibrate a rig: excitation run, identification, swing-up with the identified model.
     Calibrate(bench::calibrate::CalibrateArgs),
+    /// Record a running loop to an MCAP file (Foxglove): an extra subscriber, never a publisher.
+    Monitor(bench::monitor::MonitorArgs),
     /// The pong side of the ping-pong floor (spawned by the harness).
     #[command(name = "__pong", hide = true)]
     Pong(bench::floor_pingpong::PongArgs),
@@ -46,6 +48,7 @@ fn main() -> ExitCode {
         Cmd::Faults(args) => bench::faults_cmd::run(args),
         Cmd::Soak(args) => bench::soak::run(args),
         Cmd::Calibrate(args) => bench::calibrate::run(args),
+        Cmd::Monitor(args) => bench::monitor::run(args),
         Cmd::Pong(args) => bench::floor_pingpong::pong_main(args).map(|()| ExitCode::SUCCESS),
     };
     match result {

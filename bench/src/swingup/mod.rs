@@ -92,6 +92,10 @@ pub struct SwingupArgs {
     /// Skip the PNG plots.
     #[arg(long)]
     pub no_plots: bool,
+    /// No `run.mcap` (the recording of every state and command for Foxglove, by an extra
+    /// subscriber in this process).
+    #[arg(long)]
+    pub no_mcap: bool,
     /// Real time: seconds of each floor (bare periodic loop, raw iceoryx2 ping-pong) measured
     /// first with the same cores, rate, wake-up and priority, to read the loop's figures
     /// against (0 = none) [0, 600] s.
@@ -187,6 +191,13 @@ pub fn run(args: SwingupArgs) -> anyhow::Result<ExitCode> {
         plant_opts = plant_opts.args([OsStr::new("--params"), p.as_os_str()]);
     }
     plant_opts = plant_opts.args(&args.plant_args);
+    let recording = (!args.no_mcap)
+        .then(|| {
+            let geometry = crate::monitor::geometry(args.plant_params.as_deref())?;
+            let path = out_dir.join(crate::mcap_record::FILE_NAME);
+            crate::monitor::Background::start(&loop_name, &ns.bus_args(), &path, geometry)
+        })
+        .transpose()?;
     orchestrate::run_loop(
         &binaries,
         ns,
@@ -199,6 +210,19 @@ pub fn run(args: SwingupArgs) -> anyhow::Result<ExitCode> {
     let written = collect::read_outputs(&out_dir)?;
     let mut summary = trajectory::summarise(&args, wait, &written);
     summary.floors = floors;
+    if let Some(recording) = recording {
+        let r = recording.finish()?;
+        eprintln!(
+            "bench swingup: {}: {} states, {} commands, {} events",
+            crate::mcap_record::FILE_NAME,
+            r.counts.states,
+            r.counts.commands,
+            r.counts.events
+        );
+        summary
+            .files
+            .insert("mcap".into(), crate::mcap_record::FILE_NAME.into());
+    }
 
     // The files and the report.
     render::list_files(&mut summary.files);

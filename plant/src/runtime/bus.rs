@@ -32,6 +32,11 @@ pub type Ipc = ipc::Service;
 
 /// Subscribers allowed per pub-sub service: the peer plus observers (a recorder, a monitor).
 const MAX_SUBSCRIBERS: usize = 8;
+/// The largest subscriber buffer a pub-sub service admits. The loop's own subscribers keep a
+/// buffer of 1 (the latest value); a recording observer asks for this many, so it takes every
+/// sample while it keeps up within this many periods, and drops the oldest (safe overflow)
+/// rather than slowing the publisher when it does not.
+pub(crate) const SUBSCRIBER_MAX_BUFFER: usize = 4096;
 /// Listeners allowed per event service: the peer plus observers.
 const MAX_LISTENERS: usize = 8;
 
@@ -212,7 +217,7 @@ where
     }
 }
 
-fn pubsub<T: ZeroCopySend + std::fmt::Debug + Copy + 'static>(
+pub(crate) fn pubsub<T: ZeroCopySend + std::fmt::Debug + Copy + 'static>(
     node: &Node<Ipc>,
     name: &str,
 ) -> anyhow::Result<PubSubFactory<Ipc, T, ()>> {
@@ -220,7 +225,7 @@ fn pubsub<T: ZeroCopySend + std::fmt::Debug + Copy + 'static>(
         ServiceName::new(name).map_err(|e| anyhow!("{name:?} is not a service name: {e:?}"))?;
     node.service_builder(&service_name)
         .publish_subscribe::<T>()
-        .subscriber_max_buffer_size(1)
+        .subscriber_max_buffer_size(SUBSCRIBER_MAX_BUFFER)
         .history_size(0)
         .enable_safe_overflow(true)
         .max_publishers(1)
@@ -244,7 +249,11 @@ fn event(
 }
 
 /// A node named `<role>/<loop>` on the bus of `args`.
-fn create_node(role: &str, loop_name: &LoopName, args: &BusArgs) -> anyhow::Result<Node<Ipc>> {
+pub(crate) fn create_node(
+    role: &str,
+    loop_name: &LoopName,
+    args: &BusArgs,
+) -> anyhow::Result<Node<Ipc>> {
     let config = iox_config(args)?;
     let node_name = format!("{role}/{}", loop_name.as_str());
     let node_name = NodeName::new(&node_name)
@@ -577,72 +586,7 @@ impl ControllerEndpoint {
     }
 }
 
-/// An observer of one of a loop's sample streams (a live view, a test, a harness timing a
-/// fault in plant time): a subscriber of its own on the loop's service, opened or created with
-/// the loop's QoS, so it may come before or after the loop's processes. It never makes a peer
-/// look present: each side counts the other's publisher too, which an observer has none of.
-///
-/// Field order is drop order: the port goes before its service and the node.
-pub struct Observer<T: ZeroCopySend + std::fmt::Debug + Copy + 'static> {
-    subscriber: Subscriber<Ipc, T, ()>,
-    service: PubSubFactory<Ipc, T, ()>,
-    _node: Node<Ipc>,
-}
-
-impl<T: ZeroCopySend + std::fmt::Debug + Copy + 'static> std::fmt::Debug for Observer<T> {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Observer").finish_non_exhaustive()
-    }
-}
-
-impl Observer<State> {
-    /// Observes the states of `loop_name`.
-    pub fn states(loop_name: &LoopName, args: &BusArgs) -> anyhow::Result<Self> {
-        Self::open(loop_name, args, &loop_name.services().state)
-    }
-}
-
-impl Observer<Command> {
-    /// Observes the commands of `loop_name`.
-    pub fn commands(loop_name: &LoopName, args: &BusArgs) -> anyhow::Result<Self> {
-        Self::open(loop_name, args, &loop_name.services().command)
-    }
-}
-
-impl<T: ZeroCopySend + std::fmt::Debug + Copy + 'static> Observer<T> {
-    fn open(loop_name: &LoopName, args: &BusArgs, service: &str) -> anyhow::Result<Self> {
-        let node = create_node("observer", loop_name, args)?;
-        let factory = pubsub::<T>(&node, service)?;
-        let subscriber = factory
-            .subscriber_builder()
-            .buffer_size(1)
-            .create()
-            .map_err(|e| anyhow!("cannot subscribe to {service:?}: {e:?}"))?;
-        Ok(Self {
-            subscriber,
-            service: factory,
-            _node: node,
-        })
-    }
-
-    /// How many publishers the service has: 1 once the loop's side that sends it is up.
-    pub fn publishers(&self) -> usize {
-        self.service.dynamic_config().number_of_publishers()
-    }
-
-    /// The newest sample that arrived since the last call, if any.
-    pub fn latest(&self) -> anyhow::Result<Option<T>> {
-        let mut newest = None;
-        while let Some(sample) = self
-            .subscriber
-            .receive()
-            .map_err(|e| anyhow!("cannot receive: {e:?}"))?
-        {
-            newest = Some(*sample.payload());
-        }
-        Ok(newest)
-    }
-}
+pub use super::observer::{LoopObserver, Observer};
 
 /// SIGINT/SIGTERM as a flag: the loops poll it and shut down cleanly, writing what they recorded.
 pub mod shutdown {

@@ -3,6 +3,8 @@
 //!
 //! * [`bus`]: the iceoryx2 endpoints of a loop and their QoS, the wait modes, the bus's files,
 //!   the shutdown flag.
+//! * [`observer`]: extra subscribers of a loop's samples (watches, recorders) that never
+//!   publish.
 //! * [`clock`]: how plant time advances (`--clock`).
 //! * [`rt`]: process set-up (pinning, priority, memory locking) and absolute-deadline sleeps.
 //! * [`flags`]: the command-line parsers and ranges both processes' flags use.
@@ -19,6 +21,7 @@ pub mod bus;
 pub mod clock;
 pub mod flags;
 pub mod intervals;
+pub mod observer;
 pub mod output;
 pub mod rt;
 pub mod stream;

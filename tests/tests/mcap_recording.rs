@@ -1,0 +1,136 @@
+//! `bench monitor` records a lockstep loop to MCAP from outside it: every state and every
+//! command (as many as the plant's ticks), with their schemas, the 3D frames, and the first
+//! and last states exactly the plant's trajectory; read back with the `mcap` crate's reader
+//! and with the Python `mcap` package. A monitor ended by SIGTERM finishes its file too.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::process::Command;
+
+use tests::python::{python, read_with};
+use tests::{Fixture, Reaped, TIMEOUT, bin};
+
+/// `bench monitor` on `loop_name` of the fixture's bus, writing `out`, started and up.
+fn monitor(fx: &Fixture, loop_name: &str, out: &Path) -> Reaped {
+    let mut cmd = Command::new(bin("bench"));
+    cmd.args(["monitor", "--loop", loop_name, "--out"])
+        .arg(out)
+        .args(fx.ns.args());
+    let mut m = fx.spawn("monitor", cmd);
+    m.wait_for_stderr("recording loop", TIMEOUT)
+        .expect("the monitor subscribes");
+    m
+}
+
+/// Per topic: (schema name, message count); and the states' JSON in file order.
+fn read_back(path: &Path) -> (BTreeMap<String, (String, u64)>, Vec<serde_json::Value>, u64) {
+    let bytes = std::fs::read(path).expect("the MCAP file");
+    let summary = mcap::Summary::read(&bytes)
+        .expect("a valid summary")
+        .expect("the file has a summary");
+    let stats = summary.stats.expect("statistics");
+    let mut topics = BTreeMap::<String, (String, u64)>::new();
+    let mut states = Vec::new();
+    for message in mcap::MessageStream::new(&bytes).expect("an MCAP file") {
+        let message = message.expect("every record parses");
+        let ch = &message.channel;
+        let schema = ch.schema.as_ref().expect("every channel has a schema");
+        assert_eq!(schema.encoding, "jsonschema");
+        assert_eq!(ch.message_encoding, "json");
+        let entry = topics
+            .entry(ch.topic.clone())
+            .or_insert((schema.name.clone(), 0));
+        entry.1 += 1;
+        let v: serde_json::Value = serde_json::from_slice(&message.data).expect("JSON");
+        if ch.topic == "/state" {
+            let t = v["plant_time_s"].as_f64().unwrap();
+            assert_eq!(
+                message.log_time,
+                (t * 1e9).round() as u64,
+                "log time is plant time"
+            );
+            assert_eq!(Some(message.publish_time), v["t_published_ns"].as_u64());
+            states.push(v);
+        }
+    }
+    (topics, states, stats.message_count)
+}
+
+fn x_of(state: &serde_json::Value) -> [f64; 6] {
+    ["x", "x_dot", "theta1", "theta1_dot", "theta2", "theta2_dot"]
+        .map(|k| state["x"][k].as_f64().expect("finite"))
+}
+
+#[test]
+fn the_monitor_records_every_sample_of_a_lockstep_run() {
+    let fx = Fixture::new("mcap");
+    let name = fx.loop_name("a");
+    let path = fx.dir.join("run.mcap");
+    let mut m = monitor(&fx, &name, &path);
+    fx.run_lockstep(2.0, &[], &[]);
+    m.wait_success(TIMEOUT)
+        .expect("the monitor ends with the run");
+
+    let plant = tests::plant_summary(&fx.out_dir("p"));
+    let ticks = plant.last_seq + 1;
+    let (topics, states, total) = read_back(&path);
+    let count = |t: &str| topics.get(t).map_or(0, |e| e.1);
+    let schema = |t: &str| topics.get(t).map(|e| e.0.as_str());
+    assert_eq!(count("/state"), ticks, "one state per tick: {topics:?}");
+    assert_eq!(count("/command"), ticks, "lockstep: one answer per state");
+    assert_eq!(count("/tf"), ticks);
+    assert_eq!(count("/scene"), 1);
+    assert!(count("/stage") >= 2, "the swing-up changes stage");
+    assert!(count("/events") >= 1, "the end of the run is an event");
+    assert_eq!(total, topics.values().map(|e| e.1).sum::<u64>());
+    assert_eq!(schema("/state"), Some("dip.State"));
+    assert_eq!(schema("/command"), Some("dip.Command"));
+    assert_eq!(schema("/tf"), Some("foxglove.FrameTransforms"));
+    assert_eq!(schema("/scene"), Some("foxglove.SceneUpdate"));
+    assert_eq!(schema("/events"), Some("foxglove.Log"));
+
+    assert!(
+        states.iter().zip(0u64..).all(|(s, k)| s["seq"] == k),
+        "states in order"
+    );
+    let trajectory = tests::trajectory(&fx.out_dir("p"));
+    assert_eq!(x_of(&states[0]), trajectory[0].x, "the first state");
+    let last = states.last().unwrap();
+    assert_eq!(x_of(last), trajectory.last().unwrap().x, "the last state");
+    assert_eq!(x_of(last), plant.final_state);
+    assert_eq!(
+        last["flags"].as_u64().unwrap() & u64::from(bus_types::StateFlags::END_OF_RUN),
+        128
+    );
+
+    // A reader the project did not write.
+    let py = python(&fx.dir);
+    let theirs = read_with(&py, "read_mcap.py", &path);
+    assert_eq!(theirs["message_count"].as_u64(), Some(total));
+    assert!(theirs["chunk_count"].as_u64().unwrap() >= 1);
+    for (topic, (schema, n)) in &topics {
+        let t = &theirs["topics"][topic];
+        assert_eq!(t["schema"].as_str(), Some(schema.as_str()), "{topic}");
+        assert_eq!(t["count"].as_u64(), Some(*n), "{topic}");
+    }
+    assert_eq!(x_of(&theirs["first_state"]), trajectory[0].x);
+    assert_eq!(x_of(&theirs["last_state"]), plant.final_state);
+}
+
+#[test]
+fn a_monitor_stopped_by_sigterm_leaves_a_whole_file() {
+    let fx = Fixture::new("mcapterm");
+    let path = fx.dir.join("idle.mcap");
+    let mut m = monitor(&fx, &fx.loop_name("none"), &path);
+    m.terminate();
+    let status = m.wait_within(TIMEOUT).expect("the monitor exits");
+    assert!(status.success(), "{}", m.stderr_text());
+    let (topics, states, total) = read_back(&path);
+    assert!(states.is_empty());
+    assert_eq!(
+        topics.get("/scene").map(|e| e.1),
+        Some(1),
+        "the drawing only"
+    );
+    assert_eq!(total, 1);
+}
