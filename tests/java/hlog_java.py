@@ -17,6 +17,7 @@ import json
 import os
 import subprocess
 import sys
+import tempfile
 
 JAR = os.environ.get("HDRHISTOGRAM_JAR", "/usr/share/java/hdrhistogram.jar")
 PROCESSOR = "org.HdrHistogram.HistogramLogProcessor"
@@ -38,7 +39,13 @@ def tags(log):
 
 def totals(log, tag):
     """Total count, p50, p99 of `tag` in `log`, as the processor accumulates the intervals."""
-    text = processor("-i", log, "-tag", tag, "-csv", "-outputValueUnitRatio", "1")
+    # With -o the interval lines (and their running totals) go to that file, the
+    # percentile distribution to FILE.hgrm; stdout then holds neither.
+    with tempfile.TemporaryDirectory() as tmp:
+        out = os.path.join(tmp, "intervals")
+        processor("-i", log, "-tag", tag, "-csv", "-outputValueUnitRatio", "1", "-o", out)
+        with open(out) as f:
+            text = f.read()
     rows = [r for r in csv.reader(io.StringIO(text)) if r and not r[0].startswith("#")]
     header, last = rows[0], rows[-1]
     col = {name.strip('"'): i for i, name in enumerate(header)}
