@@ -101,7 +101,8 @@ pub fn run(args: SweepArgs) -> anyhow::Result<ExitCode> {
                 wait.as_str()
             );
             let point_dir = out_dir.join(&dir);
-            let point = match loop_cmd::run_once(&args.opts, *rate, *wait, &point_dir, false) {
+            let point = match loop_cmd::run_once(&args.opts, *rate, *wait, &point_dir, false, false)
+            {
                 Ok(mut run) => {
                     write_failures.extend(loop_cmd::write_outputs(&mut run, &point_dir, true));
                     point_of(&run.report, *rate, *wait, dir)

@@ -8,10 +8,13 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-/// The packages the readers need.
-pub const PACKAGES: [&str; 3] = ["hdrhistogram", "mcap", "zstandard"];
+/// The packages the readers need, pinned (pip's requirements file).
+fn requirements() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("python/requirements.txt")
+}
 
-/// A Python interpreter with [`PACKAGES`], made under `dir` when `DIP_TEST_PYTHON` is unset.
+/// A Python interpreter with the packages of `tests/python/requirements.txt`, made under
+/// `dir` when `DIP_TEST_PYTHON` is unset.
 pub fn python(dir: &Path) -> PathBuf {
     if let Some(p) = std::env::var_os("DIP_TEST_PYTHON") {
         return PathBuf::from(p);
@@ -36,13 +39,14 @@ pub fn python(dir: &Path) -> PathBuf {
             "--quiet",
             "--disable-pip-version-check",
         ])
-        .args(PACKAGES)
+        .arg("-r")
+        .arg(requirements())
         .output()
         .expect("run pip");
     assert!(
         out.status.success(),
-        "pip install {} failed (is the package index reachable? or set DIP_TEST_PYTHON to an interpreter that has them):\n{}",
-        PACKAGES.join(" "),
+        "pip install -r {} failed (is the package index reachable? or set DIP_TEST_PYTHON to an interpreter that has them):\n{}",
+        requirements().display(),
         String::from_utf8_lossy(&out.stderr)
     );
     python

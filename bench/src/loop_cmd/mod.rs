@@ -20,7 +20,8 @@ use crate::report::{self, FloorRatios, LoopReport, Settings, Targets};
 
 pub mod analyse;
 pub mod collect;
-pub mod orchestrate;
+mod monitor_compare;
+mod orchestrate;
 pub mod render;
 
 pub use analyse::{PerTick, analyse_ticks};
@@ -81,6 +82,11 @@ pub struct LoopArgs {
     /// Skip the PNG plots.
     #[arg(long)]
     pub no_plots: bool,
+    /// Then run it again (floors and loop) with `bench monitor`'s recorder subscribed, into
+    /// `with-monitor/` (its `run.mcap` beside the report), and compare the two runs' round
+    /// trips and misses (`monitor-comparison.json`).
+    #[arg(long)]
+    pub with_monitor: bool,
 }
 
 /// One run of the loop with its floors, and what it recorded beyond the report.
@@ -90,14 +96,18 @@ pub struct LoopRun {
     pub lateness_series: Vec<u64>,
     pub floor_lateness_series: Vec<u64>,
     pub histograms: BTreeMap<String, Histogram<u64>>,
+    /// What the MCAP recorder took, when the run was recorded.
+    pub recording: Option<crate::monitor::Recording>,
 }
 
-/// Runs the floors and the loop once, writing the processes' files to `out_dir`.
+/// Runs the floors and the loop once, writing the processes' files to `out_dir`; the loop is
+/// recorded to `out_dir/run.mcap` when `record` is set.
 pub fn run_once(
     opts: &LoopOptions,
     rate: f64,
     wait: WaitMode,
     out_dir: &Path,
+    record: bool,
     progress: bool,
 ) -> anyhow::Result<LoopRun> {
     if !(rate.is_finite() && rate > 0.0 && rate <= 100_000.0) {
@@ -135,7 +145,15 @@ pub fn run_once(
         ticks,
     };
     let floors = orchestrate::measure_floors(opts, &schedule, &mut granted, progress)?;
-    let loop_name = orchestrate::run_loop(opts, &schedule, &binaries, out_dir, progress)?;
+    let mcap = record.then(|| out_dir.join(crate::mcap_record::FILE_NAME));
+    let (loop_name, recording) = orchestrate::run_loop(
+        opts,
+        &schedule,
+        &binaries,
+        out_dir,
+        mcap.as_deref(),
+        progress,
+    )?;
     let written = collect::read_outputs(out_dir)?;
     let per_tick = analyse_ticks(&written.ticks_csv, warmup_ticks, period_ns, deadline_ns)?;
     let figures = analyse::loop_figures(&per_tick, &written);
@@ -178,6 +196,7 @@ pub fn run_once(
         lateness_series: per_tick.lateness_series,
         floor_lateness_series: floors.periodic.lateness_series,
         histograms,
+        recording,
     })
 }
 
@@ -206,8 +225,11 @@ pub fn run(args: LoopArgs) -> anyhow::Result<ExitCode> {
         .clone()
         .unwrap_or_else(|| default_out_dir("loop"));
     prepare_outputs(&out_dir, args.json.as_deref())?;
-    let mut run = run_once(&args.opts, args.rate, args.wait, &out_dir, true)?;
+    let mut run = run_once(&args.opts, args.rate, args.wait, &out_dir, false, true)?;
     let mut failures = write_outputs(&mut run, &out_dir, args.no_plots);
+    if args.with_monitor {
+        failures.extend(monitor_compare::run(&args, &run, &out_dir)?);
+    }
     if let Some(json) = &args.json
         && let Err(e) = timing::write_json(json, &run.report)
     {

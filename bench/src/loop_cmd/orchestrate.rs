@@ -15,6 +15,7 @@ use crate::floor_pingpong::{self, PingPongConfig, PingPongRecord};
 use crate::harness::{
     Binaries, ControllerOptions, Launcher, Loop, LoopFlags, Namespace, PlantOptions,
 };
+use crate::monitor::{Background, Recording};
 use crate::report::Floors;
 
 /// The tick schedule both the floors and the loop keep.
@@ -103,15 +104,17 @@ pub fn measure_floors(
     })
 }
 
-/// Runs the loop's two processes on a loop name of their own until the plant ends; returns
-/// the loop name.
+/// Runs the loop's two processes on a loop name of their own until the plant ends, recorded
+/// to the MCAP file `record_to` when given (by `bench monitor`'s recorder on a thread of this
+/// process, subscribed before the processes start); returns the loop name and the recording.
 pub fn run_loop(
     opts: &LoopOptions,
     schedule: &Schedule,
     binaries: &Binaries,
     out_dir: &Path,
+    record_to: Option<&Path>,
     progress: bool,
-) -> anyhow::Result<String> {
+) -> anyhow::Result<(String, Option<Recording>)> {
     say(
         progress,
         &format!(
@@ -137,6 +140,12 @@ pub fn run_loop(
         .clock(ClockMode::Realtime)
         .rate(schedule.rate)
         .duration(duration);
+    let recorder = record_to
+        .map(|path| {
+            let geometry = crate::monitor::geometry(None)?;
+            Background::start(&loop_name, &ns.bus_args(), path, geometry)
+        })
+        .transpose()?;
     let mut lp = launcher.launch(
         &flags.apply(plant_opts, Some(opts.plant_cpu)),
         &flags.apply(
@@ -145,10 +154,11 @@ pub fn run_loop(
         ),
     )?;
     wait_for_loop(&mut lp, duration, progress)?;
+    let recording = recorder.map(Background::finish).transpose()?;
     drop(lp);
     drop(launcher);
     drop(ns);
-    Ok(loop_name.as_str().to_owned())
+    Ok((loop_name.as_str().to_owned(), recording))
 }
 
 /// Waits for the plant to finish (with a progress bar), then for the controller.
