@@ -33,6 +33,8 @@ enum Cmd {
     FaultsMerge(bench::faults_cmd::shard::MergeArgs),
     /// Calibrate a rig: excitation run, identification, swing-up with the identified model.
     Calibrate(bench::calibrate::CalibrateArgs),
+    /// Record a running loop to an MCAP file (Foxglove): an extra subscriber, never a publisher.
+    Monitor(bench::monitor::MonitorArgs),
     /// The pong side of the ping-pong floor (spawned by the harness).
     #[command(name = "__pong", hide = true)]
     Pong(bench::floor_pingpong::PongArgs),
@@ -49,6 +51,7 @@ fn main() -> ExitCode {
         Cmd::FaultsMerge(args) => bench::faults_cmd::shard::run(args),
         Cmd::Soak(args) => bench::soak::run(args),
         Cmd::Calibrate(args) => bench::calibrate::run(args),
+        Cmd::Monitor(args) => bench::monitor::run(args),
         Cmd::Pong(args) => bench::floor_pingpong::pong_main(args).map(|()| ExitCode::SUCCESS),
     };
     plant::runtime::flags::exit_code("bench", result)
