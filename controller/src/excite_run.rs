@@ -97,7 +97,10 @@ impl ExciteRun {
             }
         }
         let u = match self.status {
-            Status::Running => self.law.command(t, m.x[0]).clamp(-self.u_max, self.u_max),
+            Status::Running => self
+                .law
+                .command(t, m.x[0], m.x[2], m.x[4])
+                .clamp(-self.u_max, self.u_max),
             Status::Done | Status::Stopped(_) => 0.0,
         };
         ControlOutput {
@@ -186,7 +189,10 @@ mod tests {
             let t = k as f64 * 1e-3;
             let out = run.process(&at(5.0 + t, HANG));
             // The same law up to the rounding of 5 + t - 5.
-            assert!((out.u - law.command(t, 0.0)).abs() < 1e-9, "k {k}");
+            assert!(
+                (out.u - law.command(t, 0.0, HANG[2], HANG[4])).abs() < 1e-9,
+                "k {k}"
+            );
             assert!(!run.ends_run());
         }
         assert_eq!(run.process(&at(6.0, HANG)).u, 0.0);

@@ -11,9 +11,14 @@
 //! Method: the drive by output error (for each lag on a grid refined around the best, the
 //! delivered acceleration is the exact response of the lag to the held commands, and the cart
 //! position is linear in the initial position, velocity and the gain: a linear least squares;
-//! the lag with the smallest residual wins). The rods by equation error: the angles'
+//! the lag with the smallest residual wins). The rods by equation error first: the angles'
 //! rates and accelerations from a Savitzky-Golay fit, the delivered acceleration from the
-//! identified drive, and one linear least squares per row (nalgebra's SVD).
+//! identified drive, and one linear least squares per row (nalgebra's SVD). That fixes the
+//! ratios but not friction, about 1 % of each row beside terms from twice-differentiated
+//! counts (on exact positions, the window's own smoothing leaves joint 1's friction 20-70 %
+//! off). Then the ratios and friction together by output error from there
+//! (`crate::output_error`): the rods simulated from the delivered acceleration to trace the
+//! measured angles, where light damping adds up over the record.
 //!
 //! Pure: no I/O, no clock; it runs on slices.
 
@@ -141,6 +146,15 @@ pub fn identify(rec: &Recording) -> Result<Identified, IdentifyError> {
     let (p2, res2) = least_squares(&x2, &y2, "rod 2's row")?;
     let ratios = [p1[0], p1[1], p2[0], p2[1]];
     let friction_ratios = [p1[2], p1[3], p2[2], p2[3]];
+    let start = [w1[h], w2[h]];
+    let (ratios, friction_ratios) = crate::output_error::refined(
+        rec,
+        h,
+        start,
+        (tau.value, gain.value),
+        ratios,
+        friction_ratios,
+    );
     let params = params_from(ratios, friction_ratios, tau.value, gain.value)?;
     Ok(Identified {
         params,
@@ -220,7 +234,7 @@ fn check(rec: &Recording) -> Result<(), IdentifyError> {
 
 /// The delivered acceleration at each sample: the first-order lag `tau` with gain `gain`,
 /// started at rest, driven by the held commands (exact over each period).
-fn delivered(u: &[f64], dt: f64, tau: f64, gain: f64) -> Vec<f64> {
+pub(crate) fn delivered(u: &[f64], dt: f64, tau: f64, gain: f64) -> Vec<f64> {
     let decay = if tau > 0.0 { (-dt / tau).exp() } else { 0.0 };
     let mut out = Vec::with_capacity(u.len());
     let mut d = 0.0;
@@ -507,10 +521,11 @@ mod tests {
             let t = k as f64 * dt;
             let s = *sim.state();
             let xm = quantize(s[0], cart_step);
-            let uk = law.command(t, xm);
+            let (th1m, th2m) = (quantize(s[2], angle_step), quantize(s[4], angle_step));
+            let uk = law.command(t, xm, th1m, th2m);
             x.push(xm);
-            th1.push(quantize(s[2], angle_step));
-            th2.push(quantize(s[4], angle_step));
+            th1.push(th1m);
+            th2.push(th2m);
             u.push(uk);
             sim.step(uk, dt);
         }
@@ -529,6 +544,17 @@ mod tests {
         .unwrap()
     }
 
+    /// Joint friction over p1 (joint 1) or p2 (joint 2), the scale the rods fix (module docs).
+    fn friction(p: &Params) -> [f64; 4] {
+        let c = p.coefficients();
+        [
+            p.joint1_viscous / c.p1,
+            p.joint1_coulomb / c.p1,
+            p.joint2_viscous / c.p2,
+            p.joint2_coulomb / c.p2,
+        ]
+    }
+
     fn rel(found: f64, truth: f64) -> f64 {
         (found - truth).abs() / truth.abs()
     }
@@ -541,7 +567,7 @@ mod tests {
         let c = truth.coefficients();
         let found = [id.ratios[0], id.ratios[1], id.ratios[2], id.ratios[3]].map(|e| e.value);
         let want = [c.a / c.p1, c.b / c.p1, c.b / c.p2, c.d / c.p2];
-        // Within 2 %: what remains is the Savitzky-Golay window's own smoothing.
+        // Within 2 % (the output error leaves far less).
         for (f, w) in found.iter().zip(want) {
             assert!(rel(*f, w) < 0.02, "ratios {found:?} want {want:?}");
         }
@@ -551,9 +577,10 @@ mod tests {
         );
         assert!((p.actuator_tau - truth.actuator_tau).abs() < 5e-4, "{id:?}");
         assert!(rel(p.actuator_gain, truth.actuator_gain) < 0.01, "{id:?}");
-        // Joint 2's viscous friction is seen through rod 2's own row; joint 1's, beside rod 1's
-        // far larger inertial and gravity terms, is not yet found to 20 % by this excitation.
-        assert!(rel(p.joint2_viscous, truth.joint2_viscous) < 0.2, "{p:?}");
+        let (found, want) = (friction(&p), friction(&truth));
+        for (f, w) in found.iter().zip(want) {
+            assert!(rel(*f, w) < 0.05, "friction {found:?} want {want:?}");
+        }
     }
 
     #[test]
@@ -586,6 +613,10 @@ mod tests {
         );
         assert!((p.actuator_tau - truth.actuator_tau).abs() < 2e-3, "{id:?}");
         assert!(rel(p.actuator_gain, truth.actuator_gain) < 0.03, "{id:?}");
+        let (found, want) = (friction(&p), friction(&truth));
+        for (f, w) in found.iter().zip(want) {
+            assert!(rel(*f, w) < 0.2, "friction {found:?} want {want:?}");
+        }
     }
 
     #[test]

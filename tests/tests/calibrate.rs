@@ -109,6 +109,32 @@ fn excite_over_the_bus_stays_safe_and_its_recording_identifies_the_rig() {
         p.actuator_tau,
         truth.actuator_tau
     );
+    // Joint friction over p1 (joint 1) or p2 (joint 2), the scale the rods fix.
+    let (ct, cp) = (truth.coefficients(), p.coefficients());
+    for (name, found, want) in [
+        (
+            "joint1_viscous",
+            p.joint1_viscous / cp.p1,
+            truth.joint1_viscous / ct.p1,
+        ),
+        (
+            "joint1_coulomb",
+            p.joint1_coulomb / cp.p1,
+            truth.joint1_coulomb / ct.p1,
+        ),
+        (
+            "joint2_viscous",
+            p.joint2_viscous / cp.p2,
+            truth.joint2_viscous / ct.p2,
+        ),
+        (
+            "joint2_coulomb",
+            p.joint2_coulomb / cp.p2,
+            truth.joint2_coulomb / ct.p2,
+        ),
+    ] {
+        assert!(rel(found, want) < 0.2, "{name}: {found} vs {want}");
+    }
 
     // The plant's trajectory CSV (true positions) identifies the rig too.
     let csv = plant::runtime::timing::trajectory_path(&fx.out_dir("p"));
