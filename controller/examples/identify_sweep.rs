@@ -1,11 +1,14 @@
 //! Calibration Monte Carlo: `identify_sweep [N] [SEED] [PRESET]`.
 //!
 //! For N random rigs (`RigRanges::RIG`: parameters +-25 %, lag 0-20 ms, gain 0.8-1.2, joint
-//! friction), a 20 s excitation run (`controller::excite`) measured by the rig's encoders
+//! friction), a 20 s excitation run (`controller::excite`; its largest `|x|` and rod swing are
+//! printed) measured by the rig's encoders
 //! (4096 counts, 0.1 mm) with 1 mrad of angle noise, then `controller::identify`, then the
 //! swing-up with the identified model as the controller's. Prints, per value, how many rigs are
 //! within the targets (ratios and gain 3 %, lag 2 ms, friction 20 % where the rig has at least
-//! a fifth of the range's friction), and the swing-up rate beside the told and untold ones.
+//! a fifth of the range's friction, and on every rig within 4 % of the range: 20 % of that
+//! floor, as a relative error means nothing for a value near 0), and the swing-up rate beside
+//! the told one, with the median upright time of the rigs swung up with the identified model.
 
 use controller::campaign::{self, RIG_ENCODERS, RigRanges};
 use controller::excite::Excite;
@@ -16,7 +19,9 @@ use plant::{Limits, Model, Params, Simulator, StateVector};
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
 
-fn record(rig: Params, seed: u64) -> [Vec<f64>; 4] {
+/// The excitation run on `rig`: the measured record, and the largest `|x|` and rod swing from
+/// hanging (m, rad) on the way.
+fn record(rig: Params, seed: u64) -> ([Vec<f64>; 4], [f64; 2]) {
     let dt = 0.001;
     let mut sim = Simulator::new(
         Model::new(rig),
@@ -29,17 +34,30 @@ fn record(rig: Params, seed: u64) -> [Vec<f64>; 4] {
     let mut law = Excite::default();
     let [mut x, mut th1, mut th2, mut u] = [vec![], vec![], vec![], vec![]];
     let e = RIG_ENCODERS;
+    let mut extremes = [0.0f64; 2];
     for k in 0..(controller::excite::DEFAULT_DURATION_S / dt) as usize {
         let s = *sim.state();
+        let pi = std::f64::consts::PI;
+        let swing = [s[2], s[4]].map(|th| plant::model::wrap_angle(th - pi).abs());
+        extremes[0] = extremes[0].max(s[0].abs());
+        extremes[1] = extremes[1].max(swing[0]).max(swing[1]);
         let xm = quantize(s[0], e.cart_step_m);
-        let uk = law.command(k as f64 * dt, xm);
+        let a1 = quantize(s[2] + noise.sample(&mut rng), e.angle_step_rad);
+        let a2 = quantize(s[4] + noise.sample(&mut rng), e.angle_step_rad);
+        let uk = law.command(k as f64 * dt, xm, a1, a2);
         x.push(xm);
-        th1.push(quantize(s[2] + noise.sample(&mut rng), e.angle_step_rad));
-        th2.push(quantize(s[4] + noise.sample(&mut rng), e.angle_step_rad));
+        th1.push(a1);
+        th2.push(a2);
         u.push(uk);
         sim.step(uk, dt);
     }
-    [x, th1, th2, u]
+    ([x, th1, th2, u], extremes)
+}
+
+/// The median of `v` (the upper one of an even count), `None` when empty.
+fn median(v: &mut [f64]) -> Option<f64> {
+    v.sort_by(f64::total_cmp);
+    v.get(v.len() / 2).copied()
 }
 
 fn ratios(p: &Params) -> [f64; 4] {
@@ -55,11 +73,15 @@ fn main() -> anyhow::Result<()> {
     let cases = campaign::rig_random_cases(n, seed, &RigRanges::RIG, false);
     let names = ["a/p1", "b/p1", "b/p2", "d/p2"];
     let (mut ok_ratio, mut ok_drive, mut ok_all) = ([0usize; 4], [0usize; 2], 0usize);
-    let (mut fric_ok, mut fric_n) = ([0usize; 4], [0usize; 4]);
+    let (mut fric_ok, mut fric_n, mut fric_abs) = ([0usize; 4], [0usize; 4], [0usize; 4]);
     let (mut up_id, mut up_told, mut failed) = (0usize, 0usize, 0usize);
+    // Upright times of the rigs swung up with the identified model, s.
+    let mut upright_times = vec![];
+    let mut worst = [0.0f64; 2];
     for (i, case) in cases.iter().enumerate() {
         let rig = case.plant();
-        let [x, th1, th2, u] = record(rig, seed * 1000 + i as u64);
+        let ([x, th1, th2, u], [max_x, max_swing]) = record(rig, seed * 1000 + i as u64);
+        worst = [worst[0].max(max_x), worst[1].max(max_swing)];
         let rec = Recording {
             dt: 0.001,
             x: &x,
@@ -114,7 +136,11 @@ fn main() -> anyhow::Result<()> {
             rig.joint2_viscous,
             rig.joint2_coulomb,
         ];
+        let range = [RigRanges::RIG.viscous, RigRanges::RIG.coulomb];
+        let p = [ct.p1, ct.p1, ct.p2, ct.p2];
         for j in 0..4 {
+            let tolerance = 0.04 * range[j % 2] / p[j];
+            fric_abs[j] += ((found[j] - truth[j]).abs() <= tolerance) as usize;
             if raw[j] >= floors[j % 2] {
                 fric_n[j] += 1;
                 fric_ok[j] += (((found[j] - truth[j]) / truth[j]).abs() <= 0.2) as usize;
@@ -123,9 +149,16 @@ fn main() -> anyhow::Result<()> {
         let mut identified = config.clone();
         identified.model = id.params;
         let s = closed_loop::run(&case.run_config(&identified))?.summary;
-        up_id += case.judge(&s) as usize;
+        if case.judge(&s) {
+            up_id += 1;
+            upright_times.extend(s.upright_time_s);
+        }
     }
     println!("identify_sweep {n} rigs, seed {seed}: {failed} refused");
+    println!(
+        "  excitation: max |x| {:.3} m, max rod swing from hanging {:.2} rad",
+        worst[0], worst[1]
+    );
     for j in 0..4 {
         println!("  {:<5} within 3 %: {}/{n}", names[j], ok_ratio[j]);
     }
@@ -142,12 +175,13 @@ fn main() -> anyhow::Result<()> {
     ];
     for j in 0..4 {
         println!(
-            "  {:<16} within 20 %: {}/{} (rigs with >= 1/5 of the range)",
-            fnames[j], fric_ok[j], fric_n[j]
+            "  {:<16} within 20 %: {}/{} (rigs with >= 1/5 of the range); within 4 % of the range: {}/{n}",
+            fnames[j], fric_ok[j], fric_n[j], fric_abs[j]
         );
     }
     println!(
-        "  swing-up with the identified model: {up_id}/{n}; told the true values: {up_told}/{n} (a refused rig counts as failed)"
+        "  swing-up with the identified model: {up_id}/{n}, median upright time {}; told the true values: {up_told}/{n} (a refused rig counts as failed)",
+        median(&mut upright_times).map_or("none".into(), |t| format!("{t:.2} s"))
     );
     Ok(())
 }
