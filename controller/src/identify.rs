@@ -559,11 +559,29 @@ mod tests {
         (found - truth).abs() / truth.abs()
     }
 
+    /// The lengths within `tol[0]` (relative), the drive's lag within `tol[1]` s,
+    /// the gain within `tol[2]` and each friction value within `tol[3]` (relative).
+    fn assert_within(id: &Identified, truth: &Params, tol: [f64; 4]) {
+        let p = id.params;
+        assert!(
+            rel(p.l1, truth.l1) < tol[0] && rel(p.l2, truth.l2) < tol[0],
+            "{p:?}"
+        );
+        assert!(
+            (p.actuator_tau - truth.actuator_tau).abs() < tol[1],
+            "{id:?}"
+        );
+        assert!(rel(p.actuator_gain, truth.actuator_gain) < tol[2], "{id:?}");
+        let (found, want) = (friction(&p), friction(truth));
+        for (f, w) in found.iter().zip(want) {
+            assert!(rel(*f, w) < tol[3], "friction {found:?} want {want:?}");
+        }
+    }
+
     #[test]
     fn exact_positions_give_the_rig_back() {
         let truth = rig();
         let id = identified(truth, 0.0, 0.0);
-        let p = id.params;
         let c = truth.coefficients();
         let found = [id.ratios[0], id.ratios[1], id.ratios[2], id.ratios[3]].map(|e| e.value);
         let want = [c.a / c.p1, c.b / c.p1, c.b / c.p2, c.d / c.p2];
@@ -571,16 +589,7 @@ mod tests {
         for (f, w) in found.iter().zip(want) {
             assert!(rel(*f, w) < 0.02, "ratios {found:?} want {want:?}");
         }
-        assert!(
-            rel(p.l1, truth.l1) < 0.01 && rel(p.l2, truth.l2) < 0.01,
-            "{p:?}"
-        );
-        assert!((p.actuator_tau - truth.actuator_tau).abs() < 5e-4, "{id:?}");
-        assert!(rel(p.actuator_gain, truth.actuator_gain) < 0.01, "{id:?}");
-        let (found, want) = (friction(&p), friction(&truth));
-        for (f, w) in found.iter().zip(want) {
-            assert!(rel(*f, w) < 0.05, "friction {found:?} want {want:?}");
-        }
+        assert_within(&id, &truth, [0.01, 5e-4, 0.01, 0.05]);
     }
 
     #[test]
@@ -606,17 +615,7 @@ mod tests {
     fn rig_encoders_identify_within_the_targets() {
         let truth = rig();
         let id = identified(truth, 2.0 * std::f64::consts::PI / 4096.0, 1e-4);
-        let p = id.params;
-        assert!(
-            rel(p.l1, truth.l1) < 0.03 && rel(p.l2, truth.l2) < 0.03,
-            "{p:?}"
-        );
-        assert!((p.actuator_tau - truth.actuator_tau).abs() < 2e-3, "{id:?}");
-        assert!(rel(p.actuator_gain, truth.actuator_gain) < 0.03, "{id:?}");
-        let (found, want) = (friction(&p), friction(&truth));
-        for (f, w) in found.iter().zip(want) {
-            assert!(rel(*f, w) < 0.2, "friction {found:?} want {want:?}");
-        }
+        assert_within(&id, &truth, [0.03, 2e-3, 0.03, 0.2]);
     }
 
     #[test]

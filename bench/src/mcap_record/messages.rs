@@ -32,14 +32,19 @@ fn time(out: &mut String, ns: u64) {
     );
 }
 
-/// The `dip.State` message of `s`.
-pub fn state(out: &mut String, s: &State) {
+/// Starts a sample's message afresh with the fields every sample carries.
+fn header(out: &mut String, contract_version: u32, flags: u32, seq: u64) {
     out.clear();
     let _ = write!(
         out,
-        "{{\"contract_version\":{},\"flags\":{},\"seq\":{},\"plant_time_s\":",
-        s.contract_version, s.flags, s.seq
+        "{{\"contract_version\":{contract_version},\"flags\":{flags},\"seq\":{seq}"
     );
+}
+
+/// The `dip.State` message of `s`.
+pub fn state(out: &mut String, s: &State) {
+    header(out, s.contract_version, s.flags, s.seq);
+    out.push_str(",\"plant_time_s\":");
     num(out, s.plant_time_s);
     let _ = write!(
         out,
@@ -70,12 +75,8 @@ pub fn state(out: &mut String, s: &State) {
 
 /// The `dip.Command` message of `c`, with the name of its stage.
 pub fn command(out: &mut String, c: &Command) {
-    out.clear();
-    let _ = write!(
-        out,
-        "{{\"contract_version\":{},\"flags\":{},\"seq\":{},\"u\":",
-        c.contract_version, c.flags, c.seq
-    );
+    header(out, c.contract_version, c.flags, c.seq);
+    out.push_str(",\"u\":");
     num(out, c.u);
     let _ = write!(
         out,
