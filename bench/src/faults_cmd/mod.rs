@@ -139,7 +139,7 @@ pub struct FaultCase {
 }
 
 /// What one case did.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct CaseResult {
     pub class: FaultClass,
     pub seed: u64,
@@ -176,7 +176,7 @@ pub struct CaseResult {
 }
 
 /// Success rate of one class.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct ClassRate {
     pub class: FaultClass,
     pub cases: u64,
