@@ -103,7 +103,7 @@ pub fn merge(shards: Vec<(String, FaultsReport)>, command: String) -> anyhow::Re
     let Some((first_name, first)) = shards.first() else {
         bail!("no shard reports given");
     };
-    let Some(count) = first.shard.map(|s| s.count) else {
+    let Some(count) = first.shard.map(|s| s.count.min(MAX_SHARDS)) else {
         bail!("{first_name} is not a shard (run with --shard K/N)");
     };
     let mut seen = vec![false; count as usize];
@@ -112,6 +112,9 @@ pub fn merge(shards: Vec<(String, FaultsReport)>, command: String) -> anyhow::Re
         let Some(shard) = report.shard else {
             bail!("{name} is not a shard (run with --shard K/N)");
         };
+        if shard.index == 0 || shard.index > shard.count || shard.count > MAX_SHARDS {
+            bail!("{name} names shard {shard}, not K/N with 1 <= K <= N <= {MAX_SHARDS}");
+        }
         if shard.count != count {
             bail!("{name} is shard {shard}, the others are of {count}");
         }
@@ -166,6 +169,25 @@ mod tests {
         assert_eq!("2/5".parse(), Ok(Shard { index: 2, count: 5 }));
         for bad in ["0/5", "6/5", "1/0", "5", "a/b", "1/100001", "-1/2"] {
             assert!(bad.parse::<Shard>().is_err(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn a_report_naming_an_impossible_shard_is_refused_not_a_panic() {
+        let report = |index, count| FaultsReport {
+            command: String::new(),
+            clock: plant::runner::ClockMode::Lockstep,
+            preset: "default".into(),
+            duration_s: 25.0,
+            shard: Some(Shard { index, count }),
+            cases: vec![],
+            classes: vec![],
+        };
+        for (index, count) in [(0, 2), (3, 2), (1, u64::MAX)] {
+            let err = merge(vec![("a.json".into(), report(index, count))], String::new())
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains("a.json names shard"), "{err}");
         }
     }
 
