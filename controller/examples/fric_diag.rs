@@ -5,52 +5,11 @@
 //! or off, so a friction error can be put on the noise, the counts or the method. Prints, per
 //! friction value, the rigs within 20 % (of those with at least a fifth of the range) and
 //! within 4 % of the range; `v` prints each rig's errors too.
-use controller::campaign::{self, RIG_ENCODERS, RigRanges};
-use controller::excite::Excite;
-use controller::identify::{self, Recording};
-use plant::faults::quantize;
-use plant::{Limits, Model, Params, Simulator, StateVector};
-use rand::SeedableRng;
-use rand_distr::{Distribution, Normal};
+#[path = "common/excitation.rs"]
+mod excitation;
 
-fn record(rig: Params, seed: u64, noise_on: bool, quant_on: bool) -> ([Vec<f64>; 4], f64, f64) {
-    let dt = 0.001;
-    let mut sim = Simulator::new(
-        Model::new(rig),
-        Limits::default(),
-        4,
-        StateVector::from(plant::model::HANGING),
-    );
-    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
-    let noise = Normal::new(0.0, if noise_on { 1e-3 } else { 0.0 }).expect("a finite sigma");
-    let mut law = Excite::default();
-    let [mut x, mut th1, mut th2, mut u] = [vec![], vec![], vec![], vec![]];
-    let e = RIG_ENCODERS;
-    let (qa, qc) = if quant_on {
-        (e.angle_step_rad, e.cart_step_m)
-    } else {
-        (0.0, 0.0)
-    };
-    let (mut maxx, mut maxd) = (0.0f64, 0.0f64);
-    for k in 0..(controller::excite::DEFAULT_DURATION_S / dt) as usize {
-        let s = *sim.state();
-        maxx = maxx.max(s[0].abs());
-        let pi = std::f64::consts::PI;
-        maxd = maxd
-            .max(plant::model::wrap_angle(s[2] - pi).abs())
-            .max(plant::model::wrap_angle(s[4] - pi).abs());
-        let xm = quantize(s[0], qc);
-        let a1 = quantize(s[2] + noise.sample(&mut rng), qa);
-        let a2 = quantize(s[4] + noise.sample(&mut rng), qa);
-        let uk = law.command(k as f64 * dt, xm, a1, a2);
-        x.push(xm);
-        th1.push(a1);
-        th2.push(a2);
-        u.push(uk);
-        sim.step(uk, dt);
-    }
-    ([x, th1, th2, u], maxx, maxd)
-}
+use controller::campaign::{self, RigRanges};
+use controller::identify::{self, Recording};
 
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().collect();
@@ -66,7 +25,12 @@ fn main() -> anyhow::Result<()> {
     let t0 = std::time::Instant::now();
     for (i, case) in cases.iter().enumerate() {
         let rig = case.plant();
-        let ([x, th1, th2, u], mx, md) = record(rig, seed * 1000 + i as u64, noise_on, quant_on);
+        let ([x, th1, th2, u], [mx, md]) = excitation::record(
+            rig,
+            seed * 1000 + i as u64,
+            if noise_on { 1e-3 } else { 0.0 },
+            quant_on,
+        );
         wx = wx.max(mx);
         wd = wd.max(md);
         let rec = Recording {

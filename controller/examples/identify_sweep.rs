@@ -10,49 +10,13 @@
 //! floor, as a relative error means nothing for a value near 0), and the swing-up rate beside
 //! the told one, with the median upright time of the rigs swung up with the identified model.
 
-use controller::campaign::{self, RIG_ENCODERS, RigRanges};
-use controller::excite::Excite;
+#[path = "common/excitation.rs"]
+mod excitation;
+
+use controller::campaign::{self, RigRanges};
 use controller::identify::{self, Recording};
 use controller::{Config, closed_loop};
-use plant::faults::quantize;
-use plant::{Limits, Model, Params, Simulator, StateVector};
-use rand::SeedableRng;
-use rand_distr::{Distribution, Normal};
-
-/// The excitation run on `rig`: the measured record, and the largest `|x|` and rod swing from
-/// hanging (m, rad) on the way.
-fn record(rig: Params, seed: u64) -> ([Vec<f64>; 4], [f64; 2]) {
-    let dt = 0.001;
-    let mut sim = Simulator::new(
-        Model::new(rig),
-        Limits::default(),
-        4,
-        StateVector::from(plant::model::HANGING),
-    );
-    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
-    let noise = Normal::new(0.0, 1e-3).expect("a valid deviation");
-    let mut law = Excite::default();
-    let [mut x, mut th1, mut th2, mut u] = [vec![], vec![], vec![], vec![]];
-    let e = RIG_ENCODERS;
-    let mut extremes = [0.0f64; 2];
-    for k in 0..(controller::excite::DEFAULT_DURATION_S / dt) as usize {
-        let s = *sim.state();
-        let pi = std::f64::consts::PI;
-        let swing = [s[2], s[4]].map(|th| plant::model::wrap_angle(th - pi).abs());
-        extremes[0] = extremes[0].max(s[0].abs());
-        extremes[1] = extremes[1].max(swing[0]).max(swing[1]);
-        let xm = quantize(s[0], e.cart_step_m);
-        let a1 = quantize(s[2] + noise.sample(&mut rng), e.angle_step_rad);
-        let a2 = quantize(s[4] + noise.sample(&mut rng), e.angle_step_rad);
-        let uk = law.command(k as f64 * dt, xm, a1, a2);
-        x.push(xm);
-        th1.push(a1);
-        th2.push(a2);
-        u.push(uk);
-        sim.step(uk, dt);
-    }
-    ([x, th1, th2, u], extremes)
-}
+use plant::Params;
 
 /// The median of `v` (the upper one of an even count), `None` when empty.
 fn median(v: &mut [f64]) -> Option<f64> {
@@ -80,7 +44,8 @@ fn main() -> anyhow::Result<()> {
     let mut worst = [0.0f64; 2];
     for (i, case) in cases.iter().enumerate() {
         let rig = case.plant();
-        let ([x, th1, th2, u], [max_x, max_swing]) = record(rig, seed * 1000 + i as u64);
+        let ([x, th1, th2, u], [max_x, max_swing]) =
+            excitation::record(rig, seed * 1000 + i as u64, 1e-3, true);
         worst = [worst[0].max(max_x), worst[1].max(max_swing)];
         let rec = Recording {
             dt: 0.001,
