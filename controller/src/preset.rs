@@ -271,6 +271,9 @@ pub struct SupervisorConfig {
     /// Brake with the deceleration that still stops the cart at `guard_x` when that is more
     /// than `guard_decel` (a drive weaker or slower than believed), instead of `guard_decel`.
     pub guard_feedback: bool,
+    /// The drive's dead time as the guard sees it, s: the cart runs on at its speed this long
+    /// before the braking bites, so the guard plans its stop from that far on.
+    pub guard_lag: f64,
     /// The rail guard hands back only once the cart is inside this |x|, m.
     pub guard_release: f64,
     /// Catch inside the LQR's own basin: stage 2 -> 3 also needs `s' P s / P[th2', th2'] <=
@@ -416,9 +419,10 @@ impl Default for SupervisorConfig {
             catch2_predicted: 0.2,
             lost1: 0.6,
             lost2: 0.4,
-            guard_x: 0.48,
+            guard_x: 0.49,
             guard_decel: 12.0,
             guard_feedback: true,
+            guard_lag: 0.03,
             guard_release: 0.38,
             catch2_basin: 0.0,
             catch2_basin_only: false,

@@ -169,7 +169,7 @@ impl Supervisor {
 
     /// Where the cart would stop braking at the guard's deceleration from `(x, v)`.
     fn stop_point(&self, x: f64, v: f64) -> f64 {
-        x + v * v.abs() / (2.0 * self.cfg.guard_decel)
+        x + v * self.cfg.guard_lag + v * v.abs() / (2.0 * self.cfg.guard_decel)
     }
 
     /// Whether the rail guard must take over at cart state `(x, v)`.
@@ -185,7 +185,7 @@ impl Supervisor {
             // Fed back: the deceleration that still stops the cart at `guard_x` from here, so
             // a drive weaker or slower than believed is made up for on the next periods.
             let decel = if self.cfg.guard_feedback {
-                let room = (self.cfg.guard_x - x.abs()).max(1e-3);
+                let room = (self.cfg.guard_x - x.abs() - v.abs() * self.cfg.guard_lag).max(1e-3);
                 planned.max(v * v / (2.0 * room))
             } else {
                 planned
@@ -348,14 +348,31 @@ mod tests {
         let s = Supervisor::new(cfg);
         // Plenty of room: the planned deceleration.
         assert_eq!(s.guard_command(0.1, 1.0), -cfg.guard_decel);
-        // 2 m/s with 0.08 m left to guard_x needs 25 m/s^2.
+        // 2 m/s at 0.4 m: the room to guard_x less what the drive's dead time runs on.
         let u = s.guard_command(0.4, 2.0);
-        assert!((u + 4.0 / (2.0 * (cfg.guard_x - 0.4))).abs() < 1e-12, "{u}");
+        let room = cfg.guard_x - 0.4 - 2.0 * cfg.guard_lag;
+        assert!((u + 4.0 / (2.0 * room)).abs() < 1e-12, "{u}");
         let fixed = Supervisor::new(SupervisorConfig {
             guard_feedback: false,
             ..cfg
         });
         assert_eq!(fixed.guard_command(0.4, 2.0), -cfg.guard_decel);
+    }
+
+    #[test]
+    fn the_guard_plans_its_stop_from_where_the_drive_dead_time_leaves_the_cart() {
+        let no_lag = Supervisor::new(SupervisorConfig {
+            guard_lag: 0.0,
+            ..SupervisorConfig::default()
+        });
+        let lagged = Supervisor::new(SupervisorConfig {
+            guard_lag: 0.03,
+            ..SupervisorConfig::default()
+        });
+        // 0.3 m out at 1.9 m/s: stops at 0.450 m braking at once, at 0.507 m after 30 ms.
+        assert!(!no_lag.guard_needed(0.3, 1.9));
+        assert!(lagged.guard_needed(0.3, 1.9));
+        assert!(!lagged.guard_needed(0.3, -1.9));
     }
 
     #[test]
@@ -402,7 +419,7 @@ mod tests {
         let mut s = sup();
         let rest = Vector6::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
         assert_eq!(s.decide(0.0, &rest).0, Stage::Balance);
-        // At 0.4 m moving out at 1.5 m/s the cart stops beyond 0.48 m at 12 m/s^2.
+        // At 0.4 m moving out at 1.5 m/s the cart stops beyond guard_x at 12 m/s^2.
         let out = Vector6::new(0.4, 1.5, 0.0, 0.0, 0.0, 0.0);
         assert_eq!(s.decide(1.0, &out), (Stage::RailGuard, true));
         assert!(s.guard_command(0.4, 1.5) < 0.0);

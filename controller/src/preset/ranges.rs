@@ -107,7 +107,7 @@ const Q_NAMES: [&str; 6] = [
 ];
 
 impl SupervisorConfig {
-    pub(super) fn ranges(&self) -> [KeyRange; 18] {
+    pub(super) fn ranges(&self) -> [KeyRange; 19] {
         // A gate of 1e-6 still lets something through; 0 would let nothing.
         let gate = |name, value| (name, value, 1e-6, OFF);
         [
@@ -126,6 +126,7 @@ impl SupervisorConfig {
             gate("supervisor.lost2", self.lost2),
             gate("supervisor.guard_x", self.guard_x),
             ("supervisor.guard_decel", self.guard_decel, 1e-3, ACCEL),
+            ("supervisor.guard_lag", self.guard_lag, 0.0, 1.0),
             gate("supervisor.guard_release", self.guard_release),
             ("supervisor.catch2_basin", self.catch2_basin, 0.0, OFF),
             ("supervisor.lost2_basin", self.lost2_basin, 0.0, OFF),
