@@ -10,6 +10,7 @@
 //!   [`plot`]: PNG plots.
 //! * [`harness`]: the binaries, private iceoryx2 namespaces, reaped processes, the launcher
 //!   of a loop's two processes and the watch on its states; the process tests use it too.
+//! * [`campaign`]: `bench campaign`, the in-process Monte Carlo campaigns, sharded and merged.
 //! * [`calibrate`]: `bench calibrate`, excitation, identification and swing-up in one go.
 //! * [`monitor`]: `bench monitor`, an observer that records a running loop to MCAP
 //!   ([`mcap_record`]: the file, its channels and schemas for Foxglove).
@@ -22,6 +23,7 @@
 //! writes the tables, plots and JSON.
 
 pub mod calibrate;
+pub mod campaign;
 pub mod environment;
 pub mod faults_cmd;
 pub mod floor_periodic;

@@ -31,6 +31,10 @@ enum Cmd {
     Faults(bench::faults_cmd::FaultsArgs),
     /// Join the JSON reports of a campaign's shards (`bench faults --shard K/N`) into one.
     FaultsMerge(bench::faults_cmd::shard::MergeArgs),
+    /// In-process Monte Carlo campaign (random rigs or mismatches), whole or one shard of it.
+    Campaign(bench::campaign::CampaignArgs),
+    /// Join the JSON reports of a campaign's shards (`bench campaign --shard K/N`) into one.
+    CampaignMerge(bench::campaign::CampaignMergeArgs),
     /// Calibrate a rig: excitation run, identification, swing-up with the identified model.
     Calibrate(bench::calibrate::CalibrateArgs),
     /// Record a running loop to an MCAP file (Foxglove): an extra subscriber, never a publisher.
@@ -50,6 +54,8 @@ fn main() -> ExitCode {
         Cmd::Faults(args) => bench::faults_cmd::run(args),
         Cmd::FaultsMerge(args) => bench::faults_cmd::shard::run(args),
         Cmd::Soak(args) => bench::soak::run(args),
+        Cmd::Campaign(args) => bench::campaign::run(args),
+        Cmd::CampaignMerge(args) => bench::campaign::merge_command(args),
         Cmd::Calibrate(args) => bench::calibrate::run(args),
         Cmd::Monitor(args) => bench::monitor::run(args),
         Cmd::Pong(args) => bench::floor_pingpong::pong_main(args).map(|()| ExitCode::SUCCESS),
