@@ -13,6 +13,8 @@
 //! * [`calibrate`]: `bench calibrate`, excitation, identification and swing-up in one go.
 //! * [`monitor`]: `bench monitor`, an observer that records a running loop to MCAP
 //!   ([`mcap_record`]: the file, its channels and schemas for Foxglove).
+//! * [`transports`]: `bench transports`, the same loop over iceoryx2, Unix sockets, UDP and a
+//!   raw shared-memory floor, by payload size, and iceoryx2 loops side by side.
 //! * [`soak`]: the long real-time run: memory over time, every count, the accounting invariants.
 //!
 //! Each command with processes ([`swingup`], [`loop_cmd`], [`soak`], [`faults_cmd`]) is a
@@ -39,6 +41,7 @@ pub mod soak;
 pub mod stats;
 pub mod sweep;
 pub mod swingup;
+pub mod transports;
 
 /// How a process waits for its peer's samples: the loop's own (`--wait` of both processes).
 pub use plant::runtime::bus::WaitMode;

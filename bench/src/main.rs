@@ -35,6 +35,11 @@ enum Cmd {
     Calibrate(bench::calibrate::CalibrateArgs),
     /// Record a running loop to an MCAP file (Foxglove): an extra subscriber, never a publisher.
     Monitor(bench::monitor::MonitorArgs),
+    /// The same loop over iceoryx2, a Unix socket, UDP and a raw shared-memory floor, by payload.
+    Transports(bench::transports::TransportsArgs),
+    /// One side of a `bench transports` loop (spawned by the harness).
+    #[command(name = "__transport-peer", hide = true)]
+    TransportPeer(bench::transports::peer::PeerArgs),
     /// The pong side of the ping-pong floor (spawned by the harness).
     #[command(name = "__pong", hide = true)]
     Pong(bench::floor_pingpong::PongArgs),
@@ -52,6 +57,10 @@ fn main() -> ExitCode {
         Cmd::Soak(args) => bench::soak::run(args),
         Cmd::Calibrate(args) => bench::calibrate::run(args),
         Cmd::Monitor(args) => bench::monitor::run(args),
+        Cmd::Transports(args) => bench::transports::run(args),
+        Cmd::TransportPeer(args) => {
+            bench::transports::peer::peer_main(args).map(|()| ExitCode::SUCCESS)
+        }
         Cmd::Pong(args) => bench::floor_pingpong::pong_main(args).map(|()| ExitCode::SUCCESS),
     };
     plant::runtime::flags::exit_code("bench", result)

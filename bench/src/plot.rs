@@ -232,6 +232,90 @@ pub fn stacked_time_plot(
     Ok(())
 }
 
+/// One curve of an [`xy_plot`].
+#[derive(Debug, Clone)]
+pub struct Series {
+    pub label: String,
+    pub points: Vec<(f64, f64)>,
+    /// Index into the palette (curves of one thing share it).
+    pub color: usize,
+    pub dashed: bool,
+}
+
+/// Curves on log-log axes with a legend (figures against frame size, against loops).
+pub fn xy_plot(
+    path: &Path,
+    title: &str,
+    x_desc: &str,
+    y_desc: &str,
+    series: &[Series],
+) -> anyhow::Result<()> {
+    register_font();
+    let all = || series.iter().flat_map(|s| s.points.iter().copied());
+    let positive = |v: f64| v.is_finite() && v > 0.0;
+    let (mut x_lo, mut x_hi, mut y_lo, mut y_hi) = (f64::MAX, 0.0f64, f64::MAX, 0.0f64);
+    for (x, y) in all().filter(|(x, y)| positive(*x) && positive(*y)) {
+        (x_lo, x_hi) = (x_lo.min(x), x_hi.max(x));
+        (y_lo, y_hi) = (y_lo.min(y), y_hi.max(y));
+    }
+    if x_lo > x_hi {
+        (x_lo, x_hi, y_lo, y_hi) = (1.0, 10.0, 1.0, 10.0);
+    }
+    let (x_lo, x_hi) = (x_lo / 1.3, (x_hi * 1.3).max(x_lo * 2.0));
+    let (y_lo, y_hi) = (y_lo / 1.5, (y_hi * 1.5).max(y_lo * 2.0));
+    let root = BitMapBackend::new(path, (1100, 700)).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(15)
+        .x_label_area_size(45)
+        .y_label_area_size(80)
+        .build_cartesian_2d((x_lo..x_hi).log_scale(), (y_lo..y_hi).log_scale())
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc(x_desc)
+        .y_desc(y_desc)
+        .x_label_formatter(&|x| format!("{x:.0}"))
+        .y_label_formatter(&|y| format!("{y}"))
+        .draw()
+        .map_err(err)?;
+    for s in series {
+        let color = PALETTE[s.color % PALETTE.len()];
+        let points: Vec<_> = s
+            .points
+            .iter()
+            .copied()
+            .filter(|(x, y)| positive(*x) && positive(*y))
+            .collect();
+        let style = color.stroke_width(2);
+        let drawn = if s.dashed {
+            chart.draw_series(DashedLineSeries::new(points.clone(), 8, 5, style))
+        } else {
+            chart.draw_series(LineSeries::new(points.clone(), style))
+        }
+        .map_err(err)?;
+        let dashed = s.dashed;
+        drawn.label(&s.label).legend(move |(x, y)| {
+            let line = vec![(x, y), (x + if dashed { 8 } else { 20 }, y)];
+            PathElement::new(line, color.stroke_width(2))
+        });
+        chart
+            .draw_series(points.iter().map(|p| Circle::new(*p, 3, color.filled())))
+            .map_err(err)?;
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .draw()
+        .map_err(err)?;
+    root.present().map_err(err)?;
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -261,7 +345,21 @@ mod tests {
             }],
         )
         .unwrap();
-        for f in [&p, &l, &t] {
+        let x = dir.join("x.png");
+        xy_plot(
+            &x,
+            "x",
+            "a",
+            "b",
+            &[Series {
+                label: "s".into(),
+                points: vec![(1.0, 2.0), (10.0, 30.0)],
+                color: 0,
+                dashed: true,
+            }],
+        )
+        .unwrap();
+        for f in [&p, &l, &t, &x] {
             let bytes = std::fs::read(f).unwrap();
             assert_eq!(&bytes[1..4], b"PNG");
         }

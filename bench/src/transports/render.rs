@@ -1,0 +1,243 @@
+//! The terminal table, the files (`report.json`, `--json`) and the plots of `bench transports`.
+
+use std::path::Path;
+
+use plant::runtime::timing;
+
+use super::link::{ReadMode, Transport};
+use super::report::{CaseReport, TransportsReport};
+use crate::WaitMode;
+use crate::plot::{self, Series};
+use crate::stats::{fmt_ratio, fmt_us};
+
+fn opt_us(v: Option<u64>) -> String {
+    v.map_or_else(|| "-".to_owned(), fmt_us)
+}
+
+/// The table: one line per case, then one per side-by-side run.
+pub fn table(r: &TransportsReport) -> String {
+    let mut out = format!(
+        "{:<5} {:<5} {:>9} {:<4} {:>10} {:>9} {:>9} {:>9} {:>8} {:>5}  (us; {} lockstep steps)\n",
+        "tr",
+        "wait",
+        "payload",
+        "read",
+        "steps/s",
+        "rt p50",
+        "rt p99",
+        "ctl p50",
+        "vs floor",
+        "same",
+        r.steps
+    );
+    for c in &r.cases {
+        let rt = c.round_trip.as_ref();
+        let same = match (c.matches_reference, c.payload_mismatches) {
+            (Some(true), Some(0)) => "yes",
+            (None, _) => "-",
+            _ => "NO",
+        };
+        out += &format!(
+            "{:<5} {:<5} {:>9} {:<4} {:>10} {:>9} {:>9} {:>9} {:>8} {:>5}",
+            c.transport.as_str(),
+            c.wait.as_str(),
+            c.payload_bytes,
+            c.read.as_str(),
+            c.steps_per_s
+                .map_or_else(|| "-".to_owned(), |s| format!("{s:.0}")),
+            opt_us(rt.map(|s| s.p50)),
+            opt_us(rt.map(|s| s.p99)),
+            opt_us(c.controller_time.as_ref().map(|s| s.p50)),
+            fmt_ratio(c.vs_floor.and_then(|v| v.p50)),
+            same,
+        );
+        if let Some(e) = &c.error {
+            out += &format!("  {}: {}", c.outcome, e.lines().next().unwrap_or(""));
+        }
+        out.push('\n');
+    }
+    for s in &r.scale {
+        let rt: Vec<String> = s
+            .per_loop
+            .iter()
+            .map(|l| fmt_us(l.round_trip.p50))
+            .collect();
+        out += &format!(
+            "{} iox loop(s), {}: aggregate {} steps/s, round trip p50 per loop {} us, all identical: {}",
+            s.loops,
+            s.wait.as_str(),
+            s.aggregate_steps_per_s
+                .map_or_else(|| "-".to_owned(), |v| format!("{v:.0}")),
+            rt.join(" / "),
+            s.all_match_reference
+                .map_or("-", |b| if b { "yes" } else { "NO" }),
+        );
+        if let Some(e) = &s.error {
+            out += &format!("  error: {}", e.lines().next().unwrap_or(""));
+        }
+        out.push('\n');
+    }
+    out
+}
+
+/// What makes the run fail: a case or loop that did not run, or did not reproduce the
+/// reference, or saw a payload other than the one written.
+pub fn problems(r: &TransportsReport) -> Vec<String> {
+    let mut out = Vec::new();
+    for c in &r.cases {
+        let name = format!(
+            "{} {} payload {} {}",
+            c.transport.as_str(),
+            c.wait.as_str(),
+            c.payload_bytes,
+            c.read.as_str()
+        );
+        if c.outcome == "error" {
+            out.push(format!(
+                "{name}: {}",
+                c.error.as_deref().unwrap_or("failed")
+            ));
+        }
+        if c.matches_reference == Some(false) {
+            out.push(format!(
+                "{name}: the loop did not reproduce the in-process run"
+            ));
+        }
+        if c.payload_mismatches.is_some_and(|n| n > 0) {
+            out.push(format!("{name}: payloads other than those written"));
+        }
+    }
+    for s in &r.scale {
+        if let Some(e) = &s.error {
+            out.push(format!("{} loops: {e}", s.loops));
+        }
+        if s.all_match_reference == Some(false) {
+            out.push(format!(
+                "{} loops: a loop did not reproduce its solo run",
+                s.loops
+            ));
+        }
+    }
+    out
+}
+
+/// Writes `report.json`, `--json` and the plots; the failures, each naming its file.
+pub fn write_outputs(
+    r: &TransportsReport,
+    out_dir: &Path,
+    json: Option<&Path>,
+    no_plots: bool,
+) -> Vec<String> {
+    let mut failures = Vec::new();
+    let mut note = |result: anyhow::Result<()>| {
+        if let Err(e) = result {
+            failures.push(format!("{e:#}"));
+        }
+    };
+    note(timing::write_json(&out_dir.join("report.json"), r).map_err(Into::into));
+    if let Some(json) = json {
+        note(timing::write_json(json, r).map_err(Into::into));
+    }
+    if !no_plots {
+        for read in [ReadMode::Full, ReadMode::Roi] {
+            let path = out_dir.join(format!("round-trip-{}.png", read.as_str()));
+            let series = payload_series(&r.cases, read);
+            if !series.is_empty() {
+                let title = format!(
+                    "Round trip against frame size, {} read (solid p50, dashed p99)",
+                    read.as_str()
+                );
+                note(plot::xy_plot(
+                    &path,
+                    &title,
+                    "frame bytes",
+                    "round trip, us",
+                    &series,
+                ));
+            }
+        }
+        let series = scale_series(r);
+        if !series.is_empty() {
+            note(plot::xy_plot(
+                &out_dir.join("scale.png"),
+                "iceoryx2 loops side by side (lockstep)",
+                "loops",
+                "steps/s",
+                &series,
+            ));
+        }
+    }
+    failures
+}
+
+/// p50 and p99 round trip (us) against frame bytes, per transport and wake-up.
+fn payload_series(cases: &[CaseReport], read: ReadMode) -> Vec<Series> {
+    let mut out = Vec::new();
+    for t in [
+        Transport::Shm,
+        Transport::Iox,
+        Transport::Uds,
+        Transport::Udp,
+    ] {
+        for w in [WaitMode::Spin, WaitMode::Event] {
+            let points: Vec<_> = cases
+                .iter()
+                .filter(|c| c.transport == t && c.wait == w && c.read == read)
+                .filter_map(|c| Some((c.frame_bytes as f64, c.round_trip?)))
+                .collect();
+            if points.is_empty() {
+                continue;
+            }
+            let name = format!("{} {}", t.as_str(), w.as_str());
+            let color = out.len() / 2;
+            out.push(Series {
+                label: format!("{name} p50"),
+                points: points
+                    .iter()
+                    .map(|(x, s)| (*x, s.p50 as f64 / 1e3))
+                    .collect(),
+                color,
+                dashed: false,
+            });
+            out.push(Series {
+                label: format!("{name} p99"),
+                points: points
+                    .iter()
+                    .map(|(x, s)| (*x, s.p99 as f64 / 1e3))
+                    .collect(),
+                color,
+                dashed: true,
+            });
+        }
+    }
+    out
+}
+
+/// Aggregate and per-loop mean steps/s against the number of loops.
+fn scale_series(r: &TransportsReport) -> Vec<Series> {
+    let ok: Vec<_> = r
+        .scale
+        .iter()
+        .filter_map(|s| Some((s.loops as f64, s.aggregate_steps_per_s?, &s.per_loop)))
+        .collect();
+    if ok.is_empty() {
+        return Vec::new();
+    }
+    let per_loop = |l: &Vec<super::report::ScaleLoop>| {
+        l.iter().map(|x| x.steps_per_s).sum::<f64>() / l.len().max(1) as f64
+    };
+    vec![
+        Series {
+            label: "aggregate".into(),
+            points: ok.iter().map(|(n, a, _)| (*n, *a)).collect(),
+            color: 0,
+            dashed: false,
+        },
+        Series {
+            label: "per loop (mean)".into(),
+            points: ok.iter().map(|(n, _, l)| (*n, per_loop(l))).collect(),
+            color: 1,
+            dashed: true,
+        },
+    ]
+}
