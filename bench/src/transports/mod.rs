@@ -52,9 +52,9 @@ pub struct TransportsArgs {
     /// How the controller reads the payload.
     #[arg(long, value_enum, value_delimiter = ',', default_value = "full,roi")]
     pub reads: Vec<ReadMode>,
-    /// Numbers of iceoryx2 loops side by side, each [1, 64] (none: `--loops ''`).
+    /// Numbers of iceoryx2 loops side by side, each [0, 64] (0: no side-by-side runs).
     #[arg(long, value_delimiter = ',', default_value = "1,2,4,8",
-          value_parser = within(1usize, 64))]
+          value_parser = within(0usize, 64))]
     pub loops: Vec<usize>,
     /// Wake-up of the side-by-side loops (more loops than cores want blocking).
     #[arg(long, value_enum, default_value_t = WaitMode::Event)]
@@ -106,6 +106,24 @@ pub fn cases(args: &TransportsArgs) -> Vec<LoopSpec> {
     // The floor of each payload before the transports measured against it.
     out.sort_by_key(|s| (s.payload, s.read, s.transport != Transport::Shm));
     out
+}
+
+/// Why a case cannot run on this machine, if it cannot: UDP queues a frame as datagrams in
+/// the receive buffer, which `net.core.rmem_max` caps (the kernel doubles it for overhead;
+/// the socket side asks for the frame and half again).
+pub fn skip_reason(spec: &LoopSpec) -> Option<String> {
+    if spec.transport != Transport::Udp {
+        return None;
+    }
+    let rmem_max: usize = std::fs::read_to_string("/proc/sys/net/core/rmem_max")
+        .ok()?
+        .trim()
+        .parse()
+        .ok()?;
+    let frame = size_of::<bus_types::State>() + spec.payload;
+    (2 * rmem_max < frame + frame / 2).then(|| {
+        format!("net.core.rmem_max {rmem_max} cannot queue a {frame}-byte frame as UDP datagrams")
+    })
 }
 
 /// The in-process closed loop of `steps` steps: what every transport must reproduce.
@@ -256,13 +274,19 @@ pub fn run(args: TransportsArgs) -> anyhow::Result<ExitCode> {
             spec.payload,
             spec.read.as_str()
         );
+        if let Some(why) = skip_reason(&spec) {
+            let mut case = case_report(&spec, Err(anyhow::anyhow!("{why}")), &reference);
+            case.outcome = "skipped".into();
+            reports.push(case);
+            continue;
+        }
         let outcome = orchestrate::run_loops("case", &[spec], &settings)
             .and_then(|mut v| v.pop().ok_or_else(|| anyhow::anyhow!("no outcome")));
         reports.push(case_report(&spec, outcome, &reference));
     }
     add_floor_ratios(&mut reports);
     let mut scale = Vec::new();
-    for &n in &args.loops {
+    for &n in args.loops.iter().filter(|&&n| n > 0) {
         eprintln!(
             "bench transports: {n} iceoryx2 loop(s) side by side, {}",
             args.scale_wait.as_str()

@@ -71,8 +71,9 @@ fn set_buffer(fd: i32, option: i32, bytes: usize) -> usize {
             &mut len,
         );
     }
-    // Linux reports twice what it accounts the payload against (its bookkeeping half).
-    usize::try_from(got).unwrap_or(0) / 2
+    // Linux doubles the value asked for (capped by `net.core.wmem_max` / `rmem_max`) to leave
+    // room for its bookkeeping, and reports the doubled limit it accounts messages against.
+    usize::try_from(got).unwrap_or(0)
 }
 
 /// Sends `frame` as chunks of at most `chunk` bytes (blocking: a full queue of a reliable
@@ -118,6 +119,18 @@ fn send_chunks(fd: i32, seq: u64, frame: &[u8], chunk: usize) -> anyhow::Result<
     }
 }
 
+/// What one receive took.
+enum Chunk {
+    /// Nothing was queued.
+    Empty,
+    /// A chunk that did not complete a frame.
+    Partial,
+    /// The chunk that completed a frame (now at the front of the buffer).
+    Complete,
+    /// The peer closed its end and nothing is queued.
+    Closed,
+}
+
 /// Frames of one length, reassembled in place from their chunks.
 struct Reassembler {
     /// Room for a frame and a whole misplaced one behind a partial frame.
@@ -135,9 +148,8 @@ impl Reassembler {
         }
     }
 
-    /// Takes one queued chunk. `Ok(None)`: the queue is empty; `Ok(Some(done))`: a chunk was
-    /// taken, and `done` says it completed a frame (now at the front of `buf`).
-    fn take_chunk(&mut self, fd: i32) -> anyhow::Result<Option<bool>> {
+    /// Takes one queued chunk, if any.
+    fn take_chunk(&mut self, fd: i32) -> anyhow::Result<Chunk> {
         let mut header = ChunkHeader::default();
         let room = self.buf.len() - self.filled;
         let mut iov = [
@@ -161,13 +173,13 @@ impl Reassembler {
         if n < 0 {
             let err = std::io::Error::last_os_error();
             return match err.raw_os_error() {
-                Some(libc::EAGAIN | libc::EINTR) => Ok(None),
+                Some(libc::EAGAIN | libc::EINTR) => Ok(Chunk::Empty),
                 _ => bail!("cannot receive: {err}"),
             };
         }
         let n = n as usize;
         if n == 0 {
-            bail!("the peer closed the connection");
+            return Ok(Chunk::Closed);
         }
         if n < HDR || flags & libc::MSG_TRUNC != 0 || header.total as usize != self.frame_len {
             bail!(
@@ -181,7 +193,7 @@ impl Reassembler {
                 // A part of this frame is missing (UDP lost it): drop the frame, wait for the
                 // next one to begin.
                 self.filled = 0;
-                return Ok(Some(false));
+                return Ok(Chunk::Partial);
             }
             // A new frame began behind a partial one: its first chunk to the front.
             self.buf.copy_within(self.filled..self.filled + data, 0);
@@ -190,20 +202,23 @@ impl Reassembler {
         self.filled += data;
         if self.filled >= self.frame_len {
             self.filled = 0;
-            return Ok(Some(true));
+            return Ok(Chunk::Complete);
         }
-        Ok(Some(false))
+        Ok(Chunk::Partial)
     }
 
-    /// The newest complete frame queued (draining older ones), or `None` when none is.
+    /// The newest complete frame queued (draining older ones), or `None` when none is. A
+    /// peer that closed after its last frame still has that frame taken.
     fn newest(&mut self, fd: i32) -> anyhow::Result<Option<&[u8]>> {
         let mut complete = false;
         loop {
             match self.take_chunk(fd)? {
-                None => break,
-                Some(true) => complete = true,
+                Chunk::Empty => break,
+                Chunk::Closed if complete => break,
+                Chunk::Closed => bail!("the peer closed the connection"),
+                Chunk::Complete => complete = true,
                 // A newer frame started over the complete one: it is the one to wait for.
-                Some(false) => complete = false,
+                Chunk::Partial => complete = false,
             }
         }
         Ok(complete.then(|| &self.buf[..self.frame_len]))
@@ -314,11 +329,11 @@ fn unix_addr(path: &Path) -> anyhow::Result<(libc::sockaddr_un, libc::socklen_t)
     Ok((addr, size_of::<libc::sockaddr_un>() as libc::socklen_t))
 }
 
-/// The chunk a Unix socket sends: what its send buffer takes in one message (the whole frame
-/// when it fits), at least 16 KiB.
+/// The chunk a Unix socket sends: half what its send buffer takes in one message (the whole
+/// frame when it fits), at least 16 KiB.
 fn uds_chunk(fd: i32, frame: usize) -> usize {
-    let granted = set_buffer(fd, libc::SO_SNDBUF, SOCKET_BUFFER);
-    frame.min(granted.saturating_sub(4096).max(16 << 10))
+    let limit = set_buffer(fd, libc::SO_SNDBUF, SOCKET_BUFFER);
+    frame.min((limit / 2).saturating_sub(4096).max(16 << 10))
 }
 
 /// A Unix socket listening at `path` (the controller binds; the plant connects).
@@ -426,12 +441,12 @@ impl UdpBound {
     /// (the frame would lose chunks).
     pub fn bind(payload: usize) -> anyhow::Result<Self> {
         let socket = UdpSocket::bind("127.0.0.1:0").context("cannot bind a UDP socket")?;
-        let want = 4 * frame_len(payload) + (1 << 20);
-        let granted = set_buffer(socket.as_raw_fd(), libc::SO_RCVBUF, want);
-        if granted < 2 * frame_len(payload) {
+        let frame = frame_len(payload);
+        let limit = set_buffer(socket.as_raw_fd(), libc::SO_RCVBUF, 2 * frame + (1 << 20));
+        // Each queued datagram is charged its buffer's overhead too: leave half again.
+        if limit < frame + frame / 2 {
             bail!(
-                "UDP: the receive buffer granted ({granted} bytes; net.core.rmem_max caps it) cannot hold a {}-byte frame as datagrams",
-                frame_len(payload)
+                "UDP: the receive buffer granted ({limit} bytes; net.core.rmem_max caps it) cannot queue a {frame}-byte frame as datagrams"
             );
         }
         Ok(Self { socket })
