@@ -106,6 +106,11 @@ const SUBCOMMANDS: &[(&str, &str, &[&str])] = &[
     ("bench", "faults", &["cases"]),
     (
         "bench",
+        "transports",
+        &["steps", "payloads", "loops", "plant-cpu", "controller-cpu"],
+    ),
+    (
+        "bench",
         "calibrate",
         &["rate", "duration", "swingup-duration"],
     ),

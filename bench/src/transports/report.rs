@@ -55,7 +55,7 @@ pub struct CaseReport {
     /// How the controller read the payload: `full` (checksum over every byte) or `roi` (256
     /// bytes in the middle).
     pub read: ReadMode,
-    /// Bytes of one frame: the State (96) and the payload.
+    /// Bytes of one frame: the State (its `repr(C)` size, 112 bytes) and the payload.
     pub frame_bytes: usize,
     /// `ok`, `error` (the run failed: `error` says why) or `skipped` (not run: `error` says
     /// why, e.g. a receive buffer too small for the frame).
