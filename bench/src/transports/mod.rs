@@ -326,3 +326,60 @@ pub fn run(args: TransportsArgs) -> anyhow::Result<ExitCode> {
     println!("wrote {}", out_dir.display());
     Ok(ExitCode::SUCCESS)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        args: TransportsArgs,
+    }
+
+    fn args(extra: &[&str]) -> TransportsArgs {
+        Cli::parse_from(std::iter::once("t").chain(extra.iter().copied())).args
+    }
+
+    #[test]
+    fn each_payload_and_read_runs_its_floor_first_and_the_floor_only_spins() {
+        let all = cases(&args(&[
+            "--payloads",
+            "0,1024",
+            "--transports",
+            "udp,shm,iox,iox",
+        ]));
+        // 2 payloads x 2 reads x (floor + 2 transports x 2 wake-ups).
+        assert_eq!(all.len(), 2 * 2 * 5);
+        for group in all.chunks(5) {
+            assert_eq!(group[0].transport, Transport::Shm);
+            assert_eq!(group[0].wait, WaitMode::Spin);
+            assert!(group[1..].iter().all(|s| s.transport != Transport::Shm));
+            assert!(
+                group
+                    .iter()
+                    .all(|s| (s.payload, s.read) == (group[0].payload, group[0].read))
+            );
+        }
+        let floor_event = cases(&args(&["--transports", "shm", "--waits", "event"]));
+        assert!(floor_event.is_empty());
+    }
+
+    #[test]
+    fn only_udp_can_be_skipped() {
+        let spec = |transport| LoopSpec {
+            transport,
+            wait: WaitMode::Spin,
+            payload: 64 << 20,
+            read: ReadMode::Full,
+        };
+        assert_eq!(skip_reason(&spec(Transport::Uds)), None);
+        assert_eq!(skip_reason(&spec(Transport::Iox)), None);
+        let small = LoopSpec {
+            payload: 0,
+            ..spec(Transport::Udp)
+        };
+        assert_eq!(skip_reason(&small), None);
+    }
+}
