@@ -47,7 +47,8 @@ struct Services {
     command: CommandService,
     frame_ready: EventService,
     command_ready: EventService,
-    node: Node<Ipc>,
+    /// Held only to keep the services' node alive as long as they are.
+    _node: Node<Ipc>,
 }
 
 fn service_name(loop_name: &LoopName, what: &str) -> anyhow::Result<ServiceName> {
@@ -99,7 +100,7 @@ impl Services {
             command_ready: event("command-ready")?,
             frame,
             command,
-            node,
+            _node: node,
         })
     }
 }
@@ -158,7 +159,8 @@ pub struct IoxController {
     subscriber: Subscriber<Ipc, [u8], StateHeader>,
     notifier: Notifier<Ipc>,
     wake: Wake,
-    services: Services,
+    /// Held only to keep the ports' services alive as long as they are.
+    _services: Services,
 }
 
 fn port_err<E: std::fmt::Debug>(what: &'static str) -> impl FnOnce(E) -> anyhow::Error {
@@ -274,13 +276,8 @@ impl IoxController {
             subscriber,
             notifier,
             wake,
-            services,
+            _services: services,
         })
-    }
-
-    /// The node (kept alive with the ports).
-    pub fn node(&self) -> &Node<Ipc> {
-        &self.services.node
     }
 }
 
