@@ -140,18 +140,22 @@ pub fn write_outputs(
     }
     if !no_plots {
         for read in [ReadMode::Full, ReadMode::Roi] {
-            let path = out_dir.join(format!("round-trip-{}.png", read.as_str()));
-            let series = payload_series(&r.cases, read);
-            if !series.is_empty() {
+            for (q, pick) in [("p50", Pick::P50), ("p99", Pick::P99)] {
+                let series = payload_series(&r.cases, read, pick);
+                if series.is_empty() {
+                    continue;
+                }
+                let name = format!("round-trip-{}-{q}.png", read.as_str());
                 let title = format!(
-                    "Round trip against frame size, {} read (solid p50, dashed p99)",
+                    "Round trip {q} against frame size, {} read (solid: spin, dashed: event)",
                     read.as_str()
                 );
+                let y = format!("round trip {q}, us");
                 note(plot::xy_plot(
-                    &path,
+                    &out_dir.join(name),
                     &title,
                     "frame bytes",
-                    "round trip, us",
+                    &y,
                     &series,
                 ));
             }
@@ -170,44 +174,45 @@ pub fn write_outputs(
     failures
 }
 
-/// p50 and p99 round trip (us) against frame bytes, per transport and wake-up.
-fn payload_series(cases: &[CaseReport], read: ReadMode) -> Vec<Series> {
-    let mut out = Vec::new();
-    for t in [
+/// Which percentile a plot shows.
+#[derive(Debug, Clone, Copy)]
+enum Pick {
+    P50,
+    P99,
+}
+
+/// The round trip (us) at `pick` against frame bytes, one colour per transport, solid for
+/// spin and dashed for event.
+fn payload_series(cases: &[CaseReport], read: ReadMode, pick: Pick) -> Vec<Series> {
+    let transports = [
         Transport::Shm,
         Transport::Iox,
         Transport::Uds,
         Transport::Udp,
-    ] {
+    ];
+    let mut out = Vec::new();
+    for (color, t) in transports.into_iter().enumerate() {
         for w in [WaitMode::Spin, WaitMode::Event] {
             let points: Vec<_> = cases
                 .iter()
                 .filter(|c| c.transport == t && c.wait == w && c.read == read)
-                .filter_map(|c| Some((c.frame_bytes as f64, c.round_trip?)))
+                .filter_map(|c| {
+                    let rt = c.round_trip?;
+                    let ns = match pick {
+                        Pick::P50 => rt.p50,
+                        Pick::P99 => rt.p99,
+                    };
+                    Some((c.frame_bytes as f64, ns as f64 / 1e3))
+                })
                 .collect();
-            if points.is_empty() {
-                continue;
+            if !points.is_empty() {
+                out.push(Series {
+                    label: format!("{} {}", t.as_str(), w.as_str()),
+                    points,
+                    color,
+                    dashed: w == WaitMode::Event,
+                });
             }
-            let name = format!("{} {}", t.as_str(), w.as_str());
-            let color = out.len() / 2;
-            out.push(Series {
-                label: format!("{name} p50"),
-                points: points
-                    .iter()
-                    .map(|(x, s)| (*x, s.p50 as f64 / 1e3))
-                    .collect(),
-                color,
-                dashed: false,
-            });
-            out.push(Series {
-                label: format!("{name} p99"),
-                points: points
-                    .iter()
-                    .map(|(x, s)| (*x, s.p99 as f64 / 1e3))
-                    .collect(),
-                color,
-                dashed: true,
-            });
         }
     }
     out
