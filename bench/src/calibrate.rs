@@ -95,8 +95,8 @@ pub fn run(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
     let out_dir = args
         .out_dir
         .clone()
-        .unwrap_or_else(|| crate::loop_cmd::default_out_dir("calibrate"));
-    crate::loop_cmd::prepare_outputs(&out_dir, None)?;
+        .unwrap_or_else(|| crate::outputs::default_out_dir("calibrate"));
+    crate::outputs::prepare_outputs(&out_dir, None)?;
     let model_path = out_dir.join("model.toml");
     // Before the work: both files must be writable.
     let model_file = OutputFile::create(&model_path).context("model file")?;
@@ -251,11 +251,13 @@ fn swing_up(
         controller_cpu: 1,
         rt_priority: None,
         mlock: false,
-        json: None,
-        out_dir: Some(dir.clone()),
+        outputs: crate::outputs::OutputArgs {
+            json: None,
+            out_dir: Some(dir.clone()),
+        },
         quiet: true,
-        no_plots: true,
-        no_mcap: true,
+        plots: crate::outputs::PlotArgs { no_plots: true },
+        mcap: crate::outputs::McapArgs { no_mcap: true },
         floor_s: 0.0,
     };
     eprintln!("bench calibrate: swing-up with the identified model");

@@ -32,6 +32,7 @@ pub mod histogram_logs;
 pub mod loop_cmd;
 pub mod mcap_record;
 pub mod monitor;
+pub mod outputs;
 pub mod plot;
 pub mod report;
 pub mod rt;

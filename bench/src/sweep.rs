@@ -2,7 +2,6 @@
 //! measured right before it, the misses beyond the floor's, and the highest clean rate.
 
 use plant::runtime::flags::within;
-use std::path::PathBuf;
 use std::process::ExitCode;
 
 use serde::{Deserialize, Serialize};
@@ -16,6 +15,12 @@ pub const MAX_FLOOR_MISS_SHARE: f64 = 0.10;
 
 /// Arguments of `bench sweep`.
 #[derive(Debug, clap::Args)]
+#[command(
+    mut_arg("json", |a| a.help("Also write the JSON sweep report here")),
+    mut_arg("out_dir", |a| a.help(
+        "Output directory (default `out/sweep-<UTC timestamp>`); one sub-directory per point"
+    ))
+)]
 pub struct SweepArgs {
     #[command(flatten)]
     pub opts: LoopOptions,
@@ -30,12 +35,8 @@ pub struct SweepArgs {
     /// Wake-up modes.
     #[arg(long, value_delimiter = ',', value_enum, default_value = "spin,event")]
     pub waits: Vec<WaitMode>,
-    /// Also write the JSON sweep report here.
-    #[arg(long)]
-    pub json: Option<PathBuf>,
-    /// Output directory (default `out/sweep-<UTC timestamp>`); one sub-directory per point.
-    #[arg(long)]
-    pub out_dir: Option<PathBuf>,
+    #[command(flatten)]
+    pub outputs: crate::outputs::OutputArgs,
 }
 
 /// One point of the sweep.
@@ -82,11 +83,7 @@ pub fn run(args: SweepArgs) -> anyhow::Result<ExitCode> {
     for &rate in &args.rates {
         plant::runner::ticks_for("--seconds", args.opts.seconds + args.opts.warmup, rate)?;
     }
-    let out_dir = args
-        .out_dir
-        .clone()
-        .unwrap_or_else(|| loop_cmd::default_out_dir("sweep"));
-    loop_cmd::prepare_outputs(&out_dir, args.json.as_deref())?;
+    let out_dir = args.outputs.prepare("sweep")?;
     let started_utc = crate::report::utc_now();
     let mut points = Vec::new();
     let mut write_failures: Vec<String> = Vec::new();
@@ -128,7 +125,7 @@ pub fn run(args: SweepArgs) -> anyhow::Result<ExitCode> {
     };
     println!("{}", table(&report));
     let sweep_json = out_dir.join("sweep.json");
-    for path in std::iter::once(sweep_json.as_path()).chain(args.json.as_deref()) {
+    for path in std::iter::once(sweep_json.as_path()).chain(args.outputs.json.as_deref()) {
         if let Err(e) = plant::runtime::timing::write_json(path, &report) {
             write_failures.push(e.to_string());
         }

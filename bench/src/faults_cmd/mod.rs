@@ -21,7 +21,6 @@
 //! one case, [`collect`] reads what they wrote, [`analyse`] judges it (pure), [`render`] prints
 //! the table; [`shard`] splits a campaign across machines and merges it back.
 
-use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
@@ -33,6 +32,7 @@ use plant::runtime::flags::within;
 use serde::{Deserialize, Serialize};
 
 use crate::harness::{Binaries, Build};
+use crate::outputs::{McapArgs, OutputArgs};
 
 pub mod analyse;
 pub mod class;
@@ -76,6 +76,15 @@ pub const DURATION_S: f64 = KICK_T + 10.0;
 
 /// Arguments of `bench faults`.
 #[derive(Debug, Clone, clap::Args)]
+#[command(
+    mut_arg("json", |a| a.help("Write every case and the per-class rates as JSON here")),
+    mut_arg("out_dir", |a| a.help(
+        "Where the processes write their outputs (default: a fresh `out/faults-<stamp>`)"
+    )),
+    mut_arg("no_mcap", |a| a.help(
+        "No `run.mcap` in each case's directory (the recording of every state and command for Foxglove, by an extra subscriber in this process)"
+    ))
+)]
 pub struct FaultsArgs {
     /// Seeds per fault class (the Monte Carlo size) [1, 100000].
     #[arg(long, default_value_t = 4, value_parser = within(1u64, 100_000))]
@@ -92,12 +101,10 @@ pub struct FaultsArgs {
     /// Controller preset.
     #[arg(long, default_value = "default")]
     pub preset: String,
-    /// Write every case and the per-class rates as JSON here.
-    #[arg(long)]
-    pub json: Option<PathBuf>,
-    /// Where the processes write their outputs (default: a fresh `out/faults-<stamp>`).
-    #[arg(long)]
-    pub out_dir: Option<PathBuf>,
+    #[command(flatten)]
+    pub outputs: OutputArgs,
+    #[command(flatten)]
+    pub mcap: McapArgs,
     /// Skip the in-process reference runs of the campaign classes.
     #[arg(long)]
     pub no_reference: bool,
@@ -223,11 +230,7 @@ pub fn run(args: FaultsArgs) -> anyhow::Result<ExitCode> {
     }
     controller::Config::load(&args.preset)
         .with_context(|| format!("--preset {:?}", args.preset))?;
-    let out_root = args
-        .out_dir
-        .clone()
-        .unwrap_or_else(|| crate::loop_cmd::default_out_dir("faults"));
-    crate::loop_cmd::prepare_outputs(&out_root, args.json.as_deref())?;
+    let out_root = args.outputs.prepare("faults")?;
     let bins = Binaries::locate(Build::WhenStale)?;
     if !args.quiet {
         eprintln!(
@@ -267,7 +270,7 @@ pub fn run(args: FaultsArgs) -> anyhow::Result<ExitCode> {
         cases: results,
         classes: rates,
     };
-    if let Some(path) = &args.json {
+    if let Some(path) = &args.outputs.json {
         plant::runtime::timing::write_json(path, &report).context("--json")?;
     }
     Ok(ExitCode::SUCCESS)
@@ -282,7 +285,7 @@ fn run_case(
     out_root: &std::path::Path,
 ) -> anyhow::Result<CaseResult> {
     let started = Instant::now();
-    let ran = orchestrate::run_processes(bins, args.clock, &args.preset, case, index, out_root)?;
+    let ran = orchestrate::run_processes(bins, args, case, index, out_root)?;
     let written = collect::read_case(&ran.dir)?;
     let reference = if args.no_reference {
         None

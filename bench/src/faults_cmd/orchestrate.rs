@@ -10,11 +10,12 @@ use bus_types::{LoopName, StateFlags};
 use controller::closed_loop;
 use plant::runner::ClockMode;
 
-use super::{FaultCase, KillPlan, KillTarget, RESTARTED_PLANT_S};
+use super::{FaultCase, FaultsArgs, KillPlan, KillTarget, RESTARTED_PLANT_S};
 use crate::harness::{
     Binaries, ControllerOptions, Launcher, LoopFlags, Namespace, Options, PlantOptions, Reaped,
     StateWatch,
 };
+use crate::monitor::Background;
 
 /// What the harness did beyond starting the two processes.
 #[derive(Debug)]
@@ -37,14 +38,15 @@ pub struct Reference {
 
 /// Runs case `index` on the bus: both processes, the kill and restart of a kill case, until the
 /// plant ends its run (an error when a process fails or hangs).
+/// Each case is recorded to its directory's `run.mcap` unless `--no-mcap`.
 pub fn run_processes(
     bins: &Binaries,
-    clock: ClockMode,
-    preset: &str,
+    args: &FaultsArgs,
     case: &FaultCase,
     index: usize,
     out_root: &Path,
 ) -> anyhow::Result<Ran> {
+    let (clock, preset) = (args.clock, args.preset.as_str());
     let ns = Namespace::new("fa")?;
     let loop_name = LoopName::new(&format!("faults-{}-{index}", std::process::id()))?;
     let dir = out_root.join(format!("{index:03}-{}-{}", case.class, case.seed));
@@ -80,6 +82,13 @@ pub fn run_processes(
         }
         launcher.spawn_plant("plant", &flags.apply(options, None))
     };
+    let recording = Background::start_in(
+        args.mcap.no_mcap,
+        &loop_name,
+        &ns.bus_args(),
+        &dir,
+        plant_params.as_deref(),
+    )?;
     let mut controller = spawn_controller()?;
     let mut plant = spawn_plant(case.duration_s)?;
     let limit = Duration::from_secs_f64(case.duration_s * 3.0 + 60.0);
@@ -118,6 +127,7 @@ pub fn run_processes(
         }
     }
     wait_for_end(&mut plant, &mut controller, limit, case, index)?;
+    Background::finish_some(recording, "bench faults", true)?;
     Ok(ran)
 }
 

@@ -6,7 +6,7 @@
 //! bench's own files (the JSON report, histograms, plots).
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::ExitCode;
 
 use anyhow::{Context, bail};
@@ -16,6 +16,7 @@ use plant::runtime::timing;
 
 use crate::WaitMode;
 use crate::environment::{self, DmaLatencyGuard, Granted};
+use crate::outputs::{OutputArgs, PlotArgs};
 use crate::report::{self, FloorRatios, LoopReport, Settings, Targets};
 
 pub mod analyse;
@@ -64,6 +65,12 @@ pub struct LoopOptions {
 
 /// Arguments of `bench loop`.
 #[derive(Debug, clap::Args)]
+#[command(
+    mut_arg("json", |a| a.help(
+        "Also write the JSON report here (it is always written to the output directory)"
+    )),
+    mut_arg("out_dir", |a| a.help("Output directory (default `out/loop-<UTC timestamp>`)"))
+)]
 pub struct LoopArgs {
     #[command(flatten)]
     pub opts: LoopOptions,
@@ -73,15 +80,10 @@ pub struct LoopArgs {
     /// Wake-up mode of both processes (and of the floors).
     #[arg(long, value_enum, default_value_t = WaitMode::Spin)]
     pub wait: WaitMode,
-    /// Also write the JSON report here (it is always written to the output directory).
-    #[arg(long)]
-    pub json: Option<PathBuf>,
-    /// Output directory (default `out/loop-<UTC timestamp>`).
-    #[arg(long)]
-    pub out_dir: Option<PathBuf>,
-    /// Skip the PNG plots.
-    #[arg(long)]
-    pub no_plots: bool,
+    #[command(flatten)]
+    pub outputs: OutputArgs,
+    #[command(flatten)]
+    pub plots: PlotArgs,
     /// Then run it again (floors and loop) with `bench monitor`'s recorder subscribed, into
     /// `with-monitor/` (its `run.mcap` beside the report), and compare the two runs' round
     /// trips and misses (`monitor-comparison.json`).
@@ -200,37 +202,16 @@ pub fn run_once(
     })
 }
 
-/// The default output directory of a command: `out/<command>-<UTC timestamp>`.
-pub fn default_out_dir(command: &str) -> PathBuf {
-    PathBuf::from("out").join(format!("{command}-{}", report::stamp()))
-}
-
-/// Creates the output directory and proves it and `--json` writable, before any work: a bad
-/// path is refused in one line now, not after the floors and the run.
-pub fn prepare_outputs(out_dir: &Path, json: Option<&Path>) -> anyhow::Result<()> {
-    plant::runtime::output::probe_dir(out_dir)
-        .with_context(|| format!("--out-dir {}", out_dir.display()))?;
-    if let Some(json) = json {
-        plant::runtime::output::probe_file(json)
-            .with_context(|| format!("--json {}", json.display()))?;
-    }
-    Ok(())
-}
-
 /// Runs `bench loop`.
 pub fn run(args: LoopArgs) -> anyhow::Result<ExitCode> {
     plant::runner::ticks_for("--seconds", args.opts.seconds + args.opts.warmup, args.rate)?;
-    let out_dir = args
-        .out_dir
-        .clone()
-        .unwrap_or_else(|| default_out_dir("loop"));
-    prepare_outputs(&out_dir, args.json.as_deref())?;
+    let out_dir = args.outputs.prepare("loop")?;
     let mut run = run_once(&args.opts, args.rate, args.wait, &out_dir, false, true)?;
-    let mut failures = write_outputs(&mut run, &out_dir, args.no_plots);
+    let mut failures = write_outputs(&mut run, &out_dir, args.plots.no_plots);
     if args.with_monitor {
         failures.extend(monitor_compare::run(&args, &run, &out_dir)?);
     }
-    if let Some(json) = &args.json
+    if let Some(json) = &args.outputs.json
         && let Err(e) = timing::write_json(json, &run.report)
     {
         failures.push(e.to_string());

@@ -99,7 +99,7 @@ pub fn run(args: &LoopArgs, first: &LoopRun, out_dir: &Path) -> anyhow::Result<V
     let dir = out_dir.join("with-monitor");
     eprintln!("bench: the same again with the monitor recording the loop");
     let mut second = run_once(&args.opts, args.rate, args.wait, &dir, true, true)?;
-    let mut failures = render::write_outputs(&mut second, &dir, args.no_plots);
+    let mut failures = render::write_outputs(&mut second, &dir, args.plots.no_plots);
     let recording = second
         .recording
         .context("the recorded run has no recording")?;

@@ -11,7 +11,7 @@ use bus_types::LoopName;
 use plant::runtime::bus::{BusArgs, LoopObserver};
 
 use super::{Recording, record};
-use crate::mcap_record::{Geometry, Recorder};
+use crate::mcap_record::{FILE_NAME, Geometry, Recorder};
 
 /// A loop being recorded to an MCAP file by a thread of this process.
 #[derive(Debug)]
@@ -43,7 +43,7 @@ impl Background {
                 match opened {
                     Ok((observer, recorder)) => {
                         let _ = opened_tx.send(Ok(()));
-                        record(&observer, recorder, None, &flag)
+                        record(&observer, recorder, None, false, &flag)
                     }
                     Err(e) => {
                         let message = format!("{e:#}");
@@ -59,6 +59,42 @@ impl Background {
             stop,
             handle: Some(handle),
         })
+    }
+
+    /// Starts recording the loop to `dir/run.mcap` unless `off` (`--no-mcap`), the rig drawn
+    /// from `params` (Table 1 without).
+    pub fn start_in(
+        off: bool,
+        loop_name: &LoopName,
+        bus: &BusArgs,
+        dir: &Path,
+        params: Option<&Path>,
+    ) -> anyhow::Result<Option<Self>> {
+        if off {
+            return Ok(None);
+        }
+        let geometry = super::geometry(params)?;
+        Self::start(loop_name, bus, &dir.join(FILE_NAME), geometry).map(Some)
+    }
+
+    /// Finishes `recording` when there is one and, unless `quiet`, says what it holds in a
+    /// line starting with `command`.
+    pub fn finish_some(
+        recording: Option<Self>,
+        command: &str,
+        quiet: bool,
+    ) -> anyhow::Result<Option<Recording>> {
+        let Some(recording) = recording else {
+            return Ok(None);
+        };
+        let r = recording.finish()?;
+        if !quiet {
+            eprintln!(
+                "{command}: {FILE_NAME}: {} states, {} commands, {} events, {} states missing",
+                r.counts.states, r.counts.commands, r.counts.events, r.counts.state_gaps
+            );
+        }
+        Ok(Some(r))
     }
 
     /// Stops the recording (after it has drained what arrived) and finishes the file.

@@ -96,7 +96,7 @@ pub fn run(args: MonitorArgs) -> anyhow::Result<ExitCode> {
         loop_name.as_str(),
         args.out.display()
     );
-    let r = record(&observer, recorder, limit, shutdown::flag())?;
+    let r = record(&observer, recorder, limit, true, shutdown::flag())?;
     eprintln!(
         "bench monitor: {} states, {} commands, {} events, {} states missing ({:?}) in {}",
         r.counts.states,
@@ -109,12 +109,14 @@ pub fn run(args: MonitorArgs) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// Records `observer`'s samples into `recorder` until the loop ends, `limit` passes or `stop`
-/// is set, then finishes the file.
+/// Records `observer`'s samples into `recorder` until the loop ends, `limit` passes, `stop`
+/// is set or (when `plant_gone_ends`) the plant's publisher goes away, then finishes the file.
+/// A recording that follows a plant's restart (a fault case) leaves `plant_gone_ends` off.
 pub fn record(
     observer: &LoopObserver,
     mut recorder: Recorder,
     limit: Option<Duration>,
+    plant_gone_ends: bool,
     stop: &AtomicBool,
 ) -> anyhow::Result<Recording> {
     let started = Instant::now();
@@ -158,7 +160,7 @@ pub fn record(
             last_liveness = Instant::now();
             observer.cleanup_dead_nodes();
             let plant_up = observer.publishers().0 > 0;
-            if plant_seen && !plant_up && end_of_run.is_none() {
+            if plant_gone_ends && plant_seen && !plant_up && end_of_run.is_none() {
                 break Ending::PlantGone;
             }
             plant_seen |= plant_up || recorder.counts().states > 0;

@@ -27,7 +27,6 @@
 //! [`report`] is the JSON's layout, [`render`] the table and the memory CSV.
 
 use std::collections::BTreeMap;
-use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
@@ -40,6 +39,8 @@ use plant::runtime::timing::{self, Outcome};
 use crate::WaitMode;
 use crate::environment::{self, Granted};
 use crate::harness::{Binaries, Build, Namespace};
+use crate::monitor::Background;
+use crate::outputs::{McapArgs, OutputArgs};
 
 pub mod analyse;
 pub mod collect;
@@ -72,6 +73,7 @@ pub const PROGRESS_EVERY_S: f64 = 10.0;
 
 /// Arguments of `bench soak`.
 #[derive(Debug, clap::Args)]
+#[command(mut_arg("out_dir", |a| a.help("Output directory (default `out/soak-<UTC timestamp>`)")))]
 pub struct SoakArgs {
     /// Length of the soak, minutes of real time [0.001, 1440] min.
     #[arg(long, default_value_t = 10.0, value_parser = within(0.001, 1440.0))]
@@ -100,12 +102,10 @@ pub struct SoakArgs {
     /// Controller preset.
     #[arg(long, default_value = "default")]
     pub preset: String,
-    /// Also write the JSON report here.
-    #[arg(long)]
-    pub json: Option<PathBuf>,
-    /// Output directory (default `out/soak-<UTC timestamp>`).
-    #[arg(long)]
-    pub out_dir: Option<PathBuf>,
+    #[command(flatten)]
+    pub outputs: OutputArgs,
+    #[command(flatten)]
+    pub mcap: McapArgs,
     /// No progress lines.
     #[arg(long)]
     pub quiet: bool,
@@ -202,11 +202,7 @@ pub fn run(args: SoakArgs) -> anyhow::Result<ExitCode> {
         plant_cpu: args.plant_cpu.or(two.then_some(0)),
         controller_cpu: args.controller_cpu.or(two.then_some(1)),
     };
-    let out_dir = args
-        .out_dir
-        .clone()
-        .unwrap_or_else(|| crate::loop_cmd::default_out_dir("soak"));
-    crate::loop_cmd::prepare_outputs(&out_dir, args.json.as_deref())?;
+    let out_dir = args.outputs.prepare("soak")?;
     let binaries = Binaries::locate(Build::WhenStale)?;
     let started_utc = crate::report::utc_now();
     let ns = Namespace::new("sk")?;
@@ -232,7 +228,15 @@ pub fn run(args: SoakArgs) -> anyhow::Result<ExitCode> {
         render::cpu_name(plan.controller_cpu)
     );
     let floors = floors(&args, plan)?;
+    let recording = Background::start_in(
+        args.mcap.no_mcap,
+        &loop_name,
+        &ns.bus_args(),
+        &out_dir,
+        None,
+    )?;
     let sampled = orchestrate::run_loop(&args, plan, &binaries, ns, loop_name, &out_dir)?;
+    let recorded = Background::finish_some(recording, "bench soak", args.quiet)?.is_some();
     let mut failures = sampled.failures;
     let samples = sampled.samples;
     let written = collect::read_outputs(&out_dir, &mut failures);
@@ -246,10 +250,13 @@ pub fn run(args: SoakArgs) -> anyhow::Result<ExitCode> {
         (Some(p), Some(c)) => invariants(planned_ticks, p, c),
         _ => Vec::new(),
     };
-    let files: BTreeMap<String, String> = FILES
+    let mut files: BTreeMap<String, String> = FILES
         .iter()
         .map(|(k, v)| ((*k).to_owned(), (*v).to_owned()))
         .collect();
+    if recorded {
+        files.insert("mcap".into(), crate::mcap_record::FILE_NAME.into());
+    }
     let ok = failures.is_empty()
         && !checks.is_empty()
         && checks.iter().all(|c| c.status != Check::Violated);
@@ -309,7 +316,8 @@ fn write_and_print(
             &out_dir.join("soak-summary.json"),
             report,
         )),
-        args.json
+        args.outputs
+            .json
             .as_ref()
             .map(|json| timing::write_json(json, report)),
     ]

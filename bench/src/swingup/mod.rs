@@ -25,6 +25,8 @@ use crate::WaitMode;
 use crate::harness::{
     Binaries, Build, ControllerOptions, LoopFlags, Namespace, Options, PlantOptions,
 };
+use crate::monitor::Background;
+use crate::outputs::{McapArgs, OutputArgs, PlotArgs};
 
 pub mod collect;
 pub mod orchestrate;
@@ -37,6 +39,10 @@ pub use trajectory::{TrajRow, judge, read_trajectory};
 
 /// Arguments of `bench swingup`.
 #[derive(Debug, clap::Args)]
+#[command(
+    mut_arg("json", |a| a.help("Also write the JSON summary here")),
+    mut_arg("out_dir", |a| a.help("Output directory (default `out/swingup-<UTC timestamp>`)"))
+)]
 pub struct SwingupArgs {
     #[arg(long, value_enum, default_value_t = Clock::Realtime)]
     pub clock: Clock,
@@ -80,22 +86,15 @@ pub struct SwingupArgs {
     /// Lock memory with mlockall (carries on when not granted).
     #[arg(long)]
     pub mlock: bool,
-    /// Also write the JSON summary here.
-    #[arg(long)]
-    pub json: Option<PathBuf>,
-    /// Output directory (default `out/swingup-<UTC timestamp>`).
-    #[arg(long)]
-    pub out_dir: Option<PathBuf>,
+    #[command(flatten)]
+    pub outputs: OutputArgs,
     /// No live progress (no extra subscriber on the bus).
     #[arg(long)]
     pub quiet: bool,
-    /// Skip the PNG plots.
-    #[arg(long)]
-    pub no_plots: bool,
-    /// No `run.mcap` (the recording of every state and command for Foxglove, by an extra
-    /// subscriber in this process).
-    #[arg(long)]
-    pub no_mcap: bool,
+    #[command(flatten)]
+    pub plots: PlotArgs,
+    #[command(flatten)]
+    pub mcap: McapArgs,
     /// Real time: seconds of each floor (bare periodic loop, raw iceoryx2 ping-pong) measured
     /// first with the same cores, rate, wake-up and priority, to read the loop's figures
     /// against (0 = none) [0, 600] s.
@@ -150,11 +149,7 @@ pub fn run(args: SwingupArgs) -> anyhow::Result<ExitCode> {
         Clock::Realtime => WaitMode::Event,
         Clock::Lockstep => WaitMode::Spin,
     });
-    let out_dir = args
-        .out_dir
-        .clone()
-        .unwrap_or_else(|| crate::loop_cmd::default_out_dir("swingup"));
-    crate::loop_cmd::prepare_outputs(&out_dir, args.json.as_deref())?;
+    let out_dir = args.outputs.prepare("swingup")?;
     let binaries = Binaries::locate(Build::WhenStale)?;
     let ns = Namespace::new("su")?;
     let loop_name = LoopName::new(&format!("swingup-{}", std::process::id()))?;
@@ -191,13 +186,13 @@ pub fn run(args: SwingupArgs) -> anyhow::Result<ExitCode> {
         plant_opts = plant_opts.args([OsStr::new("--params"), p.as_os_str()]);
     }
     plant_opts = plant_opts.args(&args.plant_args);
-    let recording = (!args.no_mcap)
-        .then(|| {
-            let geometry = crate::monitor::geometry(args.plant_params.as_deref())?;
-            let path = out_dir.join(crate::mcap_record::FILE_NAME);
-            crate::monitor::Background::start(&loop_name, &ns.bus_args(), &path, geometry)
-        })
-        .transpose()?;
+    let recording = Background::start_in(
+        args.mcap.no_mcap,
+        &loop_name,
+        &ns.bus_args(),
+        &out_dir,
+        args.plant_params.as_deref(),
+    )?;
     orchestrate::run_loop(
         &binaries,
         ns,
@@ -210,15 +205,7 @@ pub fn run(args: SwingupArgs) -> anyhow::Result<ExitCode> {
     let written = collect::read_outputs(&out_dir)?;
     let mut summary = trajectory::summarise(&args, wait, &written);
     summary.floors = floors;
-    if let Some(recording) = recording {
-        let r = recording.finish()?;
-        eprintln!(
-            "bench swingup: {}: {} states, {} commands, {} events",
-            crate::mcap_record::FILE_NAME,
-            r.counts.states,
-            r.counts.commands,
-            r.counts.events
-        );
+    if Background::finish_some(recording, "bench swingup", false)?.is_some() {
         summary
             .files
             .insert("mcap".into(), crate::mcap_record::FILE_NAME.into());
@@ -226,11 +213,11 @@ pub fn run(args: SwingupArgs) -> anyhow::Result<ExitCode> {
 
     // The files and the report.
     render::list_files(&mut summary.files);
-    if !args.no_plots {
+    if !args.plots.no_plots {
         render::plots(&out_dir, &args, &mut summary, &written)?;
     }
     timing::write_json(&out_dir.join("swingup-summary.json"), &summary)?;
-    if let Some(json) = &args.json {
+    if let Some(json) = &args.outputs.json {
         timing::write_json(json, &summary)?;
     }
     render::print_report(&summary);
