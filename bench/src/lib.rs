@@ -30,7 +30,6 @@ pub mod floors_cmd;
 pub mod harness;
 pub mod histogram_logs;
 pub mod loop_cmd;
-pub mod mcap_record;
 pub mod monitor;
 pub mod outputs;
 pub mod plot;
@@ -40,6 +39,10 @@ pub mod soak;
 pub mod stats;
 pub mod sweep;
 pub mod swingup;
+
+/// The MCAP file of a loop's samples, its channels and schemas for Foxglove (the plant's, so
+/// `plant recording --mcap` writes the same file).
+pub use plant::mcap_record;
 
 /// How a process waits for its peer's samples: the loop's own (`--wait` of both processes).
 pub use plant::runtime::bus::WaitMode;

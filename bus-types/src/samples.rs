@@ -127,6 +127,19 @@ wire_enum! {
     }
 }
 
+impl Stage {
+    /// The stage's name as the controller's summaries and the recordings spell it.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Self::Idle => "idle",
+            Self::SwingRod1 => "swing_rod1",
+            Self::SwingRod2 => "swing_rod2",
+            Self::Balance => "balance",
+            Self::RailGuard => "rail_guard",
+        }
+    }
+}
+
 /// One sample of the plant, published once per tick.
 ///
 /// Timestamps are `CLOCK_MONOTONIC` nanoseconds. `seq` counts ticks from 0 and increases by

@@ -195,13 +195,7 @@ pub struct RunResult {
 
 /// The name of a stage in summaries and CSV files.
 pub const fn stage_name(stage: Stage) -> &'static str {
-    match stage {
-        Stage::Idle => "idle",
-        Stage::SwingRod1 => "swing_rod1",
-        Stage::SwingRod2 => "swing_rod2",
-        Stage::Balance => "balance",
-        Stage::RailGuard => "rail_guard",
-    }
+    stage.name()
 }
 
 const STAGES: [Stage; 5] = [

@@ -17,9 +17,12 @@
 //! [`recording`] (recordings of every bus sample: the plant writes them, `plant replay` and
 //! `controller identify` read them).
 //!
+//! Feature `mcap` (with `runtime`): [`mcap_record`], a loop's samples as an MCAP file with
+//! Foxglove's schemas (`plant recording --mcap`, and the bench's observer).
+//!
 //! Feature `rapier`: [`rapier_plant`], the second plant, an independent rapier multibody.
 //!
-//! Feature `process` (with `runtime` and `rapier`), the `plant` binary:
+//! Feature `process` (with `runtime`, `rapier` and `mcap`), the `plant` binary:
 //! * [`runner`]: the `plant run` process loop: clock, bus I/O, and the shell around
 //!   [`watchdog`] (safe state), [`misses`] (why a tick missed) and [`command_intake`] (how a
 //!   command is sorted), which are pure: time is passed in, so they are unit-tested alone.
@@ -41,6 +44,8 @@ pub mod recording;
 #[cfg(feature = "runtime")]
 pub mod runtime;
 
+#[cfg(feature = "mcap")]
+pub mod mcap_record;
 #[cfg(feature = "rapier")]
 pub mod rapier_plant;
 

@@ -25,7 +25,7 @@ enum Cmd {
     Run(plant::runner::RunArgs),
     /// Feed a recording's states to a controller (lockstep) and compare its commands bit for bit.
     Replay(plant::replay::ReplayArgs),
-    /// Summarise a recording, or convert it to CSV.
+    /// Summarise a recording, or convert it to CSV or MCAP.
     Recording(plant::replay::RecordingArgs),
 }
 

@@ -235,9 +235,17 @@ pub struct RecordingArgs {
     /// Write `<prefix>-states.csv` and `<prefix>-commands.csv` instead of printing a summary.
     #[arg(long)]
     pub csv: Option<PathBuf>,
+    /// Write the recording as this MCAP file (the channels of `bench monitor`, for Foxglove)
+    /// instead of printing a summary.
+    #[arg(long, value_name = "FILE")]
+    pub mcap: Option<PathBuf>,
+    /// The rig's parameter file, for the rods' lengths in the MCAP file's 3D view (default
+    /// Table 1).
+    #[arg(long, value_name = "FILE", requires = "mcap")]
+    pub params: Option<PathBuf>,
 }
 
-/// Runs `plant recording`: a summary of a recording, or its CSV conversion.
+/// Runs `plant recording`: a summary of a recording, or its CSV or MCAP conversion.
 pub fn recording_command(args: RecordingArgs) -> anyhow::Result<ExitCode> {
     // Both outputs are opened before the recording is read, so a bad --csv is refused first.
     let outputs = match &args.csv {
@@ -250,7 +258,29 @@ pub fn recording_command(args: RecordingArgs) -> anyhow::Result<ExitCode> {
         }
         None => None,
     };
+    let geometry = match (&args.mcap, &args.params) {
+        (Some(path), params) => {
+            crate::runtime::output::probe_file(path)
+                .with_context(|| format!("--mcap {}", path.display()))?;
+            let p = match params {
+                Some(file) => crate::Params::from_file(file).context("--params")?,
+                None => crate::Params::TABLE_1,
+            };
+            Some(crate::mcap_record::Geometry::of(&p))
+        }
+        (None, _) => None,
+    };
     let rec = Recording::read(&args.file)?;
+    if let (Some(path), Some(geometry)) = (&args.mcap, geometry) {
+        let counts = crate::mcap_record::write_recording(&rec, path, &geometry)?;
+        println!(
+            "wrote {}: {} states, {} commands, {} events",
+            path.display(),
+            counts.states,
+            counts.commands,
+            counts.events
+        );
+    }
     if let Some((states_file, commands_file)) = outputs {
         let (states, commands) = rec.to_csv();
         let paths = format!(
@@ -269,6 +299,9 @@ pub fn recording_command(args: RecordingArgs) -> anyhow::Result<ExitCode> {
             return Ok(ExitCode::from(1));
         }
         println!("wrote {paths}");
+        return Ok(ExitCode::SUCCESS);
+    }
+    if args.mcap.is_some() {
         return Ok(ExitCode::SUCCESS);
     }
     let h = &rec.header;

@@ -134,3 +134,57 @@ fn a_monitor_stopped_by_sigterm_leaves_a_whole_file() {
     );
     assert_eq!(total, 1);
 }
+
+#[test]
+fn plant_recording_converts_a_recording_to_the_monitors_mcap() {
+    let fx = Fixture::new("mcapconv");
+    let rec = fx.dir.join("run.diprec");
+    fx.run_lockstep(2.0, &["--record", rec.to_str().unwrap()], &[]);
+    let path = fx.dir.join("converted.mcap");
+    let out = Command::new(bin("plant"))
+        .args(["recording", rec.to_str().unwrap(), "--mcap"])
+        .arg(&path)
+        .output()
+        .expect("plant recording runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+
+    let plant = tests::plant_summary(&fx.out_dir("p"));
+    let ticks = plant.last_seq + 1;
+    let (topics, states, total) = read_back(&path);
+    let count = |t: &str| topics.get(t).map_or(0, |e| e.1);
+    assert_eq!(count("/state"), ticks, "{topics:?}");
+    assert_eq!(count("/command"), ticks);
+    assert_eq!(count("/tf"), ticks);
+    assert_eq!(count("/scene"), 1);
+    assert!(count("/stage") >= 2, "the swing-up changes stage");
+    assert_eq!(topics["/state"].0, "dip.State");
+    assert_eq!(topics["/events"].0, "foxglove.Log");
+    let trajectory = tests::trajectory(&fx.out_dir("p"));
+    assert_eq!(x_of(&states[0]), trajectory[0].x, "the first state");
+    assert_eq!(x_of(states.last().unwrap()), plant.final_state, "the last");
+
+    let py = python(&fx.dir);
+    let theirs = read_with(&py, "read_mcap.py", &path);
+    assert_eq!(theirs["message_count"].as_u64(), Some(total));
+    assert_eq!(theirs["topics"]["/state"]["count"].as_u64(), Some(ticks));
+    assert_eq!(x_of(&theirs["first_state"]), trajectory[0].x);
+    assert_eq!(x_of(&theirs["last_state"]), plant.final_state);
+
+    // A bad output path is refused before the recording is read, in one line.
+    let out = Command::new(bin("plant"))
+        .args([
+            "recording",
+            rec.to_str().unwrap(),
+            "--mcap",
+            "/proc/no/such.mcap",
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2), "bad path: exit 2");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--mcap") && err.lines().count() == 1, "{err}");
+}

@@ -77,10 +77,7 @@ pub fn geometry(params: Option<&Path>) -> anyhow::Result<Geometry> {
         Some(path) => plant::model::Params::from_file(path)?,
         None => plant::model::Params::TABLE_1,
     };
-    Ok(Geometry {
-        half_lengths: [p.l1, p.l2],
-        rail_half_length: plant::simulator::Limits::default().rail_half_length,
-    })
+    Ok(Geometry::of(&p))
 }
 
 /// `bench monitor`.

@@ -95,7 +95,7 @@ pub fn command(out: &mut String, c: &Command) {
 /// The stage's name as the controller's summaries spell it, `unknown` for a value the
 /// contract does not define.
 pub fn stage_name(stage: u32) -> &'static str {
-    bus_types::Stage::from_wire(stage).map_or("unknown", controller::closed_loop::stage_name)
+    bus_types::Stage::from_wire(stage).map_or("unknown", bus_types::Stage::name)
 }
 
 /// A `foxglove.Log` message at `log_time_ns` of `level` (2 info, 3 warning, 4 error) from

@@ -1,6 +1,7 @@
 //! A loop's samples as an MCAP file that Foxglove (or any MCAP reader) opens.
 //!
-//! Written with the `mcap` crate (Foxglove's own, the reference writer of the format), in
+//! Written by [`Recorder`] into a [`Sink`]: an MCAP file ([`McapFile`]), or a live view. The file
+//! is written with the `mcap` crate (Foxglove's own, the reference writer of the format), in
 //! zstd-compressed chunks with message indexes and a summary, so a reader seeks by time.
 //! Every message is JSON, every channel's schema JSON Schema ([`schemas`]). Channels:
 //!
@@ -61,9 +62,95 @@ struct Channels {
     tf: u16,
 }
 
-/// An MCAP file being written from a loop's samples.
-pub struct Recorder {
+/// Where the recorder's messages go: an MCAP file ([`McapFile`]), or a live view.
+pub trait Sink {
+    /// Opens a channel of JSON messages on `topic` with the JSON Schema `schema` named
+    /// `schema_name`; returns its id for [`Sink::write`].
+    fn channel(&mut self, topic: &str, schema_name: &str, schema: &str) -> anyhow::Result<u16>;
+    /// Writes one message (`log_time`, `publish_time` in ns) on channel `id`.
+    fn write(
+        &mut self,
+        id: u16,
+        sequence: u32,
+        log_time: u64,
+        publish_time: u64,
+        data: &[u8],
+    ) -> anyhow::Result<()>;
+}
+
+/// An MCAP file being written: zstd chunks, message indexes, a summary when finished.
+pub struct McapFile {
     writer: mcap::Writer<BufWriter<File>>,
+}
+
+impl std::fmt::Debug for McapFile {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("McapFile").finish_non_exhaustive()
+    }
+}
+
+impl McapFile {
+    /// Creates `path` (replacing a file there); `loop_name` goes into the file's metadata.
+    pub fn create(path: &Path, loop_name: &str) -> anyhow::Result<Self> {
+        let file =
+            File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
+        let mut writer = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .profile("")
+            .library(concat!("dip/", env!("CARGO_PKG_VERSION"), " mcap-rs"))
+            .create(BufWriter::new(file))
+            .with_context(|| format!("cannot start the MCAP file {}", path.display()))?;
+        let metadata = mcap::records::Metadata {
+            name: "dip".into(),
+            metadata: BTreeMap::from([("loop".to_owned(), loop_name.to_owned())]),
+        };
+        writer.write_metadata(&metadata)?;
+        Ok(Self { writer })
+    }
+
+    /// Writes the summary and the indexes and closes the file (a file never finished has no
+    /// summary; readers then scan it, and `mcap recover` repairs it).
+    pub fn finish(mut self) -> anyhow::Result<()> {
+        self.writer
+            .finish()
+            .context("cannot finish the MCAP file")?;
+        let mut inner = self.writer.into_inner();
+        std::io::Write::flush(&mut inner).context("cannot flush the MCAP file")?;
+        Ok(())
+    }
+}
+
+impl Sink for McapFile {
+    fn channel(&mut self, topic: &str, schema_name: &str, schema: &str) -> anyhow::Result<u16> {
+        let id = self
+            .writer
+            .add_schema(schema_name, "jsonschema", schema.as_bytes())?;
+        Ok(self
+            .writer
+            .add_channel(id, topic, "json", &BTreeMap::new())?)
+    }
+
+    fn write(
+        &mut self,
+        id: u16,
+        sequence: u32,
+        log_time: u64,
+        publish_time: u64,
+        data: &[u8],
+    ) -> anyhow::Result<()> {
+        let header = MessageHeader {
+            channel_id: id,
+            sequence,
+            log_time,
+            publish_time,
+        };
+        Ok(self.writer.write_to_known_channel(&header, data)?)
+    }
+}
+
+/// A loop's samples being recorded into a [`Sink`] (by default an MCAP file).
+pub struct Recorder<S: Sink = McapFile> {
+    sink: S,
     channels: Channels,
     half_length1: f64,
     text: String,
@@ -75,7 +162,7 @@ pub struct Recorder {
     sequence: u32,
 }
 
-impl std::fmt::Debug for Recorder {
+impl<S: Sink> std::fmt::Debug for Recorder<S> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Recorder")
             .field("counts", &self.counts)
@@ -83,60 +170,35 @@ impl std::fmt::Debug for Recorder {
     }
 }
 
-fn channel(
-    w: &mut mcap::Writer<BufWriter<File>>,
-    topic: &str,
-    name: &str,
-    schema: &str,
-) -> anyhow::Result<u16> {
-    let id = w.add_schema(name, "jsonschema", schema.as_bytes())?;
-    Ok(w.add_channel(id, topic, "json", &BTreeMap::new())?)
+impl Recorder<McapFile> {
+    /// Creates the MCAP file `path` (replacing a file there) with the channels and the drawing
+    /// of the rig; `loop_name` goes into the file's metadata.
+    pub fn create(path: &Path, loop_name: &str, geometry: &Geometry) -> anyhow::Result<Self> {
+        Self::new(McapFile::create(path, loop_name)?, geometry)
+    }
+
+    /// Finishes the file (see [`McapFile::finish`]); what was written.
+    pub fn finish(self) -> anyhow::Result<Counts> {
+        let counts = self.counts;
+        self.sink.finish()?;
+        Ok(counts)
+    }
 }
 
-impl Recorder {
-    /// Creates `path` (replacing a file there) with the channels and the drawing of the rig;
-    /// `loop_name` goes into the file's metadata.
-    pub fn create(path: &Path, loop_name: &str, geometry: &Geometry) -> anyhow::Result<Self> {
-        let file =
-            File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
-        let mut writer = mcap::WriteOptions::new()
-            .compression(Some(mcap::Compression::Zstd))
-            .profile("")
-            .library(concat!("dip-bench/", env!("CARGO_PKG_VERSION"), " mcap-rs"))
-            .create(BufWriter::new(file))
-            .with_context(|| format!("cannot start the MCAP file {}", path.display()))?;
+impl<S: Sink> Recorder<S> {
+    /// Opens the channels on `sink` and writes the drawing of the rig.
+    pub fn new(mut sink: S, geometry: &Geometry) -> anyhow::Result<Self> {
         let channels = Channels {
-            state: channel(&mut writer, "/state", "dip.State", &schemas::state())?,
-            command: channel(&mut writer, "/command", "dip.Command", &schemas::command())?,
-            stage: channel(&mut writer, "/stage", "dip.Stage", &schemas::stage())?,
-            events: channel(&mut writer, "/events", "foxglove.Log", schemas::LOG)?,
-            tf: channel(
-                &mut writer,
-                "/tf",
-                "foxglove.FrameTransforms",
-                schemas::FRAME_TRANSFORMS,
-            )?,
+            state: sink.channel("/state", "dip.State", &schemas::state())?,
+            command: sink.channel("/command", "dip.Command", &schemas::command())?,
+            stage: sink.channel("/stage", "dip.Stage", &schemas::stage())?,
+            events: sink.channel("/events", "foxglove.Log", schemas::LOG)?,
+            tf: sink.channel("/tf", "foxglove.FrameTransforms", schemas::FRAME_TRANSFORMS)?,
         };
-        let scene = channel(
-            &mut writer,
-            "/scene",
-            "foxglove.SceneUpdate",
-            schemas::SCENE_UPDATE,
-        )?;
-        let header = MessageHeader {
-            channel_id: scene,
-            sequence: 0,
-            log_time: 0,
-            publish_time: 0,
-        };
-        writer.write_to_known_channel(&header, schemas::scene(geometry).as_bytes())?;
-        let metadata = mcap::records::Metadata {
-            name: "dip".into(),
-            metadata: BTreeMap::from([("loop".to_owned(), loop_name.to_owned())]),
-        };
-        writer.write_metadata(&metadata)?;
+        let scene = sink.channel("/scene", "foxglove.SceneUpdate", schemas::SCENE_UPDATE)?;
+        sink.write(scene, 0, 0, 0, schemas::scene(geometry).as_bytes())?;
         Ok(Self {
-            writer,
+            sink,
             channels,
             half_length1: geometry.half_lengths[0],
             text: String::with_capacity(1024),
@@ -147,6 +209,11 @@ impl Recorder {
             counts: Counts::default(),
             sequence: 1,
         })
+    }
+
+    /// The sink and what was written, once the recording is over.
+    pub fn into_parts(self) -> (S, Counts) {
+        (self.sink, self.counts)
     }
 
     /// What was written so far.
@@ -160,16 +227,15 @@ impl Recorder {
     }
 
     fn put(&mut self, channel_id: u16, log_time: u64, publish_time: u64) -> anyhow::Result<()> {
-        let header = MessageHeader {
+        let sequence = self.sequence;
+        self.sequence = self.sequence.wrapping_add(1);
+        self.sink.write(
             channel_id,
-            sequence: self.sequence,
+            sequence,
             log_time,
             publish_time,
-        };
-        self.sequence = self.sequence.wrapping_add(1);
-        self.writer
-            .write_to_known_channel(&header, self.text.as_bytes())?;
-        Ok(())
+            self.text.as_bytes(),
+        )
     }
 
     fn event(
@@ -283,17 +349,23 @@ impl Recorder {
         self.last_command = Some(*c);
         Ok(())
     }
+}
 
-    /// Writes the summary and the indexes and closes the file (a file never finished has no
-    /// summary; readers then scan it, and `mcap recover` repairs it).
-    pub fn finish(mut self) -> anyhow::Result<Counts> {
-        self.writer
-            .finish()
-            .context("cannot finish the MCAP file")?;
-        let mut inner = self.writer.into_inner();
-        std::io::Write::flush(&mut inner).context("cannot flush the MCAP file")?;
-        Ok(self.counts)
+/// Writes `recording`'s samples, in bus order, to the MCAP file `path` with the channels of a
+/// live recording; what was written.
+pub fn write_recording(
+    recording: &crate::recording::Recording,
+    path: &Path,
+    geometry: &Geometry,
+) -> anyhow::Result<Counts> {
+    let mut recorder = Recorder::create(path, &recording.header.loop_name, geometry)?;
+    for entry in &recording.entries {
+        match entry {
+            crate::recording::Entry::State(s) => recorder.state(s)?,
+            crate::recording::Entry::Command(c) => recorder.command(c)?,
+        }
     }
+    recorder.finish()
 }
 
 /// Plant time in ns: the log time of everything recorded about a sample.

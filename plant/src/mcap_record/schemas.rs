@@ -6,11 +6,11 @@
 use serde_json::json;
 
 /// Foxglove's `foxglove.FrameTransforms`.
-pub const FRAME_TRANSFORMS: &str = include_str!("../../foxglove/schemas/FrameTransforms.json");
+pub const FRAME_TRANSFORMS: &str = include_str!("foxglove_schemas/FrameTransforms.json");
 /// Foxglove's `foxglove.SceneUpdate`.
-pub const SCENE_UPDATE: &str = include_str!("../../foxglove/schemas/SceneUpdate.json");
+pub const SCENE_UPDATE: &str = include_str!("foxglove_schemas/SceneUpdate.json");
 /// Foxglove's `foxglove.Log`.
-pub const LOG: &str = include_str!("../../foxglove/schemas/Log.json");
+pub const LOG: &str = include_str!("foxglove_schemas/Log.json");
 
 fn integer(description: &str) -> serde_json::Value {
     json!({"type": "integer", "description": description})
@@ -92,6 +92,16 @@ pub struct Geometry {
     pub half_lengths: [f64; 2],
     /// Half-length of the rail.
     pub rail_half_length: f64,
+}
+
+impl Geometry {
+    /// The drawing of the rig `p` on the simulator's rail.
+    pub fn of(p: &crate::model::Params) -> Self {
+        Self {
+            half_lengths: [p.l1, p.l2],
+            rail_half_length: crate::simulator::Limits::default().rail_half_length,
+        }
+    }
 }
 
 fn pose(z: f64) -> serde_json::Value {
