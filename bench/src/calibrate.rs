@@ -258,6 +258,10 @@ fn swing_up(
         quiet: true,
         plots: crate::outputs::PlotArgs { no_plots: true },
         mcap: crate::outputs::McapArgs { no_mcap: true },
+        live: crate::monitor::LiveArgs {
+            live: false,
+            port: crate::monitor::live::DEFAULT_PORT,
+        },
         floor_s: 0.0,
     };
     eprintln!("bench calibrate: swing-up with the identified model");

@@ -12,7 +12,12 @@
 //!   of a loop's two processes and the watch on its states; the process tests use it too.
 //! * [`calibrate`]: `bench calibrate`, excitation, identification and swing-up in one go.
 //! * [`monitor`]: `bench monitor`, an observer that records a running loop to MCAP
-//!   ([`mcap_record`]: the file, its channels and schemas for Foxglove).
+//!   ([`mcap_record`]: the file, its channels and schemas for Foxglove; the plant's, so
+//!   `plant recording --mcap` writes the same) and serves it live over the Foxglove WebSocket
+//!   protocol ([`monitor::live`], `--live`, port 8765); `bench swingup`, `bench soak` and each
+//!   `bench faults` case record their loop the same way.
+//! * [`outputs`]: the output flags the commands share (`--json`, `--out-dir`, `--no-plots`,
+//!   `--no-mcap`).
 //! * [`soak`]: the long real-time run: memory over time, every count, the accounting invariants.
 //!
 //! Each command with processes ([`swingup`], [`loop_cmd`], [`soak`], [`faults_cmd`]) is a

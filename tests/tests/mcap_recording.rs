@@ -188,3 +188,61 @@ fn plant_recording_converts_a_recording_to_the_monitors_mcap() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("--mcap") && err.lines().count() == 1, "{err}");
 }
+
+#[test]
+fn the_live_view_serves_the_channels_to_a_foxglove_websocket_client() {
+    let fx = Fixture::new("mcaplive");
+    let name = fx.loop_name("a");
+    let mut cmd = Command::new(bin("bench"));
+    cmd.args(["monitor", "--loop", &name, "--live", "--port", "0", "--out"])
+        .arg(fx.dir.join("live.mcap"))
+        .args(fx.ns.args());
+    let mut m = fx.spawn("monitor", cmd);
+    m.wait_for_stderr("recording loop", TIMEOUT)
+        .expect("the monitor subscribes");
+    let text = m.stderr_text();
+    let port = text
+        .split("ws://127.0.0.1:")
+        .nth(1)
+        .and_then(|rest| rest.split_whitespace().next())
+        .and_then(|p| p.parse::<u16>().ok())
+        .unwrap_or_else(|| panic!("the monitor names its port: {text}"));
+
+    let py = python(&fx.dir);
+    let seen_path = fx.dir.join("live.json");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("python/live_client.py");
+    let mut client = Command::new(&py);
+    client.arg(script).arg(port.to_string()).arg(&seen_path);
+    let mut c = fx.spawn("client", client);
+    c.wait_for_stderr("subscribed", TIMEOUT)
+        .expect("the client subscribes");
+    fx.run_lockstep(1.0, &[], &[]);
+    c.wait_success(TIMEOUT).expect("the client gets a frame");
+    m.wait_success(TIMEOUT)
+        .expect("the monitor ends with the run");
+
+    let seen: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&seen_path).unwrap()).unwrap();
+    assert_eq!(seen["subprotocol"], "foxglove.sdk.v1");
+    assert_eq!(seen["server_info"]["name"], "dip bench monitor");
+    for (topic, schema) in [
+        ("/state", "dip.State"),
+        ("/command", "dip.Command"),
+        ("/stage", "dip.Stage"),
+        ("/events", "foxglove.Log"),
+        ("/tf", "foxglove.FrameTransforms"),
+        ("/scene", "foxglove.SceneUpdate"),
+    ] {
+        let ch = &seen["channels"][topic];
+        assert_eq!(ch["schema_name"], schema, "{topic}");
+        assert_eq!(ch["encoding"], "json", "{topic}");
+        assert_eq!(ch["schema_encoding"], "jsonschema", "{topic}");
+    }
+    let frame = &seen["frame"];
+    assert_eq!(frame["opcode"], 1, "a message data frame");
+    assert_eq!(frame["subscription"], 7);
+    let state = &frame["payload"];
+    assert!(state["seq"].is_u64(), "a state: {state}");
+    let t = state["plant_time_s"].as_f64().unwrap();
+    assert_eq!(frame["log_time"].as_u64(), Some((t * 1e9).round() as u64));
+}

@@ -84,6 +84,7 @@ pub fn run_processes(
     };
     let recording = Background::start_in(
         args.mcap.no_mcap,
+        None,
         &loop_name,
         &ns.bus_args(),
         &dir,

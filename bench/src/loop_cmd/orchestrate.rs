@@ -143,7 +143,8 @@ pub fn run_loop(
     let recorder = record_to
         .map(|path| {
             let geometry = crate::monitor::geometry(None)?;
-            Background::start(&loop_name, &ns.bus_args(), path, geometry)
+            Background::start(&loop_name, &ns.bus_args(), Some(path), None, geometry)
+                .map(|(started, _)| started)
         })
         .transpose()?;
     let mut lp = launcher.launch(

@@ -10,8 +10,8 @@ use anyhow::anyhow;
 use bus_types::LoopName;
 use plant::runtime::bus::{BusArgs, LoopObserver};
 
-use super::{Recording, record};
-use crate::mcap_record::{FILE_NAME, Geometry, Recorder};
+use super::{LiveServer, MonitorSink, Recording, record};
+use crate::mcap_record::{FILE_NAME, Geometry, McapFile, Recorder};
 
 /// A loop being recorded to an MCAP file by a thread of this process.
 #[derive(Debug)]
@@ -21,28 +21,28 @@ pub struct Background {
 }
 
 impl Background {
-    /// Subscribes to `loop_name` on the bus of `bus` and creates `path`; fails at once if
-    /// either cannot be done. (The ports are single-threaded, so the thread opens them.)
+    /// Subscribes to `loop_name` on the bus of `bus`, creates the MCAP file `path` and serves
+    /// the live view on `live` (either or both); fails at once if any cannot be done. Returns
+    /// the live view's port too. (The ports are single-threaded, so the thread opens them.)
     pub fn start(
         loop_name: &LoopName,
         bus: &BusArgs,
-        path: &Path,
+        path: Option<&Path>,
+        live: Option<u16>,
         geometry: Geometry,
-    ) -> anyhow::Result<Self> {
+    ) -> anyhow::Result<(Self, Option<u16>)> {
         let stop = Arc::new(AtomicBool::new(false));
-        let (opened_tx, opened_rx) = std::sync::mpsc::channel::<anyhow::Result<()>>();
-        let (loop_name, bus, path): (LoopName, BusArgs, PathBuf) =
-            (loop_name.clone(), bus.clone(), path.to_owned());
+        let (opened_tx, opened_rx) = std::sync::mpsc::channel::<anyhow::Result<Option<u16>>>();
+        let (loop_name, bus, path): (LoopName, BusArgs, Option<PathBuf>) =
+            (loop_name.clone(), bus.clone(), path.map(Path::to_owned));
         let flag = Arc::clone(&stop);
         let handle = std::thread::Builder::new()
             .name("mcap-recorder".into())
             .spawn(move || {
-                let opened = LoopObserver::open(&loop_name, &bus).and_then(|o| {
-                    Recorder::create(&path, loop_name.as_str(), &geometry).map(|r| (o, r))
-                });
+                let opened = open(&loop_name, &bus, path.as_deref(), live, &geometry);
                 match opened {
-                    Ok((observer, recorder)) => {
-                        let _ = opened_tx.send(Ok(()));
+                    Ok((observer, recorder, port)) => {
+                        let _ = opened_tx.send(Ok(port));
                         record(&observer, recorder, None, false, &flag)
                     }
                     Err(e) => {
@@ -52,29 +52,36 @@ impl Background {
                     }
                 }
             })?;
-        opened_rx
+        let port = opened_rx
             .recv()
             .map_err(|_| anyhow!("the MCAP recorder thread ended before it started"))??;
-        Ok(Self {
+        let started = Self {
             stop,
             handle: Some(handle),
-        })
+        };
+        Ok((started, port))
     }
 
-    /// Starts recording the loop to `dir/run.mcap` unless `off` (`--no-mcap`), the rig drawn
-    /// from `params` (Table 1 without).
+    /// Starts recording the loop to `dir/run.mcap` unless `no_mcap`, and serving it live on
+    /// `live`; nothing when neither. The rig is drawn from `params` (Table 1 without).
     pub fn start_in(
-        off: bool,
+        no_mcap: bool,
+        live: Option<u16>,
         loop_name: &LoopName,
         bus: &BusArgs,
         dir: &Path,
         params: Option<&Path>,
     ) -> anyhow::Result<Option<Self>> {
-        if off {
+        if no_mcap && live.is_none() {
             return Ok(None);
         }
         let geometry = super::geometry(params)?;
-        Self::start(loop_name, bus, &dir.join(FILE_NAME), geometry).map(Some)
+        let path = (!no_mcap).then(|| dir.join(FILE_NAME));
+        let (started, port) = Self::start(loop_name, bus, path.as_deref(), live, geometry)?;
+        if let Some(port) = port {
+            eprintln!("live view on ws://127.0.0.1:{port} (Foxglove: Open connection)");
+        }
+        Ok(Some(started))
     }
 
     /// Finishes `recording` when there is one and, unless `quiet`, says what it holds in a
@@ -116,4 +123,22 @@ impl Drop for Background {
             let _ = h.join();
         }
     }
+}
+
+/// The observer, the recorder on its file and live view, and the live view's port.
+fn open(
+    loop_name: &LoopName,
+    bus: &BusArgs,
+    path: Option<&Path>,
+    live: Option<u16>,
+    geometry: &Geometry,
+) -> anyhow::Result<(LoopObserver, Recorder<MonitorSink>, Option<u16>)> {
+    let observer = LoopObserver::open(loop_name, bus)?;
+    let file = path
+        .map(|p| McapFile::create(p, loop_name.as_str()))
+        .transpose()?;
+    let live = live.map(LiveServer::start).transpose()?;
+    let port = live.as_ref().map(LiveServer::port);
+    let recorder = Recorder::new(MonitorSink::new(file, live), geometry)?;
+    Ok((observer, recorder, port))
 }

@@ -19,10 +19,12 @@ use bus_types::{LoopName, StateFlags};
 use plant::runtime::bus::{BusArgs, LoopObserver, shutdown};
 use plant::runtime::flags::within;
 
-use crate::mcap_record::{Counts, Geometry, Recorder};
+use crate::mcap_record::{Counts, Geometry, McapFile, Recorder};
 
 mod background;
+pub mod live;
 pub use background::Background;
+pub use live::{LiveArgs, LiveServer, MonitorSink};
 
 /// How long the recorder sleeps between drains: far below its buffer at any loop rate it
 /// can follow (4096 samples: 4 s at 1 kHz), and a small share of a core.
@@ -47,6 +49,8 @@ pub struct MonitorArgs {
     /// The rig's parameter file (`plant run --params`), for the rods' lengths in the 3D view.
     #[arg(long, value_name = "FILE")]
     pub params: Option<PathBuf>,
+    #[command(flatten)]
+    pub live: LiveArgs,
     #[command(flatten)]
     pub bus: BusArgs,
 }
@@ -87,7 +91,12 @@ pub fn run(args: MonitorArgs) -> anyhow::Result<ExitCode> {
     let geometry = geometry(args.params.as_deref())?;
     let limit = args.duration.map(Duration::from_secs_f64);
     let observer = LoopObserver::open(&loop_name, &args.bus)?;
-    let recorder = Recorder::create(&args.out, loop_name.as_str(), &geometry)?;
+    let file = McapFile::create(&args.out, loop_name.as_str())?;
+    let live = args.live.port().map(LiveServer::start).transpose()?;
+    if let Some(l) = &live {
+        eprintln!("bench monitor: live view on ws://127.0.0.1:{}", l.port());
+    }
+    let recorder = Recorder::new(MonitorSink::new(Some(file), live), &geometry)?;
     eprintln!(
         "bench monitor: recording loop {:?} to {} (Ctrl-C ends it)",
         loop_name.as_str(),
@@ -111,7 +120,7 @@ pub fn run(args: MonitorArgs) -> anyhow::Result<ExitCode> {
 /// A recording that follows a plant's restart (a fault case) leaves `plant_gone_ends` off.
 pub fn record(
     observer: &LoopObserver,
-    mut recorder: Recorder,
+    mut recorder: Recorder<MonitorSink>,
     limit: Option<Duration>,
     plant_gone_ends: bool,
     stop: &AtomicBool,

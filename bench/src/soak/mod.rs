@@ -230,6 +230,7 @@ pub fn run(args: SoakArgs) -> anyhow::Result<ExitCode> {
     let floors = floors(&args, plan)?;
     let recording = Background::start_in(
         args.mcap.no_mcap,
+        None,
         &loop_name,
         &ns.bus_args(),
         &out_dir,

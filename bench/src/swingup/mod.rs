@@ -95,6 +95,8 @@ pub struct SwingupArgs {
     pub plots: PlotArgs,
     #[command(flatten)]
     pub mcap: McapArgs,
+    #[command(flatten)]
+    pub live: crate::monitor::LiveArgs,
     /// Real time: seconds of each floor (bare periodic loop, raw iceoryx2 ping-pong) measured
     /// first with the same cores, rate, wake-up and priority, to read the loop's figures
     /// against (0 = none) [0, 600] s.
@@ -188,6 +190,7 @@ pub fn run(args: SwingupArgs) -> anyhow::Result<ExitCode> {
     plant_opts = plant_opts.args(&args.plant_args);
     let recording = Background::start_in(
         args.mcap.no_mcap,
+        args.live.port(),
         &loop_name,
         &ns.bus_args(),
         &out_dir,
@@ -205,7 +208,7 @@ pub fn run(args: SwingupArgs) -> anyhow::Result<ExitCode> {
     let written = collect::read_outputs(&out_dir)?;
     let mut summary = trajectory::summarise(&args, wait, &written);
     summary.floors = floors;
-    if Background::finish_some(recording, "bench swingup", false)?.is_some() {
+    if Background::finish_some(recording, "bench swingup", false)?.is_some() && !args.mcap.no_mcap {
         summary
             .files
             .insert("mcap".into(), crate::mcap_record::FILE_NAME.into());

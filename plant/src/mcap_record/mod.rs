@@ -76,6 +76,13 @@ pub trait Sink {
         publish_time: u64,
         data: &[u8],
     ) -> anyhow::Result<()>;
+    /// Ends the output (a file's summary and indexes); nothing by default.
+    fn finish(self) -> anyhow::Result<()>
+    where
+        Self: Sized,
+    {
+        Ok(())
+    }
 }
 
 /// An MCAP file being written: zstd chunks, message indexes, a summary when finished.
@@ -107,17 +114,6 @@ impl McapFile {
         writer.write_metadata(&metadata)?;
         Ok(Self { writer })
     }
-
-    /// Writes the summary and the indexes and closes the file (a file never finished has no
-    /// summary; readers then scan it, and `mcap recover` repairs it).
-    pub fn finish(mut self) -> anyhow::Result<()> {
-        self.writer
-            .finish()
-            .context("cannot finish the MCAP file")?;
-        let mut inner = self.writer.into_inner();
-        std::io::Write::flush(&mut inner).context("cannot flush the MCAP file")?;
-        Ok(())
-    }
 }
 
 impl Sink for McapFile {
@@ -145,6 +141,17 @@ impl Sink for McapFile {
             publish_time,
         };
         Ok(self.writer.write_to_known_channel(&header, data)?)
+    }
+
+    /// Writes the summary and the indexes and closes the file (a file never finished has no
+    /// summary; readers then scan it, and `mcap recover` repairs it).
+    fn finish(mut self) -> anyhow::Result<()> {
+        self.writer
+            .finish()
+            .context("cannot finish the MCAP file")?;
+        let mut inner = self.writer.into_inner();
+        std::io::Write::flush(&mut inner).context("cannot flush the MCAP file")?;
+        Ok(())
     }
 }
 
@@ -176,13 +183,6 @@ impl Recorder<McapFile> {
     pub fn create(path: &Path, loop_name: &str, geometry: &Geometry) -> anyhow::Result<Self> {
         Self::new(McapFile::create(path, loop_name)?, geometry)
     }
-
-    /// Finishes the file (see [`McapFile::finish`]); what was written.
-    pub fn finish(self) -> anyhow::Result<Counts> {
-        let counts = self.counts;
-        self.sink.finish()?;
-        Ok(counts)
-    }
 }
 
 impl<S: Sink> Recorder<S> {
@@ -211,9 +211,11 @@ impl<S: Sink> Recorder<S> {
         })
     }
 
-    /// The sink and what was written, once the recording is over.
-    pub fn into_parts(self) -> (S, Counts) {
-        (self.sink, self.counts)
+    /// Finishes the sink (an MCAP file's summary and indexes); what was written.
+    pub fn finish(self) -> anyhow::Result<Counts> {
+        let counts = self.counts;
+        self.sink.finish()?;
+        Ok(counts)
     }
 
     /// What was written so far.
