@@ -13,6 +13,9 @@
 //! then require each loop's count to be exactly one send's worth per iteration: the loops add
 //! nothing. (No locks either: `ipc::Service` ports are single-threaded, and the loops hold no
 //! mutex; see `plant::runtime::bus`.)
+//!
+//! The observer (`bench monitor`'s recorder) is measured per sample too: its receive allocates
+//! nothing, its MCAP writer a bounded amount.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -490,4 +493,97 @@ fn rotating_histogram_intervals_allocates_nothing() {
 /// The run information a streamed summary starts from in these tests.
 fn running_info(loop_name: &str, wait: WaitMode) -> timing::RunInfo {
     timing::RunInfo::running(loop_name, wait, None, timing::RtGrant::default())
+}
+
+/// Samples per batch of the observer case: well inside its subscribers' buffer of 4096.
+const OBSERVER_BATCH: u64 = 100;
+/// The bound on the observer's allocations per recorded sample (state or command).
+const OBSERVER_BOUND: f64 = 0.1;
+
+/// A sample of the observer case: a moving state, its command, a stage change now and then.
+fn observer_samples(seq: u64) -> (bus_types::State, bus_types::Command) {
+    let mut s = bus_types::State::zeroed();
+    s.contract_version = bus_types::CONTRACT_VERSION;
+    s.seq = seq;
+    let t = seq as f64 * 1e-3;
+    s.plant_time_s = t;
+    s.x = [
+        0.1 * t.sin(),
+        0.1 * t.cos(),
+        t.cos(),
+        -t.sin(),
+        0.5 * t,
+        1.0,
+    ];
+    let mut c = bus_types::Command::zeroed();
+    c.contract_version = bus_types::CONTRACT_VERSION;
+    c.seq = seq;
+    c.u = 3.0 * t.cos();
+    c.stage = ((seq / 2000) % 4) as u32;
+    (s, c)
+}
+
+/// The observer's path per sample: iceoryx2's receive into the recorder's MCAP file, counted
+/// on its thread around the drains alone (this thread also publishes, outside the counted
+/// windows). The receive allocates nothing; the recorder formats into buffers it reuses; the
+/// MCAP writer allocates when it closes a chunk (compression, the chunk's index) and as its
+/// indexes grow, so the count is bounded, not zero (0.039 per sample when measured).
+#[test]
+fn the_observer_allocates_a_bounded_amount_per_sample() {
+    use plant::mcap_record::{Geometry, Recorder};
+    use plant::runtime::bus::LoopObserver;
+    let fx = Fixture::new("aobs");
+    let name = LoopName::new(&fx.loop_name("a")).unwrap();
+    let args = bus_args(&fx);
+    let observer = LoopObserver::open(&name, &args).unwrap();
+    let plant = PlantEndpoint::plant(&name, &args, WaitMode::Spin).unwrap();
+    let ctl = ControllerEndpoint::controller(&name, &args, WaitMode::Spin).unwrap();
+    // iceoryx2's receive on its own: nothing.
+    let mut received = 0;
+    for batch in 0..20 {
+        for k in 0..OBSERVER_BATCH {
+            let (s, c) = observer_samples(batch * OBSERVER_BATCH + k);
+            plant.send(s).unwrap();
+            ctl.send(c).unwrap();
+        }
+        let before = allocations();
+        received += observer.drain_states(drop).unwrap();
+        received += observer.drain_commands(drop).unwrap();
+        if batch > 0 {
+            assert_eq!(allocations(), before, "the observer's receive allocates");
+        }
+    }
+    assert_eq!(received, 4000);
+    let path = fx.dir.join("observer.mcap");
+    let mut recorder = Recorder::create(&path, "a", &Geometry::of(&Params::TABLE_1)).unwrap();
+    let (warmup, measured) = (5_000, 40_000);
+    let (mut spent, mut samples) = (0u64, 0u64);
+    for batch in 0..(warmup + measured) / OBSERVER_BATCH {
+        for k in 0..OBSERVER_BATCH {
+            let (s, c) = observer_samples(batch * OBSERVER_BATCH + k);
+            plant.send(s).unwrap();
+            ctl.send(c).unwrap();
+        }
+        let before = allocations();
+        let mut n = observer
+            .drain_states(|s| recorder.state(&s).unwrap())
+            .unwrap();
+        n += observer
+            .drain_commands(|c| recorder.command(&c).unwrap())
+            .unwrap();
+        if batch * OBSERVER_BATCH >= warmup {
+            spent += allocations() - before;
+            samples += n as u64;
+        }
+    }
+    let counts = recorder.finish().unwrap();
+    assert_eq!(counts.states, warmup + measured, "every state recorded");
+    assert_eq!(counts.commands, warmup + measured);
+    assert_eq!(samples, 2 * measured);
+    let per_sample = spent as f64 / samples as f64;
+    eprintln!("observer: {spent} allocations over {samples} samples ({per_sample:.4} per sample)");
+    assert!(
+        per_sample <= OBSERVER_BOUND,
+        "{spent} allocations over {samples} samples: {per_sample} per sample"
+    );
 }
