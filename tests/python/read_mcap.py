@@ -4,7 +4,7 @@ topic's schema, encodings and message count, and the first and last state."""
 import json
 import sys
 
-from mcap.reader import make_reader
+from mcap.reader import NonSeekingReader, make_reader
 
 
 def main(path):
@@ -28,17 +28,22 @@ def main(path):
                 state["log_time"] = message.log_time
                 first = first or state
                 last = state
-        print(
-            json.dumps(
-                {
-                    "message_count": summary.statistics.message_count,
-                    "chunk_count": summary.statistics.chunk_count,
-                    "topics": topics,
-                    "first_state": first,
-                    "last_state": last,
-                }
-            )
+    # What of `mcap doctor` this package does: every chunk's and the data section's CRC
+    # checked while every record is read in file order.
+    with open(path, "rb") as f:
+        crc_checked = sum(1 for _ in NonSeekingReader(f, validate_crcs=True).iter_messages())
+    print(
+        json.dumps(
+            {
+                "message_count": summary.statistics.message_count,
+                "chunk_count": summary.statistics.chunk_count,
+                "crc_checked_messages": crc_checked,
+                "topics": topics,
+                "first_state": first,
+                "last_state": last,
+            }
         )
+    )
 
 
 if __name__ == "__main__":

@@ -107,6 +107,7 @@ fn the_monitor_records_every_sample_of_a_lockstep_run() {
     let py = python(&fx.dir);
     let theirs = read_with(&py, "read_mcap.py", &path);
     assert_eq!(theirs["message_count"].as_u64(), Some(total));
+    assert_eq!(theirs["crc_checked_messages"].as_u64(), Some(total), "CRCs");
     assert!(theirs["chunk_count"].as_u64().unwrap() >= 1);
     for (topic, (schema, n)) in &topics {
         let t = &theirs["topics"][topic];
@@ -170,6 +171,7 @@ fn plant_recording_converts_a_recording_to_the_monitors_mcap() {
     let py = python(&fx.dir);
     let theirs = read_with(&py, "read_mcap.py", &path);
     assert_eq!(theirs["message_count"].as_u64(), Some(total));
+    assert_eq!(theirs["crc_checked_messages"].as_u64(), Some(total), "CRCs");
     assert_eq!(theirs["topics"]["/state"]["count"].as_u64(), Some(ticks));
     assert_eq!(x_of(&theirs["first_state"]), trajectory[0].x);
     assert_eq!(x_of(&theirs["last_state"]), plant.final_state);
