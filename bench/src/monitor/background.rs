@@ -134,10 +134,10 @@ fn open(
     geometry: &Geometry,
 ) -> anyhow::Result<(LoopObserver, Recorder<MonitorSink>, Option<u16>)> {
     let observer = LoopObserver::open(loop_name, bus)?;
+    let live = live.map(LiveServer::start).transpose()?;
     let file = path
         .map(|p| McapFile::create(p, loop_name.as_str()))
         .transpose()?;
-    let live = live.map(LiveServer::start).transpose()?;
     let port = live.as_ref().map(LiveServer::port);
     let recorder = Recorder::new(MonitorSink::new(file, live), geometry)?;
     Ok((observer, recorder, port))

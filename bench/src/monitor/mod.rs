@@ -91,8 +91,9 @@ pub fn run(args: MonitorArgs) -> anyhow::Result<ExitCode> {
     let geometry = geometry(args.params.as_deref())?;
     let limit = args.duration.map(Duration::from_secs_f64);
     let observer = LoopObserver::open(&loop_name, &args.bus)?;
-    let file = McapFile::create(&args.out, loop_name.as_str())?;
+    // The port first: a busy port is refused before the file is replaced.
     let live = args.live.port().map(LiveServer::start).transpose()?;
+    let file = McapFile::create(&args.out, loop_name.as_str())?;
     if let Some(l) = &live {
         eprintln!("bench monitor: live view on ws://127.0.0.1:{}", l.port());
     }

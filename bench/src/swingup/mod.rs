@@ -208,7 +208,10 @@ pub fn run(args: SwingupArgs) -> anyhow::Result<ExitCode> {
     let written = collect::read_outputs(&out_dir)?;
     let mut summary = trajectory::summarise(&args, wait, &written);
     summary.floors = floors;
-    if Background::finish_some(recording, "bench swingup", false)?.is_some() && !args.mcap.no_mcap {
+    // Without the file there is nothing to count (the live view has gone with the run).
+    if Background::finish_some(recording, "bench swingup", args.mcap.no_mcap)?.is_some()
+        && !args.mcap.no_mcap
+    {
         summary
             .files
             .insert("mcap".into(), crate::mcap_record::FILE_NAME.into());
