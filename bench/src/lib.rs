@@ -13,7 +13,12 @@
 //! * [`campaign`]: `bench campaign`, the in-process Monte Carlo campaigns, sharded and merged.
 //! * [`calibrate`]: `bench calibrate`, excitation, identification and swing-up in one go.
 //! * [`monitor`]: `bench monitor`, an observer that records a running loop to MCAP
-//!   ([`mcap_record`]: the file, its channels and schemas for Foxglove).
+//!   ([`mcap_record`]: the file, its channels and schemas for Foxglove; the plant's, so
+//!   `plant recording --mcap` writes the same) and serves it live over the Foxglove WebSocket
+//!   protocol ([`monitor::live`], `--live`, port 8765); `bench swingup`, `bench soak` and each
+//!   `bench faults` case record their loop the same way.
+//! * [`outputs`]: the output flags the commands share (`--json`, `--out-dir`, `--no-plots`,
+//!   `--no-mcap`).
 //! * [`transports`]: `bench transports`, the same loop over iceoryx2, Unix sockets, UDP and a
 //!   raw shared-memory floor, by payload size, and iceoryx2 loops side by side.
 //! * [`soak`]: the long real-time run: memory over time, every count, the accounting invariants.
@@ -34,8 +39,8 @@ pub mod floors_cmd;
 pub mod harness;
 pub mod histogram_logs;
 pub mod loop_cmd;
-pub mod mcap_record;
 pub mod monitor;
+pub mod outputs;
 pub mod plot;
 pub mod report;
 pub mod rt;
@@ -44,6 +49,10 @@ pub mod stats;
 pub mod sweep;
 pub mod swingup;
 pub mod transports;
+
+/// The MCAP file of a loop's samples, its channels and schemas for Foxglove (the plant's, so
+/// `plant recording --mcap` writes the same file).
+pub use plant::mcap_record;
 
 /// How a process waits for its peer's samples: the loop's own (`--wait` of both processes).
 pub use plant::runtime::bus::WaitMode;

@@ -107,6 +107,7 @@ fn the_monitor_records_every_sample_of_a_lockstep_run() {
     let py = python(&fx.dir);
     let theirs = read_with(&py, "read_mcap.py", &path);
     assert_eq!(theirs["message_count"].as_u64(), Some(total));
+    assert_eq!(theirs["crc_checked_messages"].as_u64(), Some(total), "CRCs");
     assert!(theirs["chunk_count"].as_u64().unwrap() >= 1);
     for (topic, (schema, n)) in &topics {
         let t = &theirs["topics"][topic];
@@ -133,4 +134,117 @@ fn a_monitor_stopped_by_sigterm_leaves_a_whole_file() {
         "the drawing only"
     );
     assert_eq!(total, 1);
+}
+
+#[test]
+fn plant_recording_converts_a_recording_to_the_monitors_mcap() {
+    let fx = Fixture::new("mcapconv");
+    let rec = fx.dir.join("run.diprec");
+    fx.run_lockstep(2.0, &["--record", rec.to_str().unwrap()], &[]);
+    let path = fx.dir.join("converted.mcap");
+    let out = Command::new(bin("plant"))
+        .args(["recording", rec.to_str().unwrap(), "--mcap"])
+        .arg(&path)
+        .output()
+        .expect("plant recording runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+
+    let plant = tests::plant_summary(&fx.out_dir("p"));
+    let ticks = plant.last_seq + 1;
+    let (topics, states, total) = read_back(&path);
+    let count = |t: &str| topics.get(t).map_or(0, |e| e.1);
+    assert_eq!(count("/state"), ticks, "{topics:?}");
+    assert_eq!(count("/command"), ticks);
+    assert_eq!(count("/tf"), ticks);
+    assert_eq!(count("/scene"), 1);
+    assert!(count("/stage") >= 2, "the swing-up changes stage");
+    assert_eq!(topics["/state"].0, "dip.State");
+    assert_eq!(topics["/events"].0, "foxglove.Log");
+    let trajectory = tests::trajectory(&fx.out_dir("p"));
+    assert_eq!(x_of(&states[0]), trajectory[0].x, "the first state");
+    assert_eq!(x_of(states.last().unwrap()), plant.final_state, "the last");
+
+    let py = python(&fx.dir);
+    let theirs = read_with(&py, "read_mcap.py", &path);
+    assert_eq!(theirs["message_count"].as_u64(), Some(total));
+    assert_eq!(theirs["crc_checked_messages"].as_u64(), Some(total), "CRCs");
+    assert_eq!(theirs["topics"]["/state"]["count"].as_u64(), Some(ticks));
+    assert_eq!(x_of(&theirs["first_state"]), trajectory[0].x);
+    assert_eq!(x_of(&theirs["last_state"]), plant.final_state);
+
+    // A bad output path is refused before the recording is read, in one line.
+    let out = Command::new(bin("plant"))
+        .args([
+            "recording",
+            rec.to_str().unwrap(),
+            "--mcap",
+            "/proc/no/such.mcap",
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2), "bad path: exit 2");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--mcap") && err.lines().count() == 1, "{err}");
+}
+
+#[test]
+fn the_live_view_serves_the_channels_to_a_foxglove_websocket_client() {
+    let fx = Fixture::new("mcaplive");
+    let name = fx.loop_name("a");
+    let mut cmd = Command::new(bin("bench"));
+    cmd.args(["monitor", "--loop", &name, "--live", "--port", "0", "--out"])
+        .arg(fx.dir.join("live.mcap"))
+        .args(fx.ns.args());
+    let mut m = fx.spawn("monitor", cmd);
+    m.wait_for_stderr("recording loop", TIMEOUT)
+        .expect("the monitor subscribes");
+    let text = m.stderr_text();
+    let port = text
+        .split("ws://127.0.0.1:")
+        .nth(1)
+        .and_then(|rest| rest.split_whitespace().next())
+        .and_then(|p| p.parse::<u16>().ok())
+        .unwrap_or_else(|| panic!("the monitor names its port: {text}"));
+
+    let py = python(&fx.dir);
+    let seen_path = fx.dir.join("live.json");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("python/live_client.py");
+    let mut client = Command::new(&py);
+    client.arg(script).arg(port.to_string()).arg(&seen_path);
+    let mut c = fx.spawn("client", client);
+    c.wait_for_stderr("subscribed", TIMEOUT)
+        .expect("the client subscribes");
+    fx.run_lockstep(1.0, &[], &[]);
+    c.wait_success(TIMEOUT).expect("the client gets a frame");
+    m.wait_success(TIMEOUT)
+        .expect("the monitor ends with the run");
+
+    let seen: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&seen_path).unwrap()).unwrap();
+    assert_eq!(seen["subprotocol"], "foxglove.sdk.v1");
+    assert_eq!(seen["server_info"]["name"], "dip bench monitor");
+    for (topic, schema) in [
+        ("/state", "dip.State"),
+        ("/command", "dip.Command"),
+        ("/stage", "dip.Stage"),
+        ("/events", "foxglove.Log"),
+        ("/tf", "foxglove.FrameTransforms"),
+        ("/scene", "foxglove.SceneUpdate"),
+    ] {
+        let ch = &seen["channels"][topic];
+        assert_eq!(ch["schema_name"], schema, "{topic}");
+        assert_eq!(ch["encoding"], "json", "{topic}");
+        assert_eq!(ch["schema_encoding"], "jsonschema", "{topic}");
+    }
+    let frame = &seen["frame"];
+    assert_eq!(frame["opcode"], 1, "a message data frame");
+    assert_eq!(frame["subscription"], 7);
+    let state = &frame["payload"];
+    assert!(state["seq"].is_u64(), "a state: {state}");
+    let t = state["plant_time_s"].as_f64().unwrap();
+    assert_eq!(frame["log_time"].as_u64(), Some((t * 1e9).round() as u64));
 }

@@ -19,10 +19,12 @@ use bus_types::{LoopName, StateFlags};
 use plant::runtime::bus::{BusArgs, LoopObserver, shutdown};
 use plant::runtime::flags::within;
 
-use crate::mcap_record::{Counts, Geometry, Recorder};
+use crate::mcap_record::{Counts, Geometry, McapFile, Recorder};
 
 mod background;
+pub mod live;
 pub use background::Background;
+pub use live::{LiveArgs, LiveServer, MonitorSink};
 
 /// How long the recorder sleeps between drains: far below its buffer at any loop rate it
 /// can follow (4096 samples: 4 s at 1 kHz), and a small share of a core.
@@ -47,6 +49,8 @@ pub struct MonitorArgs {
     /// The rig's parameter file (`plant run --params`), for the rods' lengths in the 3D view.
     #[arg(long, value_name = "FILE")]
     pub params: Option<PathBuf>,
+    #[command(flatten)]
+    pub live: LiveArgs,
     #[command(flatten)]
     pub bus: BusArgs,
 }
@@ -77,10 +81,7 @@ pub fn geometry(params: Option<&Path>) -> anyhow::Result<Geometry> {
         Some(path) => plant::model::Params::from_file(path)?,
         None => plant::model::Params::TABLE_1,
     };
-    Ok(Geometry {
-        half_lengths: [p.l1, p.l2],
-        rail_half_length: plant::simulator::Limits::default().rail_half_length,
-    })
+    Ok(Geometry::of(&p))
 }
 
 /// `bench monitor`.
@@ -90,13 +91,19 @@ pub fn run(args: MonitorArgs) -> anyhow::Result<ExitCode> {
     let geometry = geometry(args.params.as_deref())?;
     let limit = args.duration.map(Duration::from_secs_f64);
     let observer = LoopObserver::open(&loop_name, &args.bus)?;
-    let recorder = Recorder::create(&args.out, loop_name.as_str(), &geometry)?;
+    // The port first: a busy port is refused before the file is replaced.
+    let live = args.live.port().map(LiveServer::start).transpose()?;
+    let file = McapFile::create(&args.out, loop_name.as_str())?;
+    if let Some(l) = &live {
+        eprintln!("bench monitor: live view on ws://127.0.0.1:{}", l.port());
+    }
+    let recorder = Recorder::new(MonitorSink::new(Some(file), live), &geometry)?;
     eprintln!(
         "bench monitor: recording loop {:?} to {} (Ctrl-C ends it)",
         loop_name.as_str(),
         args.out.display()
     );
-    let r = record(&observer, recorder, limit, shutdown::flag())?;
+    let r = record(&observer, recorder, limit, true, shutdown::flag())?;
     eprintln!(
         "bench monitor: {} states, {} commands, {} events, {} states missing ({:?}) in {}",
         r.counts.states,
@@ -109,12 +116,14 @@ pub fn run(args: MonitorArgs) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// Records `observer`'s samples into `recorder` until the loop ends, `limit` passes or `stop`
-/// is set, then finishes the file.
+/// Records `observer`'s samples into `recorder` until the loop ends, `limit` passes, `stop`
+/// is set or (when `plant_gone_ends`) the plant's publisher goes away, then finishes the file.
+/// A recording that follows a plant's restart (a fault case) leaves `plant_gone_ends` off.
 pub fn record(
     observer: &LoopObserver,
-    mut recorder: Recorder,
+    mut recorder: Recorder<MonitorSink>,
     limit: Option<Duration>,
+    plant_gone_ends: bool,
     stop: &AtomicBool,
 ) -> anyhow::Result<Recording> {
     let started = Instant::now();
@@ -158,7 +167,7 @@ pub fn record(
             last_liveness = Instant::now();
             observer.cleanup_dead_nodes();
             let plant_up = observer.publishers().0 > 0;
-            if plant_seen && !plant_up && end_of_run.is_none() {
+            if plant_gone_ends && plant_seen && !plant_up && end_of_run.is_none() {
                 break Ending::PlantGone;
             }
             plant_seen |= plant_up || recorder.counts().states > 0;

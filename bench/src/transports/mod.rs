@@ -17,12 +17,12 @@ pub mod report;
 pub mod shm_floor;
 pub mod socket_link;
 
-use std::path::PathBuf;
 use std::process::ExitCode;
 
 use plant::runtime::flags::within;
 
 use crate::WaitMode;
+use crate::outputs::{OutputArgs, PlotArgs};
 use crate::stats::Ratios;
 use link::{ReadMode, Transport};
 use orchestrate::{LoopOutcome, LoopSpec, RunSettings};
@@ -30,6 +30,9 @@ use report::{CaseReport, Reference, ScaleLoop, ScaleReport, TransportsReport};
 
 /// Arguments of `bench transports`.
 #[derive(Debug, clap::Args)]
+#[command(mut_arg("out_dir", |a| a.help(
+    "Directory of `report.json` and the plots (default `out/transports-<UTC stamp>`)"
+)))]
 pub struct TransportsArgs {
     /// Lockstep steps of every loop [10, 10000000].
     #[arg(long, default_value_t = 5000, value_parser = within(10u64, 10_000_000))]
@@ -65,15 +68,10 @@ pub struct TransportsArgs {
     /// CPU of every controller [0, 1023].
     #[arg(long, default_value_t = 1, value_parser = within(0usize, 1023))]
     pub controller_cpu: usize,
-    /// Also write the JSON report here.
-    #[arg(long)]
-    pub json: Option<PathBuf>,
-    /// Directory of `report.json` and the plots (default `out/transports-<UTC stamp>`).
-    #[arg(long)]
-    pub out_dir: Option<PathBuf>,
-    /// No PNG plots.
-    #[arg(long)]
-    pub no_plots: bool,
+    #[command(flatten)]
+    pub outputs: OutputArgs,
+    #[command(flatten)]
+    pub plots: PlotArgs,
 }
 
 /// The cases of a run, in the order they run: per payload and read mode, the floor first,
@@ -253,11 +251,7 @@ fn scale_report(
 
 /// Runs `bench transports`.
 pub fn run(args: TransportsArgs) -> anyhow::Result<ExitCode> {
-    let out_dir = args
-        .out_dir
-        .clone()
-        .unwrap_or_else(|| crate::loop_cmd::default_out_dir("transports"));
-    crate::loop_cmd::prepare_outputs(&out_dir, args.json.as_deref())?;
+    let out_dir = args.outputs.prepare("transports")?;
     let settings = RunSettings {
         steps: args.steps,
         warmup: args.steps / 10,
@@ -315,7 +309,12 @@ pub fn run(args: TransportsArgs) -> anyhow::Result<ExitCode> {
         scale,
     };
     println!("{}", render::table(&report));
-    let failures = render::write_outputs(&report, &out_dir, args.json.as_deref(), args.no_plots);
+    let failures = render::write_outputs(
+        &report,
+        &out_dir,
+        args.outputs.json.as_deref(),
+        args.plots.no_plots,
+    );
     let bad = render::problems(&report);
     for line in failures.iter().chain(&bad) {
         eprintln!("bench transports: error: {line}");
