@@ -21,9 +21,6 @@ use serde::{Deserialize, Serialize};
 use crate::faults_cmd::Shard;
 use crate::faults_cmd::shard::MAX_SHARDS;
 
-/// Largest shard report read, bytes.
-const REPORT_LIMIT: u64 = 256 << 20;
-
 /// Which cases a campaign draws.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
@@ -252,24 +249,13 @@ pub struct CampaignMergeArgs {
 
 /// Runs `bench campaign-merge`.
 pub fn merge_command(args: CampaignMergeArgs) -> anyhow::Result<ExitCode> {
-    if let Some(path) = &args.json {
-        plant::runtime::output::probe_file(path)
-            .with_context(|| format!("--json {}", path.display()))?;
-    }
-    let mut shards = Vec::with_capacity(args.reports.len());
-    for path in &args.reports {
-        let text = plant::input_file::read_to_string(path, REPORT_LIMIT)
-            .with_context(|| format!("shard report {}", path.display()))?;
-        let report: CampaignReport = serde_json::from_str(&text)
-            .with_context(|| format!("{} is not a bench campaign report", path.display()))?;
-        shards.push((path.display().to_string(), report));
-    }
-    let merged = merge(shards, std::env::args().collect::<Vec<_>>().join(" "))?;
-    print(&merged, false);
-    if let Some(path) = &args.json {
-        plant::runtime::timing::write_json(path, &merged).context("--json")?;
-    }
-    Ok(ExitCode::SUCCESS)
+    crate::faults_cmd::shard::merge_files(
+        &args.reports,
+        args.json.as_deref(),
+        "bench campaign",
+        merge,
+        |m| print(m, false),
+    )
 }
 
 /// The report one unsharded run gives (its `command` aside). Refuses shards of different

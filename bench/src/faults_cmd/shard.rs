@@ -4,11 +4,12 @@
 //! needs no coordination: any job array that numbers its jobs 1..N can run it.
 
 use std::fmt;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::str::FromStr;
 
 use anyhow::{Context, bail};
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
 use super::{FaultClass, FaultsReport, analyse, render};
@@ -75,22 +76,41 @@ pub struct MergeArgs {
 /// Runs `bench faults-merge`: reads every shard, checks they are one campaign, prints the
 /// table and writes the merged report.
 pub fn run(args: MergeArgs) -> anyhow::Result<ExitCode> {
-    if let Some(path) = &args.json {
+    merge_files(
+        &args.reports,
+        args.json.as_deref(),
+        "bench faults",
+        merge,
+        |m| render::print_table(&m.cases, &m.classes),
+    )
+}
+
+/// The shell of a `*-merge` command: `--json` proved writable first, every shard report read
+/// (bounded, the failing file named, `what` the command that writes them), merged by `merge`
+/// with this command line, printed by `print`, written to `--json`.
+pub fn merge_files<T: Serialize + DeserializeOwned>(
+    reports: &[PathBuf],
+    json: Option<&Path>,
+    what: &str,
+    merge: impl FnOnce(Vec<(String, T)>, String) -> anyhow::Result<T>,
+    print: impl FnOnce(&T),
+) -> anyhow::Result<ExitCode> {
+    if let Some(path) = json {
         plant::runtime::output::probe_file(path)
             .with_context(|| format!("--json {}", path.display()))?;
     }
-    let mut shards = Vec::with_capacity(args.reports.len());
-    for path in &args.reports {
+    let mut shards = Vec::with_capacity(reports.len());
+    for path in reports {
         let text = plant::input_file::read_to_string(path, REPORT_LIMIT)
             .with_context(|| format!("shard report {}", path.display()))?;
-        let report: FaultsReport = serde_json::from_str(&text)
-            .with_context(|| format!("{} is not a bench faults report", path.display()))?;
+        let report: T = serde_json::from_str(&text)
+            .with_context(|| format!("{} is not a {what} report", path.display()))?;
         shards.push((path.display().to_string(), report));
     }
     let command = std::env::args().collect::<Vec<_>>().join(" ");
     let merged = merge(shards, command)?;
-    render::print_table(&merged.cases, &merged.classes);
-    if let Some(path) = &args.json {
+    print(&merged);
+    if let Some(path) = json {
         plant::runtime::timing::write_json(path, &merged).context("--json")?;
     }
     Ok(ExitCode::SUCCESS)

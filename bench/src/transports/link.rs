@@ -11,17 +11,7 @@ use serde::{Deserialize, Serialize};
 
 /// The transports compared.
 #[derive(
-    Debug,
-    Clone,
-    Copy,
-    PartialEq,
-    Eq,
-    Hash,
-    PartialOrd,
-    Ord,
-    clap::ValueEnum,
-    Serialize,
-    Deserialize,
+    Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, clap::ValueEnum, Serialize, Deserialize,
 )]
 #[serde(rename_all = "lowercase")]
 pub enum Transport {
@@ -55,17 +45,7 @@ impl Transport {
 
 /// How the controller reads the payload before it runs the law.
 #[derive(
-    Debug,
-    Clone,
-    Copy,
-    PartialEq,
-    Eq,
-    Hash,
-    PartialOrd,
-    Ord,
-    clap::ValueEnum,
-    Serialize,
-    Deserialize,
+    Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, clap::ValueEnum, Serialize, Deserialize,
 )]
 #[serde(rename_all = "lowercase")]
 pub enum ReadMode {
@@ -151,27 +131,12 @@ pub fn expected_checksum(len: usize, fill: u8) -> u64 {
         .wrapping_add(u64::from(fill).wrapping_mul(tail))
 }
 
-/// Waits for `fd` to be readable at most `timeout` (`ppoll`, a high-resolution timer: a
-/// socket's own receive timeout counts in jiffies). A signal ends the wait early.
+/// Waits for `fd` to be readable at most `timeout` (the bus's own `ppoll` wait: a socket's
+/// receive timeout counts in jiffies). A signal ends the wait early.
 pub fn poll_readable(fd: i32, timeout: Duration) -> anyhow::Result<()> {
-    let mut pollfd = libc::pollfd {
-        fd,
-        events: libc::POLLIN,
-        revents: 0,
-    };
-    let ts = libc::timespec {
-        tv_sec: timeout.as_secs().min(i32::MAX as u64) as libc::time_t,
-        tv_nsec: libc::c_long::from(timeout.subsec_nanos() as i32),
-    };
-    // SAFETY: one valid pollfd and a valid timespec, both on the stack for the call.
-    let ready = unsafe { libc::ppoll(&mut pollfd, 1, &ts, std::ptr::null()) };
-    if ready < 0 {
-        let err = std::io::Error::last_os_error();
-        if err.raw_os_error() != Some(libc::EINTR) {
-            anyhow::bail!("cannot wait for the peer: {err}");
-        }
-    }
-    Ok(())
+    plant::runtime::bus::poll_readable(fd, timeout)
+        .map(drop)
+        .map_err(|err| anyhow::anyhow!("cannot wait for the peer: {err}"))
 }
 
 /// The bytes of a plain `repr(C)` sample (State, Command) as they go on a socket.

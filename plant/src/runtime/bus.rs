@@ -63,6 +63,35 @@ pub enum Wake {
     Interrupted,
 }
 
+/// Waits at most `timeout` for `fd` to be readable, with `ppoll`: a high-resolution timer,
+/// where a socket's or listener's own receive timeout counts in jiffies (a 1 ms wait can last
+/// 8 ms). [`Wake::Notified`] means readable. Allocation-free.
+pub fn poll_readable(fd: i32, timeout: Duration) -> std::io::Result<Wake> {
+    let mut pollfd = libc::pollfd {
+        fd,
+        events: libc::POLLIN,
+        revents: 0,
+    };
+    let timeout = libc::timespec {
+        tv_sec: timeout.as_secs().min(i32::MAX as u64) as libc::time_t,
+        tv_nsec: libc::c_long::from(timeout.subsec_nanos() as i32),
+    };
+    // SAFETY: one valid pollfd and a valid timespec, both on the stack for the call.
+    let ready = unsafe { libc::ppoll(&mut pollfd, 1, &timeout, std::ptr::null()) };
+    if ready < 0 {
+        let err = std::io::Error::last_os_error();
+        if err.raw_os_error() == Some(libc::EINTR) {
+            return Ok(Wake::Interrupted);
+        }
+        return Err(err);
+    }
+    Ok(if ready == 0 {
+        Wake::TimedOut
+    } else {
+        Wake::Notified
+    })
+}
+
 impl WaitMode {
     /// The flag value.
     pub const fn as_str(self) -> &'static str {
@@ -479,26 +508,11 @@ where
         let (Some(listener), Some(fd)) = (&self.listener, self.listener_fd) else {
             return Ok(Wake::TimedOut);
         };
-        let mut pollfd = libc::pollfd {
-            fd,
-            events: libc::POLLIN,
-            revents: 0,
-        };
-        let timeout = libc::timespec {
-            tv_sec: timeout.as_secs().min(i32::MAX as u64) as libc::time_t,
-            tv_nsec: libc::c_long::from(timeout.subsec_nanos() as i32),
-        };
-        // SAFETY: one valid pollfd and a valid timespec, both on the stack for the call.
-        let ready = unsafe { libc::ppoll(&mut pollfd, 1, &timeout, std::ptr::null()) };
-        if ready < 0 {
-            let err = std::io::Error::last_os_error();
-            if err.raw_os_error() == Some(libc::EINTR) {
-                return Ok(Wake::Interrupted);
-            }
-            bail!("cannot wait for the peer's event: {err}");
-        }
-        if ready == 0 {
-            return Ok(Wake::TimedOut);
+        match poll_readable(fd, timeout)
+            .map_err(|err| anyhow!("cannot wait for the peer's event: {err}"))?
+        {
+            Wake::Notified => {}
+            other => return Ok(other),
         }
         match listener.try_wait(|_| {}) {
             Ok(_) => Ok(Wake::Notified),
