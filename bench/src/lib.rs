@@ -13,6 +13,7 @@
 //! * [`calibrate`]: `bench calibrate`, excitation, identification and swing-up in one go.
 //! * [`monitor`]: `bench monitor`, an observer that records a running loop to MCAP
 //!   ([`mcap_record`]: the file, its channels and schemas for Foxglove).
+//! * `bridge` (feature `bridge`): `bench bridge`, one loop across two hosts over Zenoh.
 //! * [`soak`]: the long real-time run: memory over time, every count, the accounting invariants.
 //!
 //! Each command with processes ([`swingup`], [`loop_cmd`], [`soak`], [`faults_cmd`]) is a
@@ -21,6 +22,8 @@
 //! `memory`) makes the figures from that data alone, so it has unit tests, and `render`
 //! writes the tables, plots and JSON.
 
+#[cfg(feature = "bridge")]
+pub mod bridge;
 pub mod calibrate;
 pub mod environment;
 pub mod faults_cmd;

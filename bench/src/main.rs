@@ -35,6 +35,9 @@ enum Cmd {
     Calibrate(bench::calibrate::CalibrateArgs),
     /// Record a running loop to an MCAP file (Foxglove): an extra subscriber, never a publisher.
     Monitor(bench::monitor::MonitorArgs),
+    /// Forward a loop between this host's bus and Zenoh (`dip/<loop>/state`, `.../command`).
+    #[cfg(feature = "bridge")]
+    Bridge(bench::bridge::BridgeArgs),
     /// The pong side of the ping-pong floor (spawned by the harness).
     #[command(name = "__pong", hide = true)]
     Pong(bench::floor_pingpong::PongArgs),
@@ -52,6 +55,8 @@ fn main() -> ExitCode {
         Cmd::Soak(args) => bench::soak::run(args),
         Cmd::Calibrate(args) => bench::calibrate::run(args),
         Cmd::Monitor(args) => bench::monitor::run(args),
+        #[cfg(feature = "bridge")]
+        Cmd::Bridge(args) => bench::bridge::run(args),
         Cmd::Pong(args) => bench::floor_pingpong::pong_main(args).map(|()| ExitCode::SUCCESS),
     };
     plant::runtime::flags::exit_code("bench", result)

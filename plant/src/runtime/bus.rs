@@ -509,6 +509,13 @@ where
         }
     }
 
+    /// The descriptor that becomes readable when the peer notifies (event mode only), for a
+    /// process that waits on it beside descriptors of its own; after it is readable,
+    /// [`Self::wait_notification`] with a zero timeout takes the notifications.
+    pub fn listener_fd(&self) -> Option<i32> {
+        self.listener_fd
+    }
+
     /// The wait mode this endpoint was opened with.
     pub fn wait_mode(&self) -> WaitMode {
         if self.listener.is_some() {

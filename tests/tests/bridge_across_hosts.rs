@@ -1,0 +1,146 @@
+//! One loop across two "hosts" over `bench bridge`: two private iceoryx2 namespaces (prefix and
+//! root each) that share nothing, the plant and a plant-side bridge in one, the controller and
+//! a controller-side bridge in the other, the bridges joined over Zenoh on loopback TCP.
+
+use std::net::TcpListener;
+use std::path::Path;
+use std::process::Command;
+
+use bench::bridge::summary::{BridgeSide, BridgeSummary, summary_path};
+use bench::harness::{Launcher, Namespace};
+use bus_types::LoopName;
+use controller::closed_loop::{self, RunConfig};
+use tests::{
+    Fixture, Options, TIMEOUT, bin, binaries, controller_summary, plant_summary, trajectory,
+};
+
+/// A TCP port on loopback nobody listens on now (the kernel's pick; released for the bridge).
+fn free_port() -> u16 {
+    let listener = TcpListener::bind("127.0.0.1:0").expect("bind a free port");
+    listener.local_addr().expect("local address").port()
+}
+
+/// `bench bridge` on `ns` for `loop_name`, its summary in `out`.
+fn bridge(ns: &Namespace, loop_name: &str, side: &str, endpoint: [&str; 2], out: &Path) -> Command {
+    let mut cmd = Command::new(bin("bench"));
+    cmd.args(["bridge", "--loop", loop_name, "--side", side])
+        .args(endpoint)
+        .arg("--out-dir")
+        .arg(out)
+        .args(ns.args());
+    cmd
+}
+
+fn bridge_summary(dir: &Path, side: BridgeSide) -> BridgeSummary {
+    plant::runtime::timing::read_json(&summary_path(dir, side)).expect("bridge summary")
+}
+
+#[test]
+fn a_lockstep_swing_up_across_the_bridge_is_bit_identical_to_the_local_loop() {
+    // Long enough to swing up and balance (the default preset balances after about 16 s).
+    let seconds = 20.0;
+    let mut cfg = RunConfig::new(controller::Config::load("default").expect("default preset"));
+    cfg.duration_s = seconds;
+    cfg.record = true;
+    let local = closed_loop::run(&cfg).expect("in-process run");
+
+    let fx = Fixture::new("bridge");
+    let host_b = Namespace::new("db").expect("second iceoryx2 namespace");
+    let loop_name = fx.loop_name("a");
+    let listen = format!("tcp/127.0.0.1:{}", free_port());
+    let mut plant_bridge = fx.spawn(
+        "bridge-plant",
+        bridge(
+            &fx.ns,
+            &loop_name,
+            "plant",
+            ["--listen", &listen],
+            &fx.out_dir("ba"),
+        ),
+    );
+    let mut controller_bridge = fx.spawn(
+        "bridge-controller",
+        bridge(
+            &host_b,
+            &loop_name,
+            "controller",
+            ["--connect", &listen],
+            &fx.out_dir("bb"),
+        ),
+    );
+    let host_b_launcher = Launcher {
+        binaries: binaries(),
+        ns: &host_b,
+        loop_name: LoopName::new(&loop_name).expect("loop name"),
+    };
+    let mut ctrl = host_b_launcher
+        .spawn_controller(
+            "controller",
+            &fx.controller_opts("c").event().peer_timeout(60.0),
+        )
+        .expect("start the controller");
+    let mut plant = fx.spawn_plant(
+        &loop_name,
+        "plant",
+        fx.plant_opts("p")
+            .lockstep(seconds)
+            .event()
+            .peer_timeout(60.0),
+    );
+    plant
+        .wait_success(TIMEOUT)
+        .expect("the plant runs to its end");
+    ctrl.wait_success(TIMEOUT)
+        .expect("the controller answers the last state");
+    plant_bridge.terminate();
+    controller_bridge.terminate();
+    plant_bridge
+        .wait_success(TIMEOUT)
+        .expect("the plant-side bridge stops on SIGTERM");
+    controller_bridge
+        .wait_success(TIMEOUT)
+        .expect("the controller-side bridge stops on SIGTERM");
+
+    // Every state and every command, bit for bit the in-process loop's.
+    let rows = trajectory(&fx.out_dir("p"));
+    assert_eq!(rows.len(), local.trajectory.len() + 1, "the states 0..=N");
+    for (k, (bridged, here)) in rows.iter().zip(&local.trajectory).enumerate() {
+        assert_eq!(bridged.x, here.x, "state at step {k}");
+        assert_eq!(bridged.u.to_bits(), here.u.to_bits(), "u at step {k}");
+    }
+    assert_eq!(rows.last().unwrap().x, local.summary.final_state);
+    assert!(local.summary.success, "the local run swings up");
+
+    // The bridges carried each state and each answer exactly once, nothing dropped.
+    let p = plant_summary(&fx.out_dir("p"));
+    let c = controller_summary(&fx.out_dir("c"));
+    assert_eq!(p.counters.missed, 0);
+    let a = bridge_summary(&fx.out_dir("ba"), BridgeSide::Plant).counters;
+    let b = bridge_summary(&fx.out_dir("bb"), BridgeSide::Controller).counters;
+    let states = p.counters.states_published;
+    assert_eq!(states, p.counters.ticks + 1);
+    assert_eq!(
+        (a.out_forwarded, b.in_received, b.in_forwarded),
+        (states, states, states)
+    );
+    assert_eq!(c.counters.states_received, states);
+    let commands = c.counters.commands_published;
+    assert_eq!(commands, states, "every state answered");
+    assert_eq!(
+        (b.out_forwarded, a.in_received, a.in_forwarded),
+        (commands, commands, commands)
+    );
+    assert_eq!(p.counters.commands_received, commands);
+    for counters in [a, b] {
+        assert_eq!(counters.in_superseded, 0);
+        assert_eq!(counters.out_seq_gaps, 0);
+        assert_eq!(counters.in_malformed + counters.out_put_errors, 0);
+        assert_eq!(counters.link_up, 1);
+    }
+    assert_eq!(a.last_out_seq, Some(p.last_seq));
+    assert_eq!(a.last_in_seq, Some(p.last_seq));
+    eprintln!(
+        "lockstep across the bridge: {:.0} steps/s (debug build)",
+        p.steps_per_s
+    );
+}
