@@ -36,6 +36,40 @@ fn bridge_summary(dir: &Path, side: BridgeSide) -> BridgeSummary {
 }
 
 #[test]
+fn a_state_and_a_command_cross_as_their_bytes_and_a_wrong_length_is_refused() {
+    use bench::bridge::wire::{decode, encode};
+    use bus_types::{Command, State};
+    let mut state = State::zeroed();
+    state.seq = 0x0123_4567_89ab_cdef;
+    state.t_sampled_ns = u64::MAX - 1;
+    state.x = [
+        1.0,
+        -0.0,
+        std::f64::consts::PI,
+        f64::MIN_POSITIVE,
+        1e300,
+        -3.5,
+    ];
+    state.u_applied = f64::NAN;
+    let bytes = encode(&state);
+    assert_eq!(bytes.len(), 112);
+    let back: State = decode(&bytes).expect("one state's bytes");
+    assert_eq!(encode(&back), bytes);
+    assert_eq!(back.x[1].to_bits(), (-0.0f64).to_bits());
+    assert!(back.u_applied.is_nan());
+
+    let mut command = Command::zeroed();
+    command.seq = 42;
+    command.u = -12.25;
+    command.t_state_published_ns = 7;
+    let bytes = encode(&command);
+    assert_eq!(bytes.len(), 72);
+    assert_eq!(decode::<Command>(&bytes), Some(command));
+    assert_eq!(decode::<Command>(&bytes[1..]), None);
+    assert_eq!(decode::<State>(&bytes), None);
+}
+
+#[test]
 fn a_lockstep_swing_up_across_the_bridge_is_bit_identical_to_the_local_loop() {
     // Long enough to swing up and balance (the default preset balances after about 16 s).
     let seconds = 20.0;
