@@ -178,3 +178,116 @@ fn a_lockstep_swing_up_across_the_bridge_is_bit_identical_to_the_local_loop() {
         p.steps_per_s
     );
 }
+
+#[test]
+fn a_cut_link_brakes_the_plant_and_a_new_bridge_resumes_the_loop() {
+    let fx = Fixture::new("bridgecut");
+    let host_b = Namespace::new("dc").expect("second iceoryx2 namespace");
+    let loop_name = fx.loop_name("a");
+    let listen = format!("tcp/127.0.0.1:{}", free_port());
+    let mut watch = fx.watch(&loop_name);
+    let mut plant_bridge = fx.spawn(
+        "bridge-plant",
+        bridge(
+            &fx.ns,
+            &loop_name,
+            "plant",
+            ["--listen", &listen],
+            &fx.out_dir("ba"),
+        ),
+    );
+    let controller_bridge = |name: &str, out: &str| {
+        fx.spawn(
+            name,
+            bridge(
+                &host_b,
+                &loop_name,
+                "controller",
+                ["--connect", &listen],
+                &fx.out_dir(out),
+            ),
+        )
+    };
+    let mut first = controller_bridge("bridge-controller-1", "bb1");
+    let host_b_launcher = Launcher {
+        binaries: binaries(),
+        ns: &host_b,
+        loop_name: LoopName::new(&loop_name).expect("loop name"),
+    };
+    let mut ctrl = host_b_launcher
+        .spawn_controller(
+            "controller",
+            &fx.controller_opts("c").event().peer_timeout(60.0),
+        )
+        .expect("start the controller");
+    // Real time, ended by a signal once the loop has resumed: nothing depends on speed.
+    let mut plant = fx.spawn_plant(
+        &loop_name,
+        "plant",
+        fx.plant_opts("p")
+            .realtime(600.0)
+            .event()
+            .peer_timeout(60.0),
+    );
+    let safe = |s: &bus_types::State| s.flags & bus_types::StateFlags::SAFE_STATE != 0;
+    let driving = watch
+        .expect("the controller driving across the bridge", TIMEOUT, |s| {
+            s.seq > 500 && !safe(s)
+        })
+        .unwrap();
+    // The cut: the controller side's bridge goes away.
+    first.terminate();
+    first
+        .wait_success(TIMEOUT)
+        .expect("the first bridge stops on SIGTERM");
+    let braked = watch
+        .expect("the safe state after the cut", TIMEOUT, |s| {
+            s.seq > driving.seq && safe(s)
+        })
+        .unwrap();
+    let mut second = controller_bridge("bridge-controller-2", "bb2");
+    watch
+        .expect("the loop resumed by the new bridge", TIMEOUT, |s| {
+            s.seq > braked.seq && !safe(s)
+        })
+        .unwrap();
+    plant.signal(libc::SIGINT);
+    plant
+        .wait_success(TIMEOUT)
+        .expect("the plant ends on SIGINT");
+    // The END_OF_RUN state may be superseded on its way; a controller still waiting is
+    // stopped like any process (exit 0 on SIGTERM).
+    let status = ctrl
+        .wait_or_terminate(std::time::Duration::from_secs(10))
+        .unwrap();
+    assert!(
+        status.is_some_and(|s| s.success()),
+        "{}",
+        ctrl.stderr_text()
+    );
+    for b in [&mut plant_bridge, &mut second] {
+        b.terminate();
+        b.wait_success(TIMEOUT).expect("a bridge stops on SIGTERM");
+    }
+
+    let p = plant_summary(&fx.out_dir("p"));
+    use plant::runtime::summary::PlantEventKind::{SafeStateEntered, SafeStateLeft};
+    let after_cut: Vec<_> = p
+        .events
+        .iter()
+        .filter(|e| e.seq >= driving.seq)
+        .map(|e| e.kind)
+        .collect();
+    let entered = after_cut.iter().position(|k| *k == SafeStateEntered);
+    let left_after = entered.and_then(|i| after_cut[i..].iter().position(|k| *k == SafeStateLeft));
+    assert!(
+        left_after.is_some(),
+        "no brake then resume after the cut: {:?}",
+        p.events
+    );
+    assert_eq!(p.counters.end_stop_hits, 0);
+    let a = bridge_summary(&fx.out_dir("ba"), BridgeSide::Plant).counters;
+    assert!(a.link_down >= 1 && a.link_up >= 2, "{a:?}");
+    let b2 = bridge_summary(&fx.out_dir("bb2"), BridgeSide::Controller).counters;
+    assert!(b2.in_forwarded > 0 && b2.out_forwarded > 0, "{b2:?}");
+}
