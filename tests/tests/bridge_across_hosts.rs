@@ -72,26 +72,38 @@ fn a_state_and_a_command_cross_as_their_bytes_and_a_wrong_length_is_refused() {
 #[test]
 fn a_lockstep_swing_up_across_the_bridge_is_bit_identical_to_the_local_loop() {
     // Long enough to swing up and balance (the default preset balances after about 16 s).
-    let seconds = 20.0;
+    lockstep_across_the_bridge("bridge", 20.0, &[]);
+}
+
+#[test]
+fn a_delayed_link_slows_a_lockstep_run_but_changes_no_bit() {
+    // Each state waits 1 ms on its way: one second of plant time takes at least one of wall
+    // time, and every sample still arrives, in order.
+    lockstep_across_the_bridge("bridgedly", 1.0, &["--delay-ms", "1"]);
+}
+
+/// Runs the default preset in lockstep for `seconds` across two bridges (`plant_bridge` added to
+/// the plant side's flags) and checks it against the in-process loop, bit for bit, and the
+/// bridges' counts against the plant's.
+fn lockstep_across_the_bridge(tag: &str, seconds: f64, plant_bridge: &[&str]) {
     let mut cfg = RunConfig::new(controller::Config::load("default").expect("default preset"));
     cfg.duration_s = seconds;
     cfg.record = true;
     let local = closed_loop::run(&cfg).expect("in-process run");
 
-    let fx = Fixture::new("bridge");
+    let fx = Fixture::new(tag);
     let host_b = Namespace::new("db").expect("second iceoryx2 namespace");
     let loop_name = fx.loop_name("a");
     let listen = format!("tcp/127.0.0.1:{}", free_port());
-    let mut plant_bridge = fx.spawn(
-        "bridge-plant",
-        bridge(
-            &fx.ns,
-            &loop_name,
-            "plant",
-            ["--listen", &listen],
-            &fx.out_dir("ba"),
-        ),
+    let mut plant_side = bridge(
+        &fx.ns,
+        &loop_name,
+        "plant",
+        ["--listen", &listen],
+        &fx.out_dir("ba"),
     );
+    plant_side.args(plant_bridge);
+    let mut plant_bridge = fx.spawn("bridge-plant", plant_side);
     let mut controller_bridge = fx.spawn(
         "bridge-controller",
         bridge(
@@ -143,7 +155,9 @@ fn a_lockstep_swing_up_across_the_bridge_is_bit_identical_to_the_local_loop() {
         assert_eq!(bridged.u.to_bits(), here.u.to_bits(), "u at step {k}");
     }
     assert_eq!(rows.last().unwrap().x, local.summary.final_state);
-    assert!(local.summary.success, "the local run swings up");
+    if seconds >= 20.0 {
+        assert!(local.summary.success, "the local run swings up");
+    }
 
     // The bridges carried each state and each answer exactly once, nothing dropped.
     let p = plant_summary(&fx.out_dir("p"));
