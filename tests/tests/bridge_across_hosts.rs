@@ -77,8 +77,8 @@ fn a_lockstep_swing_up_across_the_bridge_is_bit_identical_to_the_local_loop() {
 
 #[test]
 fn a_delayed_link_slows_a_lockstep_run_but_changes_no_bit() {
-    // Each state waits 1 ms on its way: one second of plant time takes at least one of wall
-    // time, and every sample still arrives, in order.
+    // Each command waits 1 ms at the plant side's bridge: one second of plant time takes at
+    // least one of wall time, and every sample still arrives, in order.
     lockstep_across_the_bridge("bridgedly", 1.0, &["--delay-ms", "1"]);
 }
 
