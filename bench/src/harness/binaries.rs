@@ -42,7 +42,7 @@ impl Binaries {
                     cargo_build(
                         &found.dir,
                         &["--quiet", "-p", "plant", "-p", "controller", "-p", "bench"],
-                        &["--bins", BENCH_FEATURES],
+                        &[&["--bins"], BENCH_FEATURES].concat(),
                     )?;
                 }
             }
@@ -93,25 +93,20 @@ impl Binaries {
         // features are those of the build that made this binary, and only the two binaries are
         // left to build.
         let packages = [
-            "--bins",
-            "-p",
-            "plant",
-            "-p",
-            "controller",
-            "-p",
-            "bench",
+            &["--bins", "-p", "plant", "-p", "controller", "-p", "bench"],
             BENCH_FEATURES,
-        ];
+        ]
+        .concat();
         cargo_build(&self.dir, &packages, &[]).context("building plant and controller failed")
     }
 }
 
 /// The bench features of the running code, for the nested build: the same feature set as
 /// the build that compiled this, so neither build undoes the other's `bench` binary.
-const BENCH_FEATURES: &str = if cfg!(feature = "bridge") {
-    "--features=bench/bridge"
+const BENCH_FEATURES: &[&str] = if cfg!(feature = "bridge") {
+    &["--features=bench/bridge"]
 } else {
-    "--features="
+    &[]
 };
 
 /// The cargo profile directory of the running executable: its own directory, or the parent of
