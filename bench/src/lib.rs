@@ -21,6 +21,7 @@
 //!   `--no-mcap`).
 //! * [`transports`]: `bench transports`, the same loop over iceoryx2, Unix sockets, UDP and a
 //!   raw shared-memory floor, by payload size, and iceoryx2 loops side by side.
+//! * `bridge` (feature `bridge`): `bench bridge`, one loop across two hosts over Zenoh.
 //! * [`soak`]: the long real-time run: memory over time, every count, the accounting invariants.
 //!
 //! Each command with processes ([`swingup`], [`loop_cmd`], [`soak`], [`faults_cmd`]) is a
@@ -29,6 +30,8 @@
 //! `memory`) makes the figures from that data alone, so it has unit tests, and `render`
 //! writes the tables, plots and JSON.
 
+#[cfg(feature = "bridge")]
+pub mod bridge;
 pub mod calibrate;
 pub mod campaign;
 pub mod environment;

@@ -44,6 +44,9 @@ enum Cmd {
     /// One side of a `bench transports` loop (spawned by the harness).
     #[command(name = "__transport-peer", hide = true)]
     TransportPeer(bench::transports::peer::PeerArgs),
+    /// Forward a loop between this host's bus and Zenoh (`dip/<loop>/state`, `.../command`).
+    #[cfg(feature = "bridge")]
+    Bridge(bench::bridge::BridgeArgs),
     /// The pong side of the ping-pong floor (spawned by the harness).
     #[command(name = "__pong", hide = true)]
     Pong(bench::floor_pingpong::PongArgs),
@@ -67,6 +70,8 @@ fn main() -> ExitCode {
         Cmd::TransportPeer(args) => {
             bench::transports::peer::peer_main(args).map(|()| ExitCode::SUCCESS)
         }
+        #[cfg(feature = "bridge")]
+        Cmd::Bridge(args) => bench::bridge::run(args),
         Cmd::Pong(args) => bench::floor_pingpong::pong_main(args).map(|()| ExitCode::SUCCESS),
     };
     plant::runtime::flags::exit_code("bench", result)

@@ -1,0 +1,308 @@
+//! One loop across two "hosts" over `bench bridge`: two private iceoryx2 namespaces (prefix and
+//! root each) that share nothing, the plant and a plant-side bridge in one, the controller and
+//! a controller-side bridge in the other, the bridges joined over Zenoh on loopback TCP.
+#![cfg(feature = "bridge")]
+
+use std::net::TcpListener;
+use std::path::Path;
+use std::process::Command;
+
+use bench::bridge::summary::{BridgeSide, BridgeSummary, summary_path};
+use bench::harness::{Launcher, Namespace};
+use bus_types::LoopName;
+use controller::closed_loop::{self, RunConfig};
+use tests::{
+    Fixture, Options, TIMEOUT, bin, binaries, controller_summary, plant_summary, trajectory,
+};
+
+/// A TCP port on loopback nobody listens on now (the kernel's pick; released for the bridge).
+fn free_port() -> u16 {
+    let listener = TcpListener::bind("127.0.0.1:0").expect("bind a free port");
+    listener.local_addr().expect("local address").port()
+}
+
+/// `bench bridge` on `ns` for `loop_name`, its summary in `out`.
+fn bridge(ns: &Namespace, loop_name: &str, side: &str, endpoint: [&str; 2], out: &Path) -> Command {
+    let mut cmd = Command::new(bin("bench"));
+    cmd.args(["bridge", "--loop", loop_name, "--side", side])
+        .args(endpoint)
+        .arg("--out-dir")
+        .arg(out)
+        .args(ns.args());
+    cmd
+}
+
+fn bridge_summary(dir: &Path, side: BridgeSide) -> BridgeSummary {
+    plant::runtime::timing::read_json(&summary_path(dir, side)).expect("bridge summary")
+}
+
+#[test]
+fn a_state_and_a_command_cross_as_their_bytes_and_a_wrong_length_is_refused() {
+    use bench::bridge::wire::{decode, encode};
+    use bus_types::{Command, State};
+    let mut state = State::zeroed();
+    state.seq = 0x0123_4567_89ab_cdef;
+    state.t_sampled_ns = u64::MAX - 1;
+    state.x = [
+        1.0,
+        -0.0,
+        std::f64::consts::PI,
+        f64::MIN_POSITIVE,
+        1e300,
+        -3.5,
+    ];
+    state.u_applied = f64::NAN;
+    let bytes = encode(&state);
+    assert_eq!(bytes.len(), 112);
+    let back: State = decode(&bytes).expect("one state's bytes");
+    assert_eq!(encode(&back), bytes);
+    assert_eq!(back.x[1].to_bits(), (-0.0f64).to_bits());
+    assert!(back.u_applied.is_nan());
+
+    let mut command = Command::zeroed();
+    command.seq = 42;
+    command.u = -12.25;
+    command.t_state_published_ns = 7;
+    let bytes = encode(&command);
+    assert_eq!(bytes.len(), 72);
+    assert_eq!(decode::<Command>(&bytes), Some(command));
+    assert_eq!(decode::<Command>(&bytes[1..]), None);
+    assert_eq!(decode::<State>(&bytes), None);
+}
+
+#[test]
+fn a_lockstep_swing_up_across_the_bridge_is_bit_identical_to_the_local_loop() {
+    // Long enough to swing up and balance (the default preset balances after about 16 s).
+    lockstep_across_the_bridge("bridge", 20.0, &[]);
+}
+
+#[test]
+fn a_delayed_link_slows_a_lockstep_run_but_changes_no_bit() {
+    // Each command waits 1 ms at the plant side's bridge: one second of plant time takes at
+    // least one of wall time, and every sample still arrives, in order.
+    lockstep_across_the_bridge("bridgedly", 1.0, &["--delay-ms", "1"]);
+}
+
+/// Runs the default preset in lockstep for `seconds` across two bridges (`plant_bridge` added to
+/// the plant side's flags) and checks it against the in-process loop, bit for bit, and the
+/// bridges' counts against the plant's.
+fn lockstep_across_the_bridge(tag: &str, seconds: f64, plant_bridge: &[&str]) {
+    let mut cfg = RunConfig::new(controller::Config::load("default").expect("default preset"));
+    cfg.duration_s = seconds;
+    cfg.record = true;
+    let local = closed_loop::run(&cfg).expect("in-process run");
+
+    let fx = Fixture::new(tag);
+    let host_b = Namespace::new("db").expect("second iceoryx2 namespace");
+    let loop_name = fx.loop_name("a");
+    let listen = format!("tcp/127.0.0.1:{}", free_port());
+    let mut plant_side = bridge(
+        &fx.ns,
+        &loop_name,
+        "plant",
+        ["--listen", &listen],
+        &fx.out_dir("ba"),
+    );
+    plant_side.args(plant_bridge);
+    let mut plant_bridge = fx.spawn("bridge-plant", plant_side);
+    let mut controller_bridge = fx.spawn(
+        "bridge-controller",
+        bridge(
+            &host_b,
+            &loop_name,
+            "controller",
+            ["--connect", &listen],
+            &fx.out_dir("bb"),
+        ),
+    );
+    let host_b_launcher = Launcher {
+        binaries: binaries(),
+        ns: &host_b,
+        loop_name: LoopName::new(&loop_name).expect("loop name"),
+    };
+    let mut ctrl = host_b_launcher
+        .spawn_controller(
+            "controller",
+            &fx.controller_opts("c").event().peer_timeout(60.0),
+        )
+        .expect("start the controller");
+    let mut plant = fx.spawn_plant(
+        &loop_name,
+        "plant",
+        fx.plant_opts("p")
+            .lockstep(seconds)
+            .event()
+            .peer_timeout(60.0),
+    );
+    plant
+        .wait_success(TIMEOUT)
+        .expect("the plant runs to its end");
+    ctrl.wait_success(TIMEOUT)
+        .expect("the controller answers the last state");
+    plant_bridge.terminate();
+    controller_bridge.terminate();
+    plant_bridge
+        .wait_success(TIMEOUT)
+        .expect("the plant-side bridge stops on SIGTERM");
+    controller_bridge
+        .wait_success(TIMEOUT)
+        .expect("the controller-side bridge stops on SIGTERM");
+
+    // Every state and every command, bit for bit the in-process loop's.
+    let rows = trajectory(&fx.out_dir("p"));
+    assert_eq!(rows.len(), local.trajectory.len() + 1, "the states 0..=N");
+    for (k, (bridged, here)) in rows.iter().zip(&local.trajectory).enumerate() {
+        assert_eq!(bridged.x, here.x, "state at step {k}");
+        assert_eq!(bridged.u.to_bits(), here.u.to_bits(), "u at step {k}");
+    }
+    assert_eq!(rows.last().unwrap().x, local.summary.final_state);
+    if seconds >= 20.0 {
+        assert!(local.summary.success, "the local run swings up");
+    }
+
+    // The bridges carried each state and each answer exactly once, nothing dropped.
+    let p = plant_summary(&fx.out_dir("p"));
+    let c = controller_summary(&fx.out_dir("c"));
+    assert_eq!(p.counters.missed, 0);
+    let a = bridge_summary(&fx.out_dir("ba"), BridgeSide::Plant).counters;
+    let b = bridge_summary(&fx.out_dir("bb"), BridgeSide::Controller).counters;
+    let states = p.counters.states_published;
+    assert_eq!(states, p.counters.ticks + 1);
+    assert_eq!(
+        (a.out_forwarded, b.in_received, b.in_forwarded),
+        (states, states, states)
+    );
+    assert_eq!(c.counters.states_received, states);
+    let commands = c.counters.commands_published;
+    assert_eq!(commands, states, "every state answered");
+    assert_eq!(
+        (b.out_forwarded, a.in_received, a.in_forwarded),
+        (commands, commands, commands)
+    );
+    assert_eq!(p.counters.commands_received, commands);
+    for counters in [a, b] {
+        assert_eq!(counters.in_superseded, 0);
+        assert_eq!(counters.out_seq_gaps, 0);
+        assert_eq!(counters.in_malformed + counters.out_put_errors, 0);
+        assert_eq!(counters.link_up, 1);
+    }
+    assert_eq!(a.last_out_seq, Some(p.last_seq));
+    assert_eq!(a.last_in_seq, Some(p.last_seq));
+    eprintln!(
+        "lockstep across the bridge: {:.0} steps/s (debug build)",
+        p.steps_per_s
+    );
+}
+
+#[test]
+fn a_cut_link_brakes_the_plant_and_a_new_bridge_resumes_the_loop() {
+    let fx = Fixture::new("bridgecut");
+    let host_b = Namespace::new("dc").expect("second iceoryx2 namespace");
+    let loop_name = fx.loop_name("a");
+    let listen = format!("tcp/127.0.0.1:{}", free_port());
+    let mut watch = fx.watch(&loop_name);
+    let mut plant_bridge = fx.spawn(
+        "bridge-plant",
+        bridge(
+            &fx.ns,
+            &loop_name,
+            "plant",
+            ["--listen", &listen],
+            &fx.out_dir("ba"),
+        ),
+    );
+    let controller_bridge = |name: &str, out: &str| {
+        fx.spawn(
+            name,
+            bridge(
+                &host_b,
+                &loop_name,
+                "controller",
+                ["--connect", &listen],
+                &fx.out_dir(out),
+            ),
+        )
+    };
+    let mut first = controller_bridge("bridge-controller-1", "bb1");
+    let host_b_launcher = Launcher {
+        binaries: binaries(),
+        ns: &host_b,
+        loop_name: LoopName::new(&loop_name).expect("loop name"),
+    };
+    let mut ctrl = host_b_launcher
+        .spawn_controller(
+            "controller",
+            &fx.controller_opts("c").event().peer_timeout(60.0),
+        )
+        .expect("start the controller");
+    // Real time, ended by a signal once the loop has resumed: nothing depends on speed.
+    let mut plant = fx.spawn_plant(
+        &loop_name,
+        "plant",
+        fx.plant_opts("p")
+            .realtime(600.0)
+            .event()
+            .peer_timeout(60.0),
+    );
+    let safe = |s: &bus_types::State| s.flags & bus_types::StateFlags::SAFE_STATE != 0;
+    let driving = watch
+        .expect("the controller driving across the bridge", TIMEOUT, |s| {
+            s.seq > 500 && !safe(s)
+        })
+        .unwrap();
+    // The cut: the controller side's bridge goes away.
+    first.terminate();
+    first
+        .wait_success(TIMEOUT)
+        .expect("the first bridge stops on SIGTERM");
+    let braked = watch
+        .expect("the safe state after the cut", TIMEOUT, |s| {
+            s.seq > driving.seq && safe(s)
+        })
+        .unwrap();
+    let mut second = controller_bridge("bridge-controller-2", "bb2");
+    watch
+        .expect("the loop resumed by the new bridge", TIMEOUT, |s| {
+            s.seq > braked.seq && !safe(s)
+        })
+        .unwrap();
+    plant.signal(libc::SIGINT);
+    plant
+        .wait_success(TIMEOUT)
+        .expect("the plant ends on SIGINT");
+    // The END_OF_RUN state may be superseded on its way; a controller still waiting is
+    // stopped like any process (exit 0 on SIGTERM).
+    let status = ctrl
+        .wait_or_terminate(std::time::Duration::from_secs(10))
+        .unwrap();
+    assert!(
+        status.is_some_and(|s| s.success()),
+        "{}",
+        ctrl.stderr_text()
+    );
+    for b in [&mut plant_bridge, &mut second] {
+        b.terminate();
+        b.wait_success(TIMEOUT).expect("a bridge stops on SIGTERM");
+    }
+
+    let p = plant_summary(&fx.out_dir("p"));
+    use plant::runtime::summary::PlantEventKind::{SafeStateEntered, SafeStateLeft};
+    let after_cut: Vec<_> = p
+        .events
+        .iter()
+        .filter(|e| e.seq >= driving.seq)
+        .map(|e| e.kind)
+        .collect();
+    let entered = after_cut.iter().position(|k| *k == SafeStateEntered);
+    let left_after = entered.and_then(|i| after_cut[i..].iter().position(|k| *k == SafeStateLeft));
+    assert!(
+        left_after.is_some(),
+        "no brake then resume after the cut: {:?}",
+        p.events
+    );
+    assert_eq!(p.counters.end_stop_hits, 0);
+    let a = bridge_summary(&fx.out_dir("ba"), BridgeSide::Plant).counters;
+    assert!(a.link_down >= 1 && a.link_up >= 2, "{a:?}");
+    let b2 = bridge_summary(&fx.out_dir("bb2"), BridgeSide::Controller).counters;
+    assert!(b2.in_forwarded > 0 && b2.out_forwarded > 0, "{b2:?}");
+}
