@@ -155,6 +155,8 @@ pub struct Stage2State {
     pub top_apex: bool,
     /// Time since the last turning point of rod 2, s (noise makes spurious ones).
     pub since_apex: f64,
+    /// Learnt energy a half swing loses whatever the pump does, `(cos th2 - 1)` units.
+    pub loss: f64,
 }
 
 impl Stage2State {
@@ -164,8 +166,9 @@ impl Stage2State {
             apex_energy: None,
             last_rate_sign: 0.0,
             tilt_ref: tilt,
-            // The learnt pump gain belongs to the plant, not to this entry: keep it.
+            // The learnt pump gain and loss belong to the plant, not to this entry: keep them.
             gain: self.gain,
+            loss: self.loss,
             ..Self::default()
         };
     }
@@ -238,19 +241,48 @@ impl Stage2State {
         if self.gain <= 0.0 {
             self.gain = cfg.apex_gain0;
         }
+        let path = |from: f64, to: f64| {
+            if cfg.apex_geometry {
+                swing_path(from) + swing_path(to)
+            } else {
+                1.0
+            }
+        };
         if let Some(prev) = self.ref_energy
             && self.learn
-            && self.amplitude.abs() > 0.25
         {
-            let measured = (e - prev) / self.amplitude;
-            if measured > 0.0 {
-                let w = cfg.apex_gain_smoothing;
-                self.gain = (1.0 - w) * self.gain + w * measured.clamp(0.02, 2.0);
+            // One half swing: `e - prev = G path amplitude - loss`. A strong pump measures G, a
+            // weak one (the energy already close) the loss.
+            let gained = e - prev;
+            let work = path(prev, e) * self.amplitude;
+            if self.amplitude.abs() > 0.25 {
+                let measured = (gained + self.loss) / work;
+                if measured > 0.0 {
+                    let w = cfg.apex_gain_smoothing;
+                    self.gain = (1.0 - w) * self.gain + w * measured.clamp(0.02, 2.0);
+                }
+            } else if cfg.apex_loss_smoothing > 0.0 {
+                let measured = (self.gain * work - gained).clamp(0.0, 0.5 * self.gain);
+                let w = cfg.apex_loss_smoothing;
+                self.loss = (1.0 - w) * self.loss + w * measured;
             }
         }
         self.ref_energy = Some(e);
         self.learn = learn;
-        self.amplitude = ((target - e) / self.gain).clamp(-1.0, 1.0);
+        self.amplitude =
+            ((target - e + self.loss) / (self.gain * path(e, target))).clamp(-1.0, 1.0);
+    }
+}
+
+/// `int |cos th2| dth2` from a turning point of rod 2 with energy `e` (`cos th2 - 1`) down to
+/// the bottom: the share of a half swing over which a horizontal push on the joint does work.
+/// An energy at or above the top counts from the top.
+pub fn swing_path(e: f64) -> f64 {
+    let from_top = (1.0 + e).clamp(-1.0, 1.0).acos();
+    if from_top <= std::f64::consts::FRAC_PI_2 {
+        2.0 - from_top.sin()
+    } else {
+        from_top.sin()
     }
 }
 

@@ -186,6 +186,14 @@ pub struct Stage2Config {
     /// (a rod that fell back short of the top) sets the next half swing's amplitude like an
     /// apex outside it, `(cos th2 - 1)` units (0 = off: inside the region only the relay acts).
     pub top_apex_margin: f64,
+    /// Weight of a new measurement of the energy a half swing loses to friction whatever the
+    /// pump does, learnt from half swings pumped too weakly to teach `G` (0 = off: the pump
+    /// believes a lossless rod, and a small deficit against friction is never made up).
+    pub apex_loss_smoothing: f64,
+    /// Scale `G` with the half swing's path: the pump's work is `A int |cos th2| dth2` over
+    /// the swing, so a half swing from a low apex adds far less than one from near the top
+    /// (false: `G` is one number for every swing).
+    pub apex_geometry: bool,
 }
 
 /// How stage 3 balances.
@@ -379,9 +387,11 @@ impl Default for Stage2Config {
             retry_swings: 0,
             retry_energy_target: -0.05,
             apex_deadbeat: true,
-            apex_gain0: 0.5,
+            apex_gain0: 0.15,
             apex_gain_smoothing: 0.8,
             top_apex_margin: 0.05,
+            apex_loss_smoothing: 0.5,
+            apex_geometry: true,
         }
     }
 }

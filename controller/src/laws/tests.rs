@@ -189,3 +189,51 @@ fn stage1_pumps_energy_in() {
         assert!(u * s[3] * s[2].cos() > 0.0, "{s:?}");
     }
 }
+
+#[test]
+fn swing_path_is_the_integral_of_abs_cos_down_to_the_bottom() {
+    // From the bottom nothing, from the horizontal 1, from the top (or over it) 2.
+    assert!(swing_path(-2.0).abs() < 1e-6);
+    assert!((swing_path(-1.0) - 1.0).abs() < 1e-12);
+    assert!((swing_path(0.0) - 2.0).abs() < 1e-12);
+    assert!((swing_path(0.5) - 2.0).abs() < 1e-12);
+    // Against a midpoint sum of |cos th| from an apex 0.4 rad off the top to the bottom.
+    let (from, n) = (0.4_f64, 100_000);
+    let h = (std::f64::consts::PI - from) / f64::from(n);
+    let sum: f64 = (0..n)
+        .map(|i| (from + (f64::from(i) + 0.5) * h).cos().abs() * h)
+        .sum();
+    assert!((swing_path(from.cos() - 1.0) - sum).abs() < 1e-6);
+}
+
+#[test]
+fn the_apex_pump_learns_the_friction_loss_and_makes_it_up() {
+    // A rod whose half swing gains `G P amplitude - L`: with the loss learnt the pump's
+    // amplitude lands the next apex on the target; without it the apex stalls short.
+    let cfg = Stage2Config {
+        apex_geometry: true,
+        apex_loss_smoothing: 0.5,
+        ..Stage2Config::default()
+    };
+    let (g_true, loss_true) = (0.2, 0.03);
+    let next = |e: f64, amp: f64, target: f64| {
+        (e + g_true * (swing_path(e) + swing_path(target)) * amp - loss_true).min(0.1)
+    };
+    let run = |cfg: &Stage2Config| {
+        let mut st = Stage2State::default();
+        let mut e = -0.6;
+        for _ in 0..12 {
+            st.start_half_swing(cfg, e, cfg.energy_target, true);
+            e = next(e, st.amplitude, cfg.energy_target);
+        }
+        (e, st)
+    };
+    let (e, st) = run(&cfg);
+    assert!((e - cfg.energy_target).abs() < 0.005, "apex {e}");
+    assert!((st.loss - loss_true).abs() < 0.005, "loss {}", st.loss);
+    let (e_lossless, _) = run(&Stage2Config {
+        apex_loss_smoothing: 0.0,
+        ..cfg
+    });
+    assert!(e_lossless < cfg.energy_target - 0.02, "apex {e_lossless}");
+}

@@ -31,7 +31,7 @@ impl Stage1Config {
 }
 
 impl Stage2Config {
-    pub(super) fn ranges(&self) -> [KeyRange; 21] {
+    pub(super) fn ranges(&self) -> [KeyRange; 22] {
         [
             ("stage2.kp", self.kp, 0.0, 1e6),
             ("stage2.kd", self.kd, 0.0, 1e4),
@@ -71,6 +71,12 @@ impl Stage2Config {
                 1.0,
             ),
             ("stage2.top_apex_margin", self.top_apex_margin, 0.0, 10.0),
+            (
+                "stage2.apex_loss_smoothing",
+                self.apex_loss_smoothing,
+                0.0,
+                1.0,
+            ),
         ]
     }
 }
