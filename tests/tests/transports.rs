@@ -1,8 +1,10 @@
 //! `bench transports` with tiny counts: the report's shape, and that every transport's loop
 //! (iceoryx2, the Unix socket, UDP, the shared-memory floor; spin and event; payload read
 //! whole and by region), and each of two iceoryx2 loops side by side, computed exactly the
-//! in-process run's commands and final state, with every payload the bytes written. No
-//! timing is asserted.
+//! in-process run's commands and final state, with every payload the bytes written; and a
+//! tiny real-time part (every transport, two loops side by side, a one-rate sweep) whose
+//! counts agree with each other. No timing is asserted: how many ticks miss is up to the
+//! machine, only what the counts must satisfy whatever it is.
 
 use std::process::Command;
 
@@ -10,12 +12,25 @@ use serde_json::Value;
 use tests::bin;
 
 const STEPS: u64 = 40;
+/// Real-time ticks of every case at 1 kHz (`--realtime-s 0.05`), a tenth of them warm-up.
+const RT_TICKS: u64 = 50;
+/// The sweep's one rate and its ticks (`--sweep-s 0.02`).
+const SWEEP_HZ: f64 = 2000.0;
+const SWEEP_TICKS: u64 = 40;
 
 fn run_bench(out: &std::path::Path) -> Value {
     let json = out.join("r.json");
     let output = Command::new(bin("bench"))
         .args(["transports", "--steps", &STEPS.to_string()])
         .args(["--payloads", "0,1024", "--loops", "2", "--no-plots"])
+        .args([
+            "--realtime-s",
+            "0.05",
+            "--sweep-s",
+            "0.02",
+            "--sweep-rates",
+            "2000",
+        ])
         .arg("--out-dir")
         .arg(out)
         .arg("--json")
@@ -103,5 +118,99 @@ fn every_transport_computes_the_in_process_commands() {
         assert_eq!(l["round_trip"]["n"].as_u64(), Some(STEPS - warmup));
     }
     assert!(r["environment"]["cpu_model"].is_string());
+    check_realtime(&r["realtime"]);
     let _ = std::fs::remove_dir_all(&out);
+}
+
+fn n(v: &Value) -> u64 {
+    v.as_u64().unwrap_or_else(|| panic!("{v} is not a count"))
+}
+
+/// What one real-time run's counts must satisfy, however many ticks missed.
+fn check_counts(c: &Value, ticks: u64, period_ns: u64) {
+    let name = format!(
+        "real time {} {} {}",
+        c["transport"], c["wait"], c["rate_hz"]
+    );
+    assert_eq!(c["outcome"], "ok", "{name}: {}", c["error"]);
+    assert_eq!(c["payload_mismatches"], 0, "{name}");
+    let f = &c["figures"];
+    assert_eq!(n(&f["period_ns"]), period_ns, "{name}");
+    assert_eq!(
+        n(&f["ticks"]),
+        ticks - ticks / 10,
+        "{name}: after the warm-up"
+    );
+    let (answered, misses) = (n(&f["answered"]), n(&f["misses"]));
+    assert_eq!(answered + misses, n(&f["ticks"]), "{name}");
+    assert!(n(&f["withheld"]) + n(&f["overruns"]) <= misses, "{name}");
+    if c["transport"] != "shm" {
+        assert_eq!(n(&f["withheld"]), 0, "{name}: only the floor withholds");
+    }
+    assert_eq!(n(&f["wake_lateness"]["n"]), n(&f["ticks"]), "{name}");
+    assert_eq!(n(&f["answer_lateness"]["n"]), answered, "{name}");
+    assert_eq!(n(&c["round_trip"]["n"]), answered, "{name}");
+    assert_eq!(n(&c["controller_time"]["n"]), answered, "{name}");
+    if answered > 0 {
+        // An answer counted is one taken before the next tick's deadline, by definition.
+        assert!(n(&f["answer_lateness"]["max"]) < period_ns, "{name}");
+    }
+    // The controller timed every frame it answered: all the answers taken, perhaps more.
+    let law = n(&c["law"]["n"]);
+    assert!(
+        answered <= law && law <= n(&f["ticks"]),
+        "{name}: law n {law}"
+    );
+    if misses + n(&f["warmup_misses"]) == 0 {
+        assert_eq!(c["matches_reference"], true, "{name}");
+    } else {
+        assert!(
+            c["matches_reference"].is_null(),
+            "{name}: a miss held a command"
+        );
+    }
+}
+
+fn check_realtime(rt: &Value) {
+    assert_eq!(rt["rate_hz"], 1000.0);
+    assert_eq!(n(&rt["warmup_ticks"]), RT_TICKS / 10);
+    let cases = rt["cases"].as_array().expect("realtime cases");
+    // The floor spinning + 3 transports x 2 wake-ups, the floor first.
+    assert_eq!(cases.len(), 7);
+    assert_eq!(cases[0]["transport"], "shm");
+    for c in cases {
+        check_counts(c, RT_TICKS, 1_000_000);
+    }
+    let scale = rt["scale"].as_array().expect("realtime scale");
+    assert_eq!(scale.len(), 1);
+    assert_eq!(scale[0]["loops"], 2);
+    assert_eq!(scale[0]["outcome"], "ok", "{}", scale[0]["error"]);
+    let per_loop = scale[0]["per_loop"].as_array().expect("per_loop");
+    assert_eq!(per_loop.len(), 2);
+    let mut total = 0;
+    for l in per_loop {
+        check_counts(l, RT_TICKS, 1_000_000);
+        total += n(&l["figures"]["misses"]);
+    }
+    assert_eq!(n(&scale[0]["total_misses"]), total);
+
+    let sweep = &rt["sweep"];
+    let share = sweep["max_miss_share"].as_f64().expect("max_miss_share");
+    let points = sweep["points"].as_array().expect("sweep points");
+    assert_eq!(points.len(), 7, "every mode at the one rate");
+    for p in points {
+        assert_eq!(p["rate_hz"], SWEEP_HZ);
+        check_counts(p, SWEEP_TICKS, 500_000);
+        let ticks = n(&p["figures"]["ticks"]) as f64;
+        let misses = n(&p["figures"]["misses"]) as f64;
+        assert_eq!(p["clean"], misses <= share * ticks, "{p}");
+    }
+    let highest = sweep["highest_clean"].as_array().expect("highest_clean");
+    assert_eq!(highest.len(), 7);
+    for h in highest {
+        let clean = points.iter().any(|p| {
+            p["transport"] == h["transport"] && p["wait"] == h["wait"] && p["clean"] == true
+        });
+        assert_eq!(h["rate_hz"].as_f64(), clean.then_some(SWEEP_HZ), "{h}");
+    }
 }

@@ -78,6 +78,12 @@ pub trait PlantLink {
     fn try_recv_command(&mut self) -> anyhow::Result<Option<Command>>;
     /// Blocking wake-up: waits at most `timeout` for something to read. Spin: returns at once.
     fn wait(&mut self, timeout: Duration) -> anyhow::Result<()>;
+    /// Whether a frame may be sent now without overwriting one the controller may still be
+    /// reading (real time only: lockstep never sends before the answer). Only the floor, whose
+    /// frame lies in one shared place, can say no.
+    fn ready_for_frame(&mut self) -> bool {
+        true
+    }
 }
 
 /// The controller side of a loop's transport.

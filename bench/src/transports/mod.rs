@@ -11,7 +11,10 @@
 pub mod iox_link;
 pub mod link;
 pub mod orchestrate;
+pub mod paced;
 pub mod peer;
+pub mod realtime_render;
+pub mod realtime_runs;
 pub mod render;
 pub mod report;
 pub mod shm_floor;
@@ -68,6 +71,8 @@ pub struct TransportsArgs {
     /// CPU of every controller [0, 1023].
     #[arg(long, default_value_t = 1, value_parser = within(0usize, 1023))]
     pub controller_cpu: usize,
+    #[command(flatten)]
+    pub realtime: realtime_runs::RealtimeArgs,
     #[command(flatten)]
     pub outputs: OutputArgs,
     #[command(flatten)]
@@ -163,6 +168,7 @@ fn case_report(spec: &LoopSpec, outcome: anyhow::Result<LoopOutcome>, r: &Refere
         steps_per_s: None,
         round_trip: None,
         controller_time: None,
+        law: None,
         vs_floor: None,
         payload_mismatches: None,
         matches_reference: None,
@@ -178,6 +184,7 @@ fn case_report(spec: &LoopSpec, outcome: anyhow::Result<LoopOutcome>, r: &Refere
             case.steps_per_s = Some(steps_per_s(&o));
             case.round_trip = Some(o.plant.round_trip);
             case.controller_time = Some(o.plant.controller_time);
+            case.law = Some(o.controller.law);
             case.payload_mismatches = Some(o.controller.payload_mismatches);
             case.matches_reference = Some(matches(r, &o));
             case.command_digest = Some(o.plant.command_digest);
@@ -251,12 +258,14 @@ fn scale_report(
 
 /// Runs `bench transports`.
 pub fn run(args: TransportsArgs) -> anyhow::Result<ExitCode> {
+    realtime_runs::validate(&args.realtime)?;
     let out_dir = args.outputs.prepare("transports")?;
     let settings = RunSettings {
         steps: args.steps,
         warmup: args.steps / 10,
         plant_cpu: Some(args.plant_cpu),
         controller_cpu: Some(args.controller_cpu),
+        rate_hz: None,
     };
     let reference = reference(args.steps)?;
     let mut reports = Vec::new();
@@ -294,6 +303,14 @@ pub fn run(args: TransportsArgs) -> anyhow::Result<ExitCode> {
         let outcome = orchestrate::run_loops("scale", &vec![spec; n], &settings);
         scale.push(scale_report(n, args.scale_wait, outcome, &reference));
     }
+    let realtime = realtime_runs::run(
+        &args.realtime,
+        &args.transports,
+        &args.waits,
+        &args.loops,
+        args.scale_wait,
+        &settings,
+    )?;
     let report = TransportsReport {
         schema: report::SCHEMA.into(),
         utc: crate::report::utc_now(),
@@ -307,15 +324,23 @@ pub fn run(args: TransportsArgs) -> anyhow::Result<ExitCode> {
         reference,
         cases: reports,
         scale,
+        realtime,
     };
     println!("{}", render::table(&report));
-    let failures = render::write_outputs(
+    if let Some(rt) = &report.realtime {
+        println!("{}", realtime_render::table(rt));
+    }
+    let mut failures = render::write_outputs(
         &report,
         &out_dir,
         args.outputs.json.as_deref(),
         args.plots.no_plots,
     );
-    let bad = render::problems(&report);
+    if let Some(rt) = report.realtime.as_ref().filter(|_| !args.plots.no_plots) {
+        failures.extend(realtime_render::write_plot(rt, &out_dir));
+    }
+    let mut bad = render::problems(&report);
+    bad.extend(report.realtime.iter().flat_map(realtime_render::problems));
     for line in failures.iter().chain(&bad) {
         eprintln!("bench transports: error: {line}");
     }

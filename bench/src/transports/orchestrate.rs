@@ -29,10 +29,13 @@ pub struct LoopSpec {
 /// Settings shared by every loop of a run.
 #[derive(Debug, Clone, Copy)]
 pub struct RunSettings {
+    /// Lockstep steps, or real-time ticks.
     pub steps: u64,
     pub warmup: u64,
     pub plant_cpu: Option<usize>,
     pub controller_cpu: Option<usize>,
+    /// Real time at this rate; `None`: lockstep.
+    pub rate_hz: Option<f64>,
 }
 
 /// What both peers of one loop wrote.
@@ -84,6 +87,9 @@ fn peer_command(
     };
     if let Some(cpu) = cpu {
         cmd.arg("--cpu").arg(cpu.to_string());
+    }
+    if let Some(rate) = settings.rate_hz {
+        cmd.arg("--rate-hz").arg(rate.to_string());
     }
     Ok(cmd)
 }

@@ -57,9 +57,12 @@ pub struct PeerArgs {
     /// Lockstep steps (the plant's).
     #[arg(long, default_value_t = 0)]
     pub steps: u64,
-    /// Steps at the start left out of the statistics (the plant's).
+    /// Steps at the start left out of the statistics (both sides', by the frame's seq).
     #[arg(long, default_value_t = 0)]
     pub warmup: u64,
+    /// Real time at this rate (the plant's; absent: lockstep).
+    #[arg(long)]
+    pub rate_hz: Option<f64>,
     #[arg(long)]
     pub cpu: Option<usize>,
     /// The loop's name (iceoryx2 services `dip-transports/NAME/...`).
@@ -93,6 +96,10 @@ pub struct PlantResult {
     pub command_digest: u64,
     /// Answers with HOLD.
     pub holds: u64,
+    /// Real time only: the schedule's figures (in lockstep `None`). In real time `steps` are
+    /// the ticks, `round_trip` and `controller_time` cover the answers in time.
+    #[serde(default)]
+    pub realtime: Option<super::paced::RealtimeFigures>,
 }
 
 /// What the controller side saw.
@@ -102,6 +109,9 @@ pub struct ControllerResult {
     pub states: u64,
     /// Frames whose payload (the part read) was not the bytes the plant wrote for that step.
     pub payload_mismatches: u64,
+    /// The law's own time per answer (`controller::answer::decide`: the intake check, the
+    /// law, the guard; the payload read is before it), frames after the warm-up.
+    pub law: Stats,
 }
 
 fn fnv(digest: u64, word: u64) -> u64 {
@@ -170,7 +180,7 @@ fn controller_main(args: &PeerArgs) -> anyhow::Result<()> {
             Box::new(bound.accept(args.wait, args.payload)?)
         }
     };
-    let result = answer_frames(link.as_mut(), args.read)?;
+    let result = answer_frames(link.as_mut(), args.read, args.warmup)?;
     write_result(&args.result, &result)
 }
 
@@ -178,12 +188,15 @@ fn controller_main(args: &PeerArgs) -> anyhow::Result<()> {
 fn answer_frames(
     link: &mut dyn ControllerLink,
     read: ReadMode,
+    warmup: u64,
 ) -> anyhow::Result<ControllerResult> {
     let mut law = controller::Controller::from_preset("default")?;
     let check = law.config().state_check;
+    let mut law_time = stats::histogram();
     let mut result = ControllerResult {
         states: 0,
         payload_mismatches: 0,
+        law: Stats::default(),
     };
     let mut last = Instant::now();
     loop {
@@ -205,13 +218,19 @@ fn answer_frames(
         };
         last = Instant::now();
         if state.flags & StateFlags::END_OF_RUN != 0 {
+            result.law = Stats::of(&law_time);
             return Ok(result);
         }
+        let law_started = monotonic_ns();
         let decision = controller::answer::decide(&check, &mut law, false, &state, received);
-        let mut command = decision.command(&state, received, monotonic_ns());
+        let computed = monotonic_ns();
+        let mut command = decision.command(&state, received, computed);
         command.t_published_ns = monotonic_ns();
         link.send_command(&command)?;
         result.states += 1;
+        if state.seq >= warmup {
+            stats::record(&mut law_time, computed - law_started);
+        }
     }
 }
 
@@ -247,7 +266,18 @@ fn plant_main(args: &PeerArgs) -> anyhow::Result<()> {
     std::io::stdin()
         .read_exact(&mut go)
         .context("the harness never said go")?;
-    let result = run_lockstep(link.as_mut(), args.steps, args.warmup)?;
+    let result = match args.rate_hz {
+        None => run_lockstep(link.as_mut(), args.steps, args.warmup)?,
+        Some(rate) => super::paced::run_realtime(
+            link.as_mut(),
+            &super::paced::Schedule {
+                ticks: args.steps,
+                warmup: args.warmup,
+                rate_hz: rate,
+                wait: args.wait,
+            },
+        )?,
+    };
     write_result(&args.result, &result)
 }
 
@@ -315,5 +345,6 @@ fn run_lockstep(link: &mut dyn PlantLink, steps: u64, warmup: u64) -> anyhow::Re
         final_state: plant.read().x,
         command_digest: digest,
         holds,
+        realtime: None,
     })
 }

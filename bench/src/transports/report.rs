@@ -5,6 +5,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::link::{ReadMode, Transport};
+use super::paced::RealtimeFigures;
 use crate::WaitMode;
 use crate::environment::Environment;
 use crate::stats::{Ratios, Stats};
@@ -32,6 +33,9 @@ pub struct TransportsReport {
     pub cases: Vec<CaseReport>,
     /// iceoryx2 loops side by side, one entry per number of loops.
     pub scale: Vec<ScaleReport>,
+    /// The same loops paced by the clock (`None` with `--realtime-s 0`).
+    #[serde(default)]
+    pub realtime: Option<RealtimeReport>,
 }
 
 /// The in-process run every loop is checked against.
@@ -69,6 +73,10 @@ pub struct CaseReport {
     /// The controller's share of each round trip: frame taken to answer sent (the payload
     /// read and the law).
     pub controller_time: Option<Stats>,
+    /// The law's own time per answer, measured by the controller around
+    /// `controller::answer::decide` (the intake check, the law, the guard).
+    #[serde(default)]
+    pub law: Option<Stats>,
     /// Round trip over the physical floor's (`shm`) of the same payload and read mode.
     pub vs_floor: Option<Ratios>,
     /// Frames whose payload (the part read) was not the bytes written for that step: 0.
@@ -104,4 +112,94 @@ pub struct ScaleLoop {
     pub round_trip: Stats,
     pub payload_mismatches: u64,
     pub matches_reference: bool,
+}
+
+/// The real-time part: every transport paced by the clock, iceoryx2 loops side by side at the
+/// rate, and the rate sweep. The State alone (no extra payload).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RealtimeReport {
+    /// Seconds of every case and side-by-side run (`--realtime-s`), its rate (`--realtime-hz`)
+    /// and its warm-up ticks (left out of every figure and count).
+    pub seconds: f64,
+    pub rate_hz: f64,
+    pub warmup_ticks: u64,
+    /// One entry per transport and wake-up, the floor (`shm`, spin) first.
+    pub cases: Vec<RealtimeCase>,
+    /// iceoryx2 loops side by side at the rate, one entry per number of loops (`--loops`).
+    pub scale: Vec<RealtimeScale>,
+    /// `None` with `--sweep-s 0`.
+    pub sweep: Option<RateSweep>,
+}
+
+/// One transport in one wake-up mode paced by the clock.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RealtimeCase {
+    pub transport: Transport,
+    pub wait: WaitMode,
+    pub rate_hz: f64,
+    /// `ok`, `error` or `skipped` (`error` says why).
+    pub outcome: String,
+    pub error: Option<String>,
+    /// The schedule: ticks, answers in time, misses, the wake's and the answer's lateness.
+    pub figures: Option<RealtimeFigures>,
+    /// Frame published to its answer taken, answered ticks.
+    pub round_trip: Option<Stats>,
+    /// The controller's share of each answered round trip (frame taken to answer sent).
+    pub controller_time: Option<Stats>,
+    /// The law's own time per answer inside the loop (as [`CaseReport::law`]).
+    pub law: Option<Stats>,
+    /// Round trip over the floor's (`shm` at the same rate in the same part of the run).
+    pub vs_floor: Option<Ratios>,
+    pub payload_mismatches: Option<u64>,
+    /// With no miss at all (warm-up included) the commands and final state equal the
+    /// in-process run's of as many steps, bit for bit; `None` when a tick missed (the plant
+    /// then held the last command, so the run differs by design).
+    pub matches_reference: Option<bool>,
+}
+
+/// iceoryx2 loops side by side in real time (each its own services, every plant on the
+/// plant's core and every controller on the controller's, all on one schedule's rate).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RealtimeScale {
+    pub loops: usize,
+    pub wait: WaitMode,
+    pub rate_hz: f64,
+    /// `ok` or `error` (`error` says why).
+    pub outcome: String,
+    pub error: Option<String>,
+    pub per_loop: Vec<RealtimeCase>,
+    /// Misses of all loops, and of the worst loop.
+    pub total_misses: Option<u64>,
+    pub worst_loop_misses: Option<u64>,
+}
+
+/// Every transport and wake-up at rising rates, short runs; the highest clean rate of each.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RateSweep {
+    /// Seconds per point (`--sweep-s`) and the rates (`--sweep-rates`).
+    pub seconds_per_point: f64,
+    pub rates_hz: Vec<f64>,
+    /// A point is clean when it ran and its misses are at most this share of its ticks
+    /// (`--clean-miss-share`).
+    pub max_miss_share: f64,
+    pub points: Vec<SweepPoint>,
+    pub highest_clean: Vec<HighestClean>,
+}
+
+/// One point of the sweep.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SweepPoint {
+    #[serde(flatten)]
+    pub case: RealtimeCase,
+    /// Misses over ticks (after the warm-up).
+    pub miss_share: Option<f64>,
+    pub clean: bool,
+}
+
+/// The highest clean rate of one transport and wake-up (`None`: no rate was clean).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct HighestClean {
+    pub transport: Transport,
+    pub wait: WaitMode,
+    pub rate_hz: Option<f64>,
 }

@@ -4,8 +4,9 @@
 //! on the path: what is left is the machine's own cost of moving those bytes between cores.
 //!
 //! The harness creates the mapping's file in /dev/shm (owner-only, a unique name) and removes
-//! it after the run ([`ShmFile`]). The protocol is lockstep only: the plant writes the next
-//! frame after the answer to the last one came, so nobody writes what the other reads.
+//! it after the run ([`ShmFile`]). The plant writes the next frame only after the answer to
+//! the last one came (lockstep waits for it; real time withholds a frame until then, see
+//! [`PlantLink::ready_for_frame`]), so nobody writes what the other reads.
 
 use std::fs::OpenOptions;
 use std::os::unix::fs::OpenOptionsExt;
@@ -205,6 +206,14 @@ impl PlantLink for ShmPlant {
     fn wait(&mut self, _timeout: Duration) -> anyhow::Result<()> {
         core::hint::spin_loop();
         Ok(())
+    }
+
+    /// Every frame sent was answered: the controller publishes its answer (release) after its
+    /// last read of the frame, so the place is free. After a missed deadline the frame stays
+    /// unanswered a while; the plant then withholds the next frame (a miss too) rather than
+    /// write under the reader.
+    fn ready_for_frame(&mut self) -> bool {
+        self.map.flag(COMMAND_FLAG).load(Ordering::Acquire) == self.frames_sent
     }
 }
 
