@@ -5,8 +5,9 @@
 //! in both wake-up modes where the transport has them; then the frame grows by a payload the
 //! plant writes in place each step, read whole or as a region of interest ([`link`]); then
 //! iceoryx2 loops side by side. Every loop must reproduce the in-process closed loop bit for
-//! bit. `orchestrate` starts the peers, `report` is the JSON's schema, `render` the table and
-//! plots.
+//! bit. Then the real-time part ([`realtime_runs`]): the same loops paced by the clock
+//! ([`paced`]), side by side, and a rate sweep. `orchestrate` starts the peers, `report` is
+//! the JSON's schema, `render` and `realtime_render` the tables and plots.
 
 pub mod iox_link;
 pub mod link;

@@ -4,7 +4,9 @@
 //! step, and applies each answer as `controller simulate` does; the controller side reads the
 //! payload, then answers with [`controller::answer::decide`] on the default preset (the intake
 //! check, the law, the guard: what `controller run` does per state). Only the transport
-//! differs between runs, so every transport must produce the very same commands.
+//! differs between runs, so every transport must produce the very same commands. With
+//! `--rate-hz` the plant side is paced by the clock instead ([`super::paced`]); the
+//! controller side is the same.
 //!
 //! Start-up with the harness: the controller binds its end and prints `ready [ADDR]` on
 //! stderr; the plant (started after it, given ADDR) connects, prints `ready`, and waits for a
