@@ -32,6 +32,21 @@ fn err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
     anyhow!("plotting failed: {e:?}")
 }
 
+/// The series' labels in a box at the upper left, on translucent white so curves behind show.
+fn draw_legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    font_size: u32,
+) -> anyhow::Result<()> {
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", font_size))
+        .draw()
+        .map_err(err)
+}
+
 /// The classic HdrHistogram percentile plot: latency (us, log) against percentile on the
 /// `1 / (1 - q)` scale (0 %, 90 %, 99 %, 99.9 %, 99.99 %), one curve per histogram.
 pub fn percentile_plot(
@@ -98,14 +113,7 @@ pub fn percentile_plot(
                 PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
             });
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 15))
-        .draw()
-        .map_err(err)?;
+    draw_legend(&mut chart, 15)?;
     root.present().map_err(err)?;
     Ok(())
 }
@@ -306,14 +314,7 @@ pub fn xy_plot(
             .draw_series(points.iter().map(|p| Circle::new(*p, 3, color.filled())))
             .map_err(err)?;
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 14))
-        .draw()
-        .map_err(err)?;
+    draw_legend(&mut chart, 14)?;
     root.present().map_err(err)?;
     Ok(())
 }
