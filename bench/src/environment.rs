@@ -37,16 +37,10 @@ pub struct Environment {
     /// (controller, pong) were pinned to.
     pub plant_cpu: Option<usize>,
     pub controller_cpu: Option<usize>,
-    /// `--rt-priority` asked for, and whether SCHED_FIFO was granted to the harness itself
-    /// (the plant's and controller's own answers are in their sections).
-    pub rt_priority: Option<i32>,
-    pub rt_priority_granted: bool,
-    /// `--mlock` asked for, and whether mlockall was granted to the harness.
-    pub mlock: bool,
-    pub mlock_granted: bool,
-    /// `--cpu-dma-latency` asked for (us), and whether /dev/cpu_dma_latency could be held.
-    pub cpu_dma_latency_us: Option<i32>,
-    pub cpu_dma_latency_held: bool,
+    /// The real-time settings asked for and granted to the harness itself (the plant's and
+    /// controller's own answers are in their sections), as fields of this object.
+    #[serde(flatten)]
+    pub granted: Granted,
     /// `release` or `debug` (debug assertions on).
     pub build_profile: String,
     /// Versions of the workspace and of the crates that matter to timing (from Cargo.lock).
@@ -87,13 +81,16 @@ pub fn locked_version(name: &str) -> String {
         .unwrap_or_else(|| "unknown".to_owned())
 }
 
-/// Real-time settings the harness applied to itself.
-#[derive(Debug, Clone, Copy, Default)]
+/// Real-time settings the harness asked for and applied to itself.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct Granted {
+    /// `--rt-priority` asked for, and whether SCHED_FIFO was granted.
     pub rt_priority: Option<i32>,
     pub rt_priority_granted: bool,
+    /// `--mlock` asked for, and whether mlockall was granted.
     pub mlock: bool,
     pub mlock_granted: bool,
+    /// `--cpu-dma-latency` asked for (us), and whether /dev/cpu_dma_latency could be held.
     pub cpu_dma_latency_us: Option<i32>,
     pub cpu_dma_latency_held: bool,
 }
@@ -144,12 +141,7 @@ pub fn capture(
             .and_then(|s| s.parse().ok()),
         plant_cpu,
         controller_cpu,
-        rt_priority: granted.rt_priority,
-        rt_priority_granted: granted.rt_priority_granted,
-        mlock: granted.mlock,
-        mlock_granted: granted.mlock_granted,
-        cpu_dma_latency_us: granted.cpu_dma_latency_us,
-        cpu_dma_latency_held: granted.cpu_dma_latency_held,
+        granted,
         build_profile: if cfg!(debug_assertions) {
             "debug"
         } else {

@@ -274,12 +274,15 @@ fn settings_lines(out: &mut String, r: &LoopReport) {
         s.plant_cpu,
         s.controller_cpu,
         s.rt_priority,
-        granted(e.rt_priority.is_some(), e.rt_priority_granted),
-        granted(e.mlock, e.mlock_granted),
+        granted(
+            e.granted.rt_priority.is_some(),
+            e.granted.rt_priority_granted
+        ),
+        granted(e.granted.mlock, e.granted.mlock_granted),
         e.build_profile
     );
     if s.wait == crate::WaitMode::Spin
-        && e.rt_priority_granted
+        && e.granted.rt_priority_granted
         && e.sched_rt_runtime_us.is_some_and(|v| v >= 0)
     {
         let _ = writeln!(
