@@ -10,7 +10,9 @@ use plant::runtime::timing::{ControllerSummary, PlantEventKind, PlantSummary};
 
 use super::collect::Written;
 use super::orchestrate::{Ran, Reference};
-use super::{CaseResult, ClassRate, FaultCase, FaultClass, KillTarget, REALTIME_KILL_SLACK};
+use super::{
+    CaseResult, ClassRate, FaultCase, FaultClass, KillFigures, KillTarget, REALTIME_KILL_SLACK,
+};
 use crate::swingup::{SwingupSummary, TrajRow};
 
 /// The result of one case (all but its wall time): the swing-up judged on the bus run's
@@ -44,9 +46,7 @@ pub fn case_result(
     );
     let c = summary.counters;
     CaseResult {
-        class: case.class,
-        seed: case.seed,
-        fault: case.fault.clone(),
+        id: case.id.clone(),
         success: process_success && kill.passed,
         upright_time_s: judged.upright_time_s,
         max_abs_x_m: judged.max_abs_x_m,
@@ -60,11 +60,7 @@ pub fn case_result(
         states_withheld: c.fault_states_dropped,
         commands_dropped: c.fault_commands_dropped,
         kicks: c.fault_kicks,
-        kill_seq: kill.kill_seq,
-        safe_after_periods: kill.safe_after_periods,
-        cart_stopped: kill.cart_stopped,
-        outage_s: kill.outage_s,
-        plant_losses: kill.plant_losses,
+        kill: kill.figures,
         in_process_success: reference.map(|r| r.success),
         // From the CSV, not the JSON summary: its floats parse back exactly.
         in_process_identical: reference
@@ -77,7 +73,7 @@ pub fn case_result(
 pub fn class_rates(classes: &[FaultClass], results: &[CaseResult]) -> Vec<ClassRate> {
     let mut by_class: BTreeMap<FaultClass, (u64, u64, u64)> = BTreeMap::new();
     for r in results {
-        let e = by_class.entry(r.class).or_default();
+        let e = by_class.entry(r.id.class).or_default();
         e.0 += 1;
         e.1 += u64::from(r.success);
         e.2 += u64::from(r.in_process_success.is_some_and(|s| s != r.success));
@@ -140,11 +136,7 @@ pub fn as_closed_loop_summary(judged: &SwingupSummary, rows: &[TrajRow]) -> clos
 pub struct KillOutcome {
     /// Every target of the kill was met.
     pub passed: bool,
-    pub kill_seq: Option<u64>,
-    pub safe_after_periods: Option<u64>,
-    pub cart_stopped: Option<bool>,
-    pub outage_s: Option<f64>,
-    pub plant_losses: Option<u64>,
+    pub figures: KillFigures,
     pub recovery_s: Option<f64>,
 }
 
@@ -201,11 +193,13 @@ pub fn judge_kill(
                 passed: safe_after_periods.is_some_and(|n| n <= summary.watchdog_periods + slack)
                     && cart_stopped == Some(true)
                     && back.is_some(),
-                kill_seq: lost_seq,
-                safe_after_periods,
-                cart_stopped,
-                outage_s: lost_t.zip(back).map(|(l, b)| b.t_s - l),
-                plant_losses: None,
+                figures: KillFigures {
+                    kill_seq: lost_seq,
+                    safe_after_periods,
+                    cart_stopped,
+                    outage_s: lost_t.zip(back).map(|(l, b)| b.t_s - l),
+                    plant_losses: None,
+                },
                 recovery_s: lost_t.and_then(|t| recovery_time(rows, t)),
             }
         }
@@ -217,11 +211,13 @@ pub fn judge_kill(
             });
             KillOutcome {
                 passed: plant_losses.is_some_and(|n| n >= 1) && answered_only,
-                kill_seq,
-                safe_after_periods: None,
-                cart_stopped: None,
-                outage_s: plant_outage_s,
-                plant_losses,
+                figures: KillFigures {
+                    kill_seq,
+                    safe_after_periods: None,
+                    cart_stopped: None,
+                    outage_s: plant_outage_s,
+                    plant_losses,
+                },
                 // From the kill: the gap without a plant, then the new plant's swing-up.
                 recovery_s: plant_outage_s
                     .zip(judged.upright_time_s)

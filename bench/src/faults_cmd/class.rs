@@ -8,7 +8,7 @@ use controller::campaign::{self, Case, KICK_T, RigRanges};
 use controller::closed_loop::Kick;
 use serde::{Deserialize, Serialize};
 
-use super::{DURATION_S, FaultCase, KILL_RECOVERY_S, KillPlan, KillTarget};
+use super::{CaseId, DURATION_S, FaultCase, KILL_RECOVERY_S, KillPlan, KillTarget};
 
 /// A fault class: what is wrong in every case of its row of the matrix.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
@@ -122,9 +122,11 @@ pub(super) fn flags(list: &[&str]) -> Vec<String> {
 pub fn make_case(class: FaultClass, seed: u64) -> anyhow::Result<FaultCase> {
     let mut rng = seed ^ 0xD1B5_4A32_D192_ED03;
     let mut case = FaultCase {
-        class,
-        seed,
-        fault: String::new(),
+        id: CaseId {
+            class,
+            seed,
+            fault: String::new(),
+        },
         plant_flags: Vec::new(),
         plant_params: None,
         estimate_velocities: false,
@@ -143,7 +145,7 @@ pub fn make_case(class: FaultClass, seed: u64) -> anyhow::Result<FaultCase> {
     let c = &mut case;
     match class {
         FaultClass::Nominal => {
-            c.fault = "none".into();
+            c.id.fault = "none".into();
             c.reference = Some(reference);
         }
         FaultClass::Mismatch => mismatch(c, reference, rng),
@@ -156,7 +158,7 @@ pub fn make_case(class: FaultClass, seed: u64) -> anyhow::Result<FaultCase> {
         FaultClass::CommandDrops => drops(c, "commands", "--command-drop-rate"),
         FaultClass::StateDelay => {
             let n = 1 + mix(rng) % 2;
-            c.fault = format!("state delay {n} periods");
+            c.id.fault = format!("state delay {n} periods");
             c.plant_flags = flags(&["--state-delay", &n.to_string()]);
         }
         FaultClass::CommandBurst => command_burst(c, rng),
@@ -176,7 +178,7 @@ pub fn make_case(class: FaultClass, seed: u64) -> anyhow::Result<FaultCase> {
 fn mismatch(case: &mut FaultCase, mut reference: Case, rng: &mut u64) {
     let m = [0; 4].map(|_| uniform(rng, -0.2, 0.2));
     reference.mismatch = m;
-    case.fault = format!(
+    case.id.fault = format!(
         "m2 {:+.0}% m3 {:+.0}% l1 {:+.0}% l2 {:+.0}%",
         m[0] * 100.0,
         m[1] * 100.0,
@@ -190,7 +192,7 @@ fn mismatch(case: &mut FaultCase, mut reference: Case, rng: &mut u64) {
 fn delay(case: &mut FaultCase, mut reference: Case, rng: &mut u64) {
     let ms = 1 + mix(rng) % 2;
     reference.delay_ms = ms as f64;
-    case.fault = format!("command delay {ms} ms");
+    case.id.fault = format!("command delay {ms} ms");
     case.plant_flags = flags(&["--command-delay", &ms.to_string()]);
     case.reference = Some(reference);
 }
@@ -198,12 +200,12 @@ fn delay(case: &mut FaultCase, mut reference: Case, rng: &mut u64) {
 fn noise(case: &mut FaultCase, mut reference: Case) {
     reference.noise_rad = 1e-3;
     reference.estimate_velocities = true;
-    case.fault = "1 mrad on both angles, estimated velocities".into();
+    case.id.fault = "1 mrad on both angles, estimated velocities".into();
     case.plant_flags = flags(&[
         "--noise-rad",
         "0.001",
         "--fault-seed",
-        &case.seed.to_string(),
+        &case.id.seed.to_string(),
     ]);
     case.estimate_velocities = true;
     case.reference = Some(reference);
@@ -221,7 +223,7 @@ fn kick(case: &mut FaultCase, mut reference: Case, rng: &mut u64) {
         rod,
         rate,
     });
-    case.fault = format!("kick rod {rod} {rate:+} rad/s at {KICK_T} s");
+    case.id.fault = format!("kick rod {rod} {rate:+} rad/s at {KICK_T} s");
     case.plant_flags = flags(&["--kick", &format!("{KICK_T},{rod},{rate}")]);
     case.fault_at_s = Some(KICK_T);
     case.reference = Some(reference);
@@ -230,10 +232,10 @@ fn kick(case: &mut FaultCase, mut reference: Case, rng: &mut u64) {
 /// The controller campaign's random combinations (mismatch, delay, noise with estimated
 /// velocities, kick), one per seed.
 fn combined(case: &mut FaultCase) -> anyhow::Result<()> {
-    let reference = campaign::random_cases(1, case.seed)
+    let reference = campaign::random_cases(1, case.id.seed)
         .pop()
         .context("the campaign made no random case")?;
-    case.fault = reference.name.trim_start_matches("#0 ").to_owned();
+    case.id.fault = reference.name.trim_start_matches("#0 ").to_owned();
     if reference.mismatch != [0.0; 4] {
         case.plant_params = Some(reference.plant());
     }
@@ -264,10 +266,10 @@ fn combined(case: &mut FaultCase) -> anyhow::Result<()> {
 /// read through the rig's encoders, one per seed, judged as the campaign judges a rig: upright
 /// early enough and held to the end of a shorter run.
 fn rig(case: &mut FaultCase) -> anyhow::Result<()> {
-    let reference = campaign::rig_random_cases(1, case.seed, &RigRanges::RIG, false)
+    let reference = campaign::rig_random_cases(1, case.id.seed, &RigRanges::RIG, false)
         .pop()
         .context("the campaign made no rig case")?;
-    case.fault = reference.name.trim_start_matches("rig #0 ").to_owned();
+    case.id.fault = reference.name.trim_start_matches("rig #0 ").to_owned();
     case.plant_params = Some(reference.plant());
     let e = reference.encoders;
     case.plant_flags = flags(&[
@@ -286,15 +288,15 @@ fn rig(case: &mut FaultCase) -> anyhow::Result<()> {
 
 /// 2 % of the `what` samples dropped, by the plant flag `flag`.
 fn drops(case: &mut FaultCase, what: &str, flag: &str) {
-    case.fault = format!("2 % of {what} dropped");
-    case.plant_flags = flags(&[flag, "0.02", "--fault-seed", &case.seed.to_string()]);
+    case.id.fault = format!("2 % of {what} dropped");
+    case.plant_flags = flags(&[flag, "0.02", "--fault-seed", &case.id.seed.to_string()]);
 }
 
 /// Longer than the watchdog (20 periods): the plant brakes, then resumes.
 fn command_burst(case: &mut FaultCase, rng: &mut u64) {
     let at = uniform_ms(rng, 20.0, 22.0);
     let n = 30 + mix(rng) % 71;
-    case.fault = format!("commands lost for {n} periods at {at} s");
+    case.id.fault = format!("commands lost for {n} periods at {at} s");
     case.plant_flags = flags(&["--command-drop-burst", &format!("{at},{n}")]);
     case.fault_at_s = Some(at);
 }
@@ -308,7 +310,7 @@ fn stuck(case: &mut FaultCase, rng: &mut u64) {
         "theta2"
     };
     let until = at + ms as f64 * 1e-3;
-    case.fault = format!("{channel} stuck for {ms} ms at {at} s");
+    case.id.fault = format!("{channel} stuck for {ms} ms at {at} s");
     case.plant_flags = flags(&["--stuck", &format!("{channel},{at},{until}")]);
     case.fault_at_s = Some(at);
 }
@@ -328,7 +330,7 @@ fn kill(
         KillTarget::Controller => "controller",
         KillTarget::Plant => "plant",
     };
-    case.fault = format!("SIGKILL {who} at {at} s, restart after {after} s");
+    case.id.fault = format!("SIGKILL {who} at {at} s, restart after {after} s");
     case.kill = Some(KillPlan {
         target,
         at_s: at,
@@ -354,11 +356,11 @@ mod tests {
             let a = make_case(class, 3).unwrap();
             let b = make_case(class, 3).unwrap();
             assert_eq!(a.plant_flags, b.plant_flags, "{class}");
-            assert_eq!(a.fault, b.fault, "{class}");
+            assert_eq!(a.id.fault, b.id.fault, "{class}");
         }
         assert_ne!(
-            make_case(FaultClass::Kick, 1).unwrap().fault,
-            make_case(FaultClass::Kick, 2).unwrap().fault
+            make_case(FaultClass::Kick, 1).unwrap().id.fault,
+            make_case(FaultClass::Kick, 2).unwrap().id.fault
         );
     }
 
@@ -410,6 +412,9 @@ mod tests {
             (r.deadline_s, r.hold_to_end),
             (campaign::RIG_DEADLINE_S, true)
         );
-        assert_ne!(make_case(FaultClass::Rig, 8).unwrap().fault, case.fault);
+        assert_ne!(
+            make_case(FaultClass::Rig, 8).unwrap().id.fault,
+            case.id.fault
+        );
     }
 }

@@ -117,13 +117,21 @@ pub struct FaultsArgs {
     pub shard: Option<Shard>,
 }
 
-/// One case of the matrix: what the plant and controller are told.
-#[derive(Debug, Clone, Serialize)]
-pub struct FaultCase {
+/// Which case: its class, seed and fault, the first keys of the case and of its result.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CaseId {
     pub class: FaultClass,
     pub seed: u64,
     /// Human-readable fault.
     pub fault: String,
+}
+
+/// One case of the matrix: what the plant and controller are told.
+#[derive(Debug, Clone, Serialize)]
+pub struct FaultCase {
+    /// As fields of this object.
+    #[serde(flatten)]
+    pub id: CaseId,
     /// Extra `plant run` flags.
     pub plant_flags: Vec<String>,
     /// The plant's true parameters, when they differ from the controller's.
@@ -148,9 +156,9 @@ pub struct FaultCase {
 /// What one case did.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct CaseResult {
-    pub class: FaultClass,
-    pub seed: u64,
-    pub fault: String,
+    /// As fields of this object.
+    #[serde(flatten)]
+    pub id: CaseId,
     pub success: bool,
     pub upright_time_s: Option<f64>,
     pub max_abs_x_m: f64,
@@ -163,6 +171,19 @@ pub struct CaseResult {
     pub states_withheld: u64,
     pub commands_dropped: u64,
     pub kicks: u64,
+    /// What the kill measured, as fields of this object.
+    #[serde(flatten)]
+    pub kill: KillFigures,
+    /// The in-process closed loop on the same case and seed: its success, and whether its
+    /// final state equals the bus run's bit for bit.
+    pub in_process_success: Option<bool>,
+    pub in_process_identical: Option<bool>,
+    pub wall_s: f64,
+}
+
+/// What a kill case measured (every figure absent in a case without a kill).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct KillFigures {
     /// Kill cases: the seq the kill landed at (the plant's first unanswered tick after a
     /// controller kill; the last state seen from a killed plant).
     pub kill_seq: Option<u64>,
@@ -175,11 +196,6 @@ pub struct CaseResult {
     pub outage_s: Option<f64>,
     /// Plant kills: times the controller found the plant gone.
     pub plant_losses: Option<u64>,
-    /// The in-process closed loop on the same case and seed: its success, and whether its
-    /// final state equals the bus run's bit for bit.
-    pub in_process_success: Option<bool>,
-    pub in_process_identical: Option<bool>,
-    pub wall_s: f64,
 }
 
 /// Success rate of one class.

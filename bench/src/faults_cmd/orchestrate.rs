@@ -49,7 +49,7 @@ pub fn run_processes(
     let (clock, preset) = (args.clock, args.preset.as_str());
     let ns = Namespace::new("fa")?;
     let loop_name = LoopName::new(&format!("faults-{}-{index}", std::process::id()))?;
-    let dir = out_root.join(format!("{index:03}-{}-{}", case.class, case.seed));
+    let dir = out_root.join(format!("{index:03}-{}-{}", case.id.class, case.id.seed));
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let wait = match clock {
         ClockMode::Lockstep => crate::WaitMode::Spin,
@@ -121,7 +121,7 @@ pub fn run_processes(
                 // has seen the loss; before, it would pass for the same plant's next states.
                 controller
                     .wait_for_stderr(PLANT_GONE, limit)
-                    .with_context(|| format!("case {index} ({})", case.fault))?;
+                    .with_context(|| format!("case {index} ({})", case.id.fault))?;
                 plant = spawn_plant(RESTARTED_PLANT_S)?;
                 ran.plant_outage_s = Some(killed_at.elapsed().as_secs_f64());
             }
@@ -164,7 +164,7 @@ fn wait_for_brake(
     if braked.is_none() {
         bail!(
             "case {index} ({}): the plant never braked the cart in its safe state:\n{}",
-            case.fault,
+            case.id.fault,
             plant.stderr_text()
         );
     }
@@ -190,7 +190,7 @@ fn wait_for_kill_time(
     {
         bail!(
             "case {index} ({}): the plant never reached {} s:\n{}",
-            case.fault,
+            case.id.fault,
             kill.at_s,
             plant.stderr_text()
         );
@@ -211,13 +211,13 @@ fn wait_for_end(
         plant.terminate();
         bail!(
             "case {index} ({}): the plant did not finish within {limit:?}",
-            case.fault
+            case.id.fault
         );
     };
     if !status.success() {
         bail!(
             "case {index} ({}): the plant exited with {status}:\n{}",
-            case.fault,
+            case.id.fault,
             plant.stderr_text()
         );
     }

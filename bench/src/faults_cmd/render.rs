@@ -20,10 +20,10 @@ pub fn progress_line(i: usize, n: usize, r: &CaseResult) {
         "  [{:>3}/{}] {:<21} seed {:<4} {:<5} {} ({:.1} s)",
         i + 1,
         n,
-        r.class.name(),
-        r.seed,
+        r.id.class.name(),
+        r.id.seed,
         if r.success { "ok" } else { "FAIL" },
-        r.fault,
+        r.id.fault,
         r.wall_s
     );
 }
@@ -55,9 +55,9 @@ pub fn print_table(results: &[CaseResult], rates: &[ClassRate]) {
         };
         println!(
             "{:<21} {:>5} {:<52} {:>4} {:>8} {:>6.3}m {:>4} {:>4} {:>9} {:>6} {:>7}",
-            r.class.name(),
-            r.seed,
-            r.fault,
+            r.id.class.name(),
+            r.id.seed,
+            r.id.fault,
             if r.success { "yes" } else { "no" },
             opt(r.upright_time_s, "s"),
             r.max_abs_x_m,

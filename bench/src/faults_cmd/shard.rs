@@ -164,8 +164,8 @@ pub fn merge(shards: Vec<(String, FaultsReport)>, command: String) -> anyhow::Re
     let cases: Vec<_> = placed.into_iter().map(|(_, case)| case).collect();
     let mut classes: Vec<FaultClass> = Vec::new();
     for case in &cases {
-        if !classes.contains(&case.class) {
-            classes.push(case.class);
+        if !classes.contains(&case.id.class) {
+            classes.push(case.id.class);
         }
     }
     let rates = analyse::class_rates(&classes, &cases);
