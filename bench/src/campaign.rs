@@ -44,14 +44,17 @@ impl Kind {
     }
 }
 
-/// Arguments of `bench campaign`.
-#[derive(Debug, Clone, clap::Args)]
-pub struct CampaignArgs {
+/// Which campaign: the flags that draw and run its cases, and the same keys in the report of
+/// every shard of it.
+#[derive(Debug, Clone, PartialEq, Eq, clap::Args, Serialize, Deserialize)]
+pub struct Campaign {
     /// Which cases.
     #[arg(long, value_enum, default_value_t = Kind::Rigs)]
     pub kind: Kind,
     /// Number of random cases of the whole campaign [1, 1000000].
+    // A shard runs about `cases / N` of them; the report says whose total this is.
     #[arg(long, default_value_t = 500, value_parser = within(1usize, 1_000_000))]
+    #[serde(rename = "cases_total")]
     pub cases: usize,
     /// Seed the cases are drawn from.
     #[arg(long, default_value_t = 1)]
@@ -59,6 +62,13 @@ pub struct CampaignArgs {
     /// Controller preset (a name or a TOML file).
     #[arg(long, default_value = "default")]
     pub preset: String,
+}
+
+/// Arguments of `bench campaign`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct CampaignArgs {
+    #[command(flatten)]
+    pub campaign: Campaign,
     /// Run only shard K of N: every N-th case from the K-th (1 <= K <= N <= 100000);
     /// `bench campaign-merge` joins the shards' `--json` reports.
     #[arg(long, value_name = "K/N")]
@@ -110,11 +120,9 @@ pub struct CampaignSummary {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CampaignReport {
     pub command: String,
-    pub kind: Kind,
-    /// Cases of the whole campaign (a shard runs about `cases / N` of them).
-    pub cases_total: usize,
-    pub seed: u64,
-    pub preset: String,
+    /// As fields of this object: `kind`, `cases_total` (of the whole campaign), `seed`, `preset`.
+    #[serde(flatten)]
+    pub campaign: Campaign,
     pub shard: Option<Shard>,
     pub cases: Vec<CaseResult>,
     pub summary: CampaignSummary,
@@ -126,10 +134,11 @@ pub fn run(args: CampaignArgs) -> anyhow::Result<ExitCode> {
         plant::runtime::output::probe_file(path)
             .with_context(|| format!("--json {}", path.display()))?;
     }
-    let config = controller::Config::load(&args.preset)
-        .with_context(|| format!("--preset {:?}", args.preset))?;
+    let campaign = &args.campaign;
+    let config = controller::Config::load(&campaign.preset)
+        .with_context(|| format!("--preset {:?}", campaign.preset))?;
     let mut cases: Vec<(u64, Case)> = (0u64..)
-        .zip(args.kind.cases(args.cases, args.seed))
+        .zip(campaign.kind.cases(campaign.cases, campaign.seed))
         .collect();
     if let Some(shard) = args.shard {
         cases.retain(|(position, _)| shard.takes(*position as usize));
@@ -143,10 +152,7 @@ pub fn run(args: CampaignArgs) -> anyhow::Result<ExitCode> {
         .collect();
     let report = CampaignReport {
         command: std::env::args().collect::<Vec<_>>().join(" "),
-        kind: args.kind,
-        cases_total: args.cases,
-        seed: args.seed,
-        preset: args.preset.clone(),
+        campaign: campaign.clone(),
         shard: args.shard,
         summary: summarise(&results),
         cases: results,
@@ -221,8 +227,8 @@ fn print(report: &CampaignReport, verbose: bool) {
     println!(
         "{:?} seed {}{}: {}/{} ({:.1} %), upright p50 {} p90 {} of the successes, p50 {} of all \
          (a failure never), rail touched {}",
-        report.kind,
-        report.seed,
+        report.campaign.kind,
+        report.campaign.seed,
         report
             .shard
             .map_or(String::new(), |s| format!(" shard {s}")),
@@ -282,8 +288,7 @@ pub fn merge(
         if shard.index == 0 || shard.index > shard.count || shard.count != count {
             bail!("{name} is shard {shard}, not one of {count}");
         }
-        let key = |r: &CampaignReport| (r.kind, r.cases_total, r.seed, r.preset.clone());
-        if key(report) != key(first) {
+        if report.campaign != first.campaign {
             bail!(
                 "{name} is another campaign (kind, cases, seed or preset differ from {first_name})"
             );
@@ -308,19 +313,16 @@ pub fn merge(
         .iter()
         .enumerate()
         .any(|(i, c)| c.position != i as u64)
-        || cases.len() != first.cases_total
+        || cases.len() != first.campaign.cases
     {
         bail!(
             "the shards' cases do not tile the campaign of {} cases",
-            first.cases_total
+            first.campaign.cases
         );
     }
     Ok(CampaignReport {
         command,
-        kind: first.kind,
-        cases_total: first.cases_total,
-        seed: first.seed,
-        preset: first.preset.clone(),
+        campaign: first.campaign.clone(),
         shard: None,
         summary: summarise(&cases),
         cases,
@@ -350,10 +352,12 @@ mod tests {
     fn report(shard: Option<Shard>, cases: Vec<CaseResult>) -> CampaignReport {
         CampaignReport {
             command: String::new(),
-            kind: Kind::Rigs,
-            cases_total: 4,
-            seed: 1,
-            preset: "default".into(),
+            campaign: Campaign {
+                kind: Kind::Rigs,
+                cases: 4,
+                seed: 1,
+                preset: "default".into(),
+            },
             shard,
             summary: summarise(&cases),
             cases,
@@ -394,7 +398,7 @@ mod tests {
         assert!(err(vec![part(1)]).contains("shard 2/2 is missing"));
         assert!(err(vec![part(1), part(1)]).contains("given twice (s1.json)"));
         let mut other = part(2);
-        other.1.seed = 9;
+        other.1.campaign.seed = 9;
         assert!(err(vec![part(1), other]).contains("s2.json is another campaign"));
         let whole = ("w.json".to_string(), report(None, all));
         assert!(err(vec![whole]).contains("w.json is not a shard"));
