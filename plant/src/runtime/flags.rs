@@ -127,6 +127,69 @@ pub fn parse<C: clap::Parser>(bin: &str) -> C {
     }
 }
 
+/// Declares a binary's command line and its `main`: each subcommand is listed once, with its
+/// help, its arguments and the function that runs it, so the parser and the dispatch cannot
+/// disagree. `main` parses with [`parse`] and ends through [`exit_code`]. A subcommand may carry
+/// a `#[cfg(...)]` and then a `#[command(...)]` after its help.
+///
+/// ```ignore
+/// plant::binary_main! {
+///     name: "tool",
+///     about: "What the tool does",
+///     commands: {
+///         /// Run it.
+///         Run(tool::RunArgs) => tool::run,
+///     }
+/// }
+/// ```
+#[macro_export]
+macro_rules! binary_main {
+    (
+        name: $name:literal,
+        about: $about:literal,
+        commands: {
+            $(
+                $(#[doc = $doc:literal])*
+                $(#[cfg($cfg:meta)])?
+                $(#[command($($command:tt)*)])?
+                $variant:ident($args:ty) => $run:expr,
+            )*
+        }
+    ) => {
+        #[derive(clap::Parser)]
+        #[command(name = $name, version, about = $about)]
+        struct Cli {
+            #[command(subcommand)]
+            command: Cmd,
+        }
+
+        #[derive(clap::Subcommand)]
+        #[allow(
+            clippy::large_enum_variant,
+            reason = "parsed once at start-up; a command's many flags are no cost"
+        )]
+        enum Cmd {
+            $(
+                $(#[doc = $doc])*
+                $(#[cfg($cfg)])?
+                $(#[command($($command)*)])?
+                $variant($args),
+            )*
+        }
+
+        fn main() -> std::process::ExitCode {
+            let cli: Cli = $crate::runtime::flags::parse($name);
+            let result = match cli.command {
+                $(
+                    $(#[cfg($cfg)])?
+                    Cmd::$variant(args) => ($run)(args),
+                )*
+            };
+            $crate::runtime::flags::exit_code($name, result)
+        }
+    };
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
