@@ -343,9 +343,24 @@ pub fn stage2(
     } else {
         1.0
     };
-    let joint_accel = fade * pump - cfg.kxi * xi - cfg.kxi_dot * xi_dot;
+    // The quasi-car brake: once `xi` would run beyond `brake_x` even if braked now as hard as
+    // rod 1's brake tilt allows, brake that hard (the linear centring is too weak to stop a
+    // quasi-car that a hand-over threw outwards, and the rail guard would drop both rods).
+    let brake_decel = g * cfg.brake_tilt.tan();
+    let braking = cfg.brake_x > 0.0
+        && xi * xi_dot > 0.0
+        && (xi + xi_dot * xi_dot.abs() / (2.0 * brake_decel)).abs() > cfg.brake_x;
+    let (joint_accel, tilt_max) = if braking {
+        (
+            -brake_decel * xi_dot.signum(),
+            cfg.brake_tilt.max(cfg.tilt_max),
+        )
+    } else {
+        let centring = cfg.kxi * xi + cfg.kxi_dot * xi_dot;
+        (fade * pump - centring, cfg.tilt_max)
+    };
     // Holding rod 1 at tilt th1r makes the joint accelerate by about -g tan th1r.
-    let tilt = (-joint_accel / g).atan().clamp(-cfg.tilt_max, cfg.tilt_max);
+    let tilt = (-joint_accel / g).atan().clamp(-tilt_max, tilt_max);
     let alpha = if cfg.tilt_tau > 0.0 {
         (dt / cfg.tilt_tau).min(1.0)
     } else {

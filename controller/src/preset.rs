@@ -194,6 +194,12 @@ pub struct Stage2Config {
     /// the swing, so a half swing from a low apex adds far less than one from near the top
     /// (false: `G` is one number for every swing).
     pub apex_geometry: bool,
+    /// The quasi-car brake: when `xi` would run beyond this even braked at once through a
+    /// tilt of `brake_tilt`, stage 2 brakes at that tilt with the pump off, m (0 = off).
+    pub brake_x: f64,
+    /// Rod 1's tilt while braking the quasi-car, rad (at most `lost1`'s worth, or rod 1 is
+    /// given up).
+    pub brake_tilt: f64,
 }
 
 /// How stage 3 balances.
@@ -392,6 +398,8 @@ impl Default for Stage2Config {
             top_apex_margin: 0.05,
             apex_loss_smoothing: 0.5,
             apex_geometry: true,
+            brake_x: 0.3,
+            brake_tilt: 0.45,
         }
     }
 }
@@ -426,7 +434,7 @@ impl Default for SupervisorConfig {
             catch2_rate: 2.0,
             catch2_rate1: 3.0,
             catch2_horizon: 0.2,
-            catch2_predicted: 0.2,
+            catch2_predicted: 0.25,
             lost1: 0.6,
             lost2: 0.4,
             guard_x: 0.49,

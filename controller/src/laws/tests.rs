@@ -237,3 +237,44 @@ fn the_apex_pump_learns_the_friction_loss_and_makes_it_up() {
     });
     assert!(e_lossless < cfg.energy_target - 0.02, "apex {e_lossless}");
 }
+
+#[test]
+fn a_quasi_car_thrown_outwards_is_braked_through_rod_1s_tilt() {
+    // Rod 1 held upright, rod 2 hanging at rest, the quasi-car at 0.25 m running out at
+    // 1 m/s: braked now at g tan 0.45 it would still stop beyond 0.3 m.
+    let model = Model::default();
+    let s = Vector6::new(0.25, 1.0, 0.0, 0.0, std::f64::consts::PI, 0.0);
+    let (xi, xi_dot) = quasi_car(&model, &s);
+    let cfg = Stage2Config::default();
+    let decel = model.params().g * cfg.brake_tilt.tan();
+    assert!(xi + xi_dot * xi_dot / (2.0 * decel) > cfg.brake_x);
+    let mut st = Stage2State::default();
+    let out = stage2(&model, &cfg, 1.0, &mut st, &s, 1e-3);
+    assert!(
+        (out.joint_accel + decel).abs() < 1e-12,
+        "{}",
+        out.joint_accel
+    );
+    // The tilt reference heads for the brake tilt, beyond the pump's own limit.
+    for _ in 0..200 {
+        stage2(&model, &cfg, 1.0, &mut st, &s, 1e-3);
+    }
+    assert!(
+        st.tilt_ref > cfg.tilt_max && st.tilt_ref <= cfg.brake_tilt,
+        "{}",
+        st.tilt_ref
+    );
+    // Without the brake only the linear centring acts, and the tilt stays within tilt_max.
+    let off = Stage2Config {
+        brake_x: 0.0,
+        ..cfg
+    };
+    let mut st = Stage2State::default();
+    let out = stage2(&model, &off, 1.0, &mut st, &s, 1e-3);
+    assert!(out.joint_accel > -decel / 2.0, "{}", out.joint_accel);
+    // Running inwards is never braked.
+    let inwards = Vector6::new(0.25, -1.0, 0.0, 0.0, std::f64::consts::PI, 0.0);
+    let mut st = Stage2State::default();
+    let out = stage2(&model, &cfg, 1.0, &mut st, &inwards, 1e-3);
+    assert!(out.joint_accel.abs() < decel / 2.0, "{}", out.joint_accel);
+}

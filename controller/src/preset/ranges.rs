@@ -31,7 +31,7 @@ impl Stage1Config {
 }
 
 impl Stage2Config {
-    pub(super) fn ranges(&self) -> [KeyRange; 22] {
+    pub(super) fn ranges(&self) -> [KeyRange; 24] {
         [
             ("stage2.kp", self.kp, 0.0, 1e6),
             ("stage2.kd", self.kd, 0.0, 1e4),
@@ -47,6 +47,8 @@ impl Stage2Config {
             // Below a right angle: the tilt is reached through tan.
             ("stage2.tilt_max", self.tilt_max, 1e-3, 1.5),
             ("stage2.tilt_tau", self.tilt_tau, 0.0, 10.0),
+            ("stage2.brake_x", self.brake_x, 0.0, OFF),
+            ("stage2.brake_tilt", self.brake_tilt, 1e-3, 1.5),
             ("stage2.stop_decel", self.stop_decel, 1e-3, ACCEL),
             ("stage2.fade_start", self.fade_start, 0.0, OFF),
             ("stage2.fade_end", self.fade_end, 0.0, 2.0 * OFF),
