@@ -25,23 +25,29 @@
 
 pub mod forward;
 pub mod link;
+pub mod observe;
 pub mod summary;
 pub mod wire;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 use bus_types::{Command, LoopName, State};
-use plant::runtime::bus::{BusArgs, ControllerEndpoint, PlantEndpoint, WaitMode, shutdown};
+use plant::runtime::bus::{
+    BusArgs, ControllerEndpoint, Endpoint, PlantEndpoint, WaitMode, shutdown,
+};
 use plant::runtime::flags::within;
 use plant::runtime::output::OutputFile;
 use plant::runtime::summary::{Outcome, RtGrant, RunInfo, write_final_summary};
 use plant::runtime::timing::monotonic_ns;
 
-use forward::Forwarder;
-use link::{LinkEvents, Mode, SessionPlan};
+use zenoh::Wait;
+
+use forward::{Forwarder, Sample};
+use link::{LinkEvents, Mailbox, Mode, SessionPlan};
 use summary::{BridgeCounters, BridgeSide, BridgeSummary, LinkEvent};
 
 /// `bench bridge`'s flags.
@@ -96,6 +102,7 @@ pub fn run(args: BridgeArgs) -> anyhow::Result<ExitCode> {
     };
     shutdown::install();
     let session = plan.open()?;
+    let _queryable = answer_queries(&session, &args.loop_name, args.side)?;
     let mut counters = BridgeCounters::default();
     let mut run = RunInfo::running(args.loop_name.as_str(), args.wait, None, RtGrant::default());
     run.started_ns = monotonic_ns();
@@ -169,6 +176,28 @@ fn one_line(s: &BridgeSummary) -> String {
     )
 }
 
+/// `dip/<loop>/bridge/<side>`: the key a bridge answers queries on, with its side's name (a
+/// remote observer's query proves its subscriptions have reached the bridge).
+pub fn bridge_key(loop_name: &LoopName, side: &str) -> String {
+    format!("dip/{}/bridge/{side}", loop_name.as_str())
+}
+
+fn answer_queries(
+    session: &zenoh::Session,
+    loop_name: &LoopName,
+    side: BridgeSide,
+) -> anyhow::Result<zenoh::query::Queryable<()>> {
+    let key = bridge_key(loop_name, side.as_str());
+    let reply_key = key.clone();
+    session
+        .declare_queryable(key.clone())
+        .callback(move |query| {
+            let _ = query.reply(reply_key.clone(), side.as_str()).wait();
+        })
+        .wait()
+        .map_err(|e| anyhow::anyhow!("cannot answer queries on {key}: {e}"))
+}
+
 /// Waits until `ready()` holds, polling every millisecond; false when a signal came first.
 fn wait_for(mut ready: impl FnMut() -> bool) -> bool {
     while !ready() {
@@ -180,8 +209,39 @@ fn wait_for(mut ready: impl FnMut() -> bool) -> bool {
     true
 }
 
-fn delay_ns(args: &BridgeArgs) -> u64 {
-    (args.delay_ms * 1e6).round() as u64
+/// Forwards between `bus` and the link until a signal, the subscriber's counts copied into
+/// `counters` however it ends.
+fn forward<In: Sample, Out: Sample>(
+    args: &BridgeArgs,
+    bus: &Endpoint<In, Out>,
+    publisher: &zenoh::pubsub::Publisher<'static>,
+    mailbox: &Mailbox<In>,
+    counters: &mut BridgeCounters,
+) -> anyhow::Result<()> {
+    let mut forwarder = Forwarder {
+        bus,
+        wait: args.wait,
+        publisher,
+        mailbox,
+        delay_ns: (args.delay_ms * 1e6).round() as u64,
+        counters,
+    };
+    let result = forwarder.run();
+    forwarder.sync_mailbox_counters();
+    result
+}
+
+/// Publishes on `key` and runs `body` with the publisher and its link events; the events
+/// come back however `body` ended (none when the publisher could not be declared).
+fn publishing(
+    session: &zenoh::Session,
+    key: &str,
+    body: impl FnOnce(&zenoh::pubsub::Publisher<'static>, &LinkEvents) -> anyhow::Result<()>,
+) -> (anyhow::Result<()>, Arc<LinkEvents>) {
+    match link::publish(session, key) {
+        Ok((publisher, events)) => (body(&publisher, &events), events),
+        Err(e) => (Err(e), Arc::default()),
+    }
 }
 
 /// Beside the plant: the plant's controller on this bus.
@@ -189,32 +249,17 @@ fn plant_side(
     args: &BridgeArgs,
     session: &zenoh::Session,
     counters: &mut BridgeCounters,
-) -> (anyhow::Result<()>, std::sync::Arc<LinkEvents>) {
+) -> (anyhow::Result<()>, Arc<LinkEvents>) {
     let names = args.loop_name.services();
-    let (publisher, events) = match link::publish(session, &names.state) {
-        Ok(p) => p,
-        Err(e) => return (Err(e), std::sync::Arc::default()),
-    };
-    let result = (|| {
+    publishing(session, &names.state, |publisher, events| {
         let (_subscriber, mailbox) = link::subscribe::<Command>(session, &names.command)?;
         // The far side subscribes to states only once its controller listens.
         if !wait_for(|| events.is_up()) {
             return Ok(());
         }
         let bus = ControllerEndpoint::controller(&args.loop_name, &args.bus, args.wait)?;
-        let mut forwarder = Forwarder {
-            bus: &bus,
-            wait: args.wait,
-            publisher: &publisher,
-            mailbox: &mailbox,
-            delay_ns: delay_ns(args),
-            counters,
-        };
-        let result = forwarder.run();
-        forwarder.sync_mailbox_counters();
-        result
-    })();
-    (result, events)
+        forward(args, &bus, publisher, &mailbox, counters)
+    })
 }
 
 /// Beside the controller: the controller's plant on this bus.
@@ -222,13 +267,9 @@ fn controller_side(
     args: &BridgeArgs,
     session: &zenoh::Session,
     counters: &mut BridgeCounters,
-) -> (anyhow::Result<()>, std::sync::Arc<LinkEvents>) {
+) -> (anyhow::Result<()>, Arc<LinkEvents>) {
     let names = args.loop_name.services();
-    let (publisher, events) = match link::publish(session, &names.command) {
-        Ok(p) => p,
-        Err(e) => return (Err(e), std::sync::Arc::default()),
-    };
-    let result = (|| {
+    publishing(session, &names.command, |publisher, events| {
         let bus = PlantEndpoint::plant(&args.loop_name, &args.bus, args.wait)?;
         // States may flow once both the local controller and the far command subscriber are
         // there: every state then has a taker, and every answer a way back.
@@ -236,17 +277,6 @@ fn controller_side(
             return Ok(());
         }
         let (_subscriber, mailbox) = link::subscribe::<State>(session, &names.state)?;
-        let mut forwarder = Forwarder {
-            bus: &bus,
-            wait: args.wait,
-            publisher: &publisher,
-            mailbox: &mailbox,
-            delay_ns: delay_ns(args),
-            counters,
-        };
-        let result = forwarder.run();
-        forwarder.sync_mailbox_counters();
-        result
-    })();
-    (result, events)
+        forward(args, &bus, publisher, &mailbox, counters)
+    })
 }

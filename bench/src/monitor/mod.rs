@@ -8,6 +8,12 @@
 //! SIGINT/SIGTERM, after `--duration`, when the loop ends (the answer to the END_OF_RUN state,
 //! or a second after that state), or when the plant's publisher goes away; in every case it
 //! drains what arrived and finishes the file (summary and indexes), so the file is whole.
+//!
+//! With the feature `bridge`, `--zenoh-connect tcp/HOST:PORT` watches a loop on another host
+//! instead, through its bridges' Zenoh keys `dip/<loop>/state` and `dip/<loop>/command`
+//! ([`crate::bridge::observe`]): still only a subscriber, and on no bus at all. Zenoh has no
+//! publisher liveness to watch, so such a recording ends with the loop's END_OF_RUN, a
+//! signal or `--duration` only.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -15,7 +21,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use bus_types::{LoopName, StateFlags};
+use bus_types::{Command, LoopName, State, StateFlags};
 use plant::runtime::bus::{BusArgs, LoopObserver, shutdown};
 use plant::runtime::flags::within;
 
@@ -53,6 +59,51 @@ pub struct MonitorArgs {
     pub live: LiveArgs,
     #[command(flatten)]
     pub bus: BusArgs,
+    #[cfg(feature = "bridge")]
+    #[command(flatten)]
+    pub zenoh: crate::bridge::observe::ZenohObserverArgs,
+}
+
+/// Where a recording's samples come from: this host's bus, or (feature `bridge`) another
+/// host's loop through Zenoh.
+pub trait Source {
+    /// Hands every state received since the last call to `each`, oldest first.
+    fn drain_states(&self, each: impl FnMut(State)) -> anyhow::Result<usize>;
+    /// Hands every command received since the last call to `each`, oldest first.
+    fn drain_commands(&self, each: impl FnMut(Command)) -> anyhow::Result<usize>;
+    /// Whether the plant's publisher is up now; `None` when this source cannot tell.
+    fn plant_up(&self) -> Option<bool>;
+}
+
+impl Source for LoopObserver {
+    fn drain_states(&self, each: impl FnMut(State)) -> anyhow::Result<usize> {
+        LoopObserver::drain_states(self, each)
+    }
+    fn drain_commands(&self, each: impl FnMut(Command)) -> anyhow::Result<usize> {
+        LoopObserver::drain_commands(self, each)
+    }
+    fn plant_up(&self) -> Option<bool> {
+        // A killed plant's publisher would look present until its node is cleaned up.
+        self.cleanup_dead_nodes();
+        Some(self.publishers().0 > 0)
+    }
+}
+
+#[cfg(feature = "bridge")]
+impl Source for crate::bridge::observe::ZenohObserver {
+    fn drain_states(&self, each: impl FnMut(State)) -> anyhow::Result<usize> {
+        Ok(crate::bridge::observe::ZenohObserver::drain_states(
+            self, each,
+        ))
+    }
+    fn drain_commands(&self, each: impl FnMut(Command)) -> anyhow::Result<usize> {
+        Ok(crate::bridge::observe::ZenohObserver::drain_commands(
+            self, each,
+        ))
+    }
+    fn plant_up(&self) -> Option<bool> {
+        None
+    }
 }
 
 /// What a recording ended with.
@@ -90,20 +141,51 @@ pub fn run(args: MonitorArgs) -> anyhow::Result<ExitCode> {
     let loop_name = LoopName::new(&args.loop_name).context("--loop")?;
     let geometry = geometry(args.params.as_deref())?;
     let limit = args.duration.map(Duration::from_secs_f64);
+    #[cfg(feature = "bridge")]
+    if args.zenoh.wanted() {
+        let Some(observer) = crate::bridge::observe::ZenohObserver::open(&loop_name, &args.zenoh)?
+        else {
+            return Ok(ExitCode::SUCCESS);
+        };
+        let r = record_to_file(&args, &loop_name, &geometry, &observer, limit);
+        let dropped = &observer.dropped;
+        let (malformed, overflow) = (
+            dropped.malformed.load(Ordering::Relaxed),
+            dropped.overflow.load(Ordering::Relaxed),
+        );
+        observer.close();
+        if malformed + overflow > 0 {
+            eprintln!(
+                "bench monitor: {malformed} malformed payloads and {overflow} samples past the queue dropped"
+            );
+        }
+        return r;
+    }
     let observer = LoopObserver::open(&loop_name, &args.bus)?;
+    record_to_file(&args, &loop_name, &geometry, &observer, limit)
+}
+
+/// Records `source` to `--out` (and the live view) until it ends; says what it holds.
+fn record_to_file(
+    args: &MonitorArgs,
+    loop_name: &LoopName,
+    geometry: &Geometry,
+    source: &impl Source,
+    limit: Option<Duration>,
+) -> anyhow::Result<ExitCode> {
     // The port first: a busy port is refused before the file is replaced.
     let live = args.live.port().map(LiveServer::start).transpose()?;
     let file = McapFile::create(&args.out, loop_name.as_str())?;
     if let Some(l) = &live {
         eprintln!("bench monitor: live view on ws://127.0.0.1:{}", l.port());
     }
-    let recorder = Recorder::new(MonitorSink::new(Some(file), live), &geometry)?;
+    let recorder = Recorder::new(MonitorSink::new(Some(file), live), geometry)?;
     eprintln!(
         "bench monitor: recording loop {:?} to {} (Ctrl-C ends it)",
         loop_name.as_str(),
         args.out.display()
     );
-    let r = record(&observer, recorder, limit, true, shutdown::flag())?;
+    let r = record(source, recorder, limit, true, shutdown::flag())?;
     eprintln!(
         "bench monitor: {} states, {} commands, {} events, {} states missing ({:?}) in {}",
         r.counts.states,
@@ -120,7 +202,7 @@ pub fn run(args: MonitorArgs) -> anyhow::Result<ExitCode> {
 /// is set or (when `plant_gone_ends`) the plant's publisher goes away, then finishes the file.
 /// A recording that follows a plant's restart (a fault case) leaves `plant_gone_ends` off.
 pub fn record(
-    observer: &LoopObserver,
+    observer: &impl Source,
     mut recorder: Recorder<MonitorSink>,
     limit: Option<Duration>,
     plant_gone_ends: bool,
@@ -163,10 +245,10 @@ pub fn record(
         if limit.is_some_and(|l| started.elapsed() >= l) {
             break Ending::Duration;
         }
-        if last_liveness.elapsed() >= LIVENESS {
+        if last_liveness.elapsed() >= LIVENESS
+            && let Some(plant_up) = observer.plant_up()
+        {
             last_liveness = Instant::now();
-            observer.cleanup_dead_nodes();
-            let plant_up = observer.publishers().0 > 0;
             if plant_gone_ends && plant_seen && !plant_up && end_of_run.is_none() {
                 break Ending::PlantGone;
             }
