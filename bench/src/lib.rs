@@ -21,7 +21,9 @@
 //!   `--no-mcap`).
 //! * [`transports`]: `bench transports`, the same loop over iceoryx2, Unix sockets, UDP and a
 //!   raw shared-memory floor, by payload size, and iceoryx2 loops side by side.
-//! * `bridge` (feature `bridge`): `bench bridge`, one loop across two hosts over Zenoh.
+//! * `bridge` (feature `bridge`): `bench bridge`, one loop across two hosts over Zenoh;
+//!   `bridge_bench`: `bench bridge-bench`, that loop across a veth pair between two network
+//!   namespaces, by one-way delay, beside the local loop.
 //! * [`soak`]: the long real-time run: memory over time, every count, the accounting invariants.
 //!
 //! Each command with processes ([`swingup`], [`loop_cmd`], [`soak`], [`faults_cmd`]) is a
@@ -32,6 +34,8 @@
 
 #[cfg(feature = "bridge")]
 pub mod bridge;
+#[cfg(feature = "bridge")]
+pub mod bridge_bench;
 pub mod calibrate;
 pub mod campaign;
 pub mod environment;

@@ -38,6 +38,9 @@ plant::binary_main! {
         /// Forward a loop between this host's bus and Zenoh (`dip/<loop>/state`, `.../command`).
         #[cfg(feature = "bridge")]
         Bridge(bench::bridge::BridgeArgs) => bench::bridge::run,
+        /// The loop across a veth pair between two network namespaces, by one-way delay (root).
+        #[cfg(feature = "bridge")]
+        BridgeBench(bench::bridge_bench::BridgeBenchArgs) => bench::bridge_bench::run,
         /// The pong side of the ping-pong floor (spawned by the harness).
         #[command(name = "__pong", hide = true)]
         Pong(bench::floor_pingpong::PongArgs) => |args| {
