@@ -11,8 +11,9 @@ use bench::bridge::summary::{BridgeSide, BridgeSummary, summary_path};
 use bench::harness::{Launcher, Namespace};
 use bus_types::LoopName;
 use controller::closed_loop::{self, RunConfig};
+use plant::runtime::bus::Observer;
 use tests::{
-    Fixture, Options, TIMEOUT, bin, binaries, controller_summary, plant_summary, trajectory,
+    Fixture, Options, Reaped, TIMEOUT, bin, binaries, controller_summary, plant_summary, trajectory,
 };
 
 /// A TCP port on loopback nobody listens on now (the kernel's pick; released for the bridge).
@@ -21,15 +22,69 @@ fn free_port() -> u16 {
     listener.local_addr().expect("local address").port()
 }
 
-/// `bench bridge` on `ns` for `loop_name`, its summary in `out`.
-fn bridge(ns: &Namespace, loop_name: &str, side: &str, endpoint: [&str; 2], out: &Path) -> Command {
-    let mut cmd = Command::new(bin("bench"));
-    cmd.args(["bridge", "--loop", loop_name, "--side", side])
-        .args(endpoint)
-        .arg("--out-dir")
-        .arg(out)
-        .args(ns.args());
-    cmd
+/// The two "hosts" of a test: the fixture's iceoryx2 namespace (A: the plant and its bridge)
+/// and `host_b` (the controller and its bridge), the loop, and the endpoint A's bridge listens on.
+struct Hosts {
+    host_b: Namespace,
+    loop_name: String,
+    listen: String,
+}
+
+impl Hosts {
+    fn new(fx: &Fixture, host_b_prefix: &str) -> Self {
+        Self {
+            host_b: Namespace::new(host_b_prefix).expect("second iceoryx2 namespace"),
+            loop_name: fx.loop_name("a"),
+            listen: format!("tcp/127.0.0.1:{}", free_port()),
+        }
+    }
+
+    /// `bench bridge` on `ns` for the loop, its summary in `out`.
+    fn bridge(&self, ns: &Namespace, side: &str, out: &Path) -> Command {
+        let flag = if side == "plant" {
+            "--listen"
+        } else {
+            "--connect"
+        };
+        let mut cmd = Command::new(bin("bench"));
+        cmd.args(["bridge", "--loop", &self.loop_name, "--side", side])
+            .args([flag, &self.listen])
+            .arg("--out-dir")
+            .arg(out)
+            .args(ns.args());
+        cmd
+    }
+
+    /// The plant side's bridge on host A (`extra` added to its flags), its summary in `ba`.
+    fn plant_bridge(&self, fx: &Fixture, extra: &[&str]) -> Reaped {
+        let mut cmd = self.bridge(&fx.ns, "plant", &fx.out_dir("ba"));
+        cmd.args(extra);
+        fx.spawn("bridge-plant", cmd)
+    }
+
+    /// A controller side's bridge on host B, its summary in `out`.
+    fn controller_bridge(&self, fx: &Fixture, name: &str, out: &str) -> Reaped {
+        fx.spawn(
+            name,
+            self.bridge(&self.host_b, "controller", &fx.out_dir(out)),
+        )
+    }
+
+    /// The controller on host B, its outputs in `c`; it waits for its plant long enough for
+    /// both bridges to meet.
+    fn controller(&self, fx: &Fixture) -> Reaped {
+        let launcher = Launcher {
+            binaries: binaries(),
+            ns: &self.host_b,
+            loop_name: LoopName::new(&self.loop_name).expect("loop name"),
+        };
+        launcher
+            .spawn_controller(
+                "controller",
+                &fx.controller_opts("c").event().peer_timeout(60.0),
+            )
+            .expect("start the controller")
+    }
 }
 
 fn bridge_summary(dir: &Path, side: BridgeSide) -> BridgeSummary {
@@ -93,41 +148,12 @@ fn lockstep_across_the_bridge(tag: &str, seconds: f64, plant_bridge: &[&str]) {
     let local = closed_loop::run(&cfg).expect("in-process run");
 
     let fx = Fixture::new(tag);
-    let host_b = Namespace::new("db").expect("second iceoryx2 namespace");
-    let loop_name = fx.loop_name("a");
-    let listen = format!("tcp/127.0.0.1:{}", free_port());
-    let mut plant_side = bridge(
-        &fx.ns,
-        &loop_name,
-        "plant",
-        ["--listen", &listen],
-        &fx.out_dir("ba"),
-    );
-    plant_side.args(plant_bridge);
-    let mut plant_bridge = fx.spawn("bridge-plant", plant_side);
-    let mut controller_bridge = fx.spawn(
-        "bridge-controller",
-        bridge(
-            &host_b,
-            &loop_name,
-            "controller",
-            ["--connect", &listen],
-            &fx.out_dir("bb"),
-        ),
-    );
-    let host_b_launcher = Launcher {
-        binaries: binaries(),
-        ns: &host_b,
-        loop_name: LoopName::new(&loop_name).expect("loop name"),
-    };
-    let mut ctrl = host_b_launcher
-        .spawn_controller(
-            "controller",
-            &fx.controller_opts("c").event().peer_timeout(60.0),
-        )
-        .expect("start the controller");
+    let hosts = Hosts::new(&fx, "db");
+    let mut plant_bridge = hosts.plant_bridge(&fx, plant_bridge);
+    let mut controller_bridge = hosts.controller_bridge(&fx, "bridge-controller", "bb");
+    let mut ctrl = hosts.controller(&fx);
     let mut plant = fx.spawn_plant(
-        &loop_name,
+        &hosts.loop_name,
         "plant",
         fx.plant_opts("p")
             .lockstep(seconds)
@@ -197,47 +223,14 @@ fn lockstep_across_the_bridge(tag: &str, seconds: f64, plant_bridge: &[&str]) {
 #[test]
 fn a_cut_link_brakes_the_plant_and_a_new_bridge_resumes_the_loop() {
     let fx = Fixture::new("bridgecut");
-    let host_b = Namespace::new("dc").expect("second iceoryx2 namespace");
-    let loop_name = fx.loop_name("a");
-    let listen = format!("tcp/127.0.0.1:{}", free_port());
-    let mut watch = fx.watch(&loop_name);
-    let mut plant_bridge = fx.spawn(
-        "bridge-plant",
-        bridge(
-            &fx.ns,
-            &loop_name,
-            "plant",
-            ["--listen", &listen],
-            &fx.out_dir("ba"),
-        ),
-    );
-    let controller_bridge = |name: &str, out: &str| {
-        fx.spawn(
-            name,
-            bridge(
-                &host_b,
-                &loop_name,
-                "controller",
-                ["--connect", &listen],
-                &fx.out_dir(out),
-            ),
-        )
-    };
-    let mut first = controller_bridge("bridge-controller-1", "bb1");
-    let host_b_launcher = Launcher {
-        binaries: binaries(),
-        ns: &host_b,
-        loop_name: LoopName::new(&loop_name).expect("loop name"),
-    };
-    let mut ctrl = host_b_launcher
-        .spawn_controller(
-            "controller",
-            &fx.controller_opts("c").event().peer_timeout(60.0),
-        )
-        .expect("start the controller");
+    let hosts = Hosts::new(&fx, "dc");
+    let mut watch = fx.watch(&hosts.loop_name);
+    let mut plant_bridge = hosts.plant_bridge(&fx, &[]);
+    let mut first = hosts.controller_bridge(&fx, "bridge-controller-1", "bb1");
+    let mut ctrl = hosts.controller(&fx);
     // Real time, ended by a signal once the loop has resumed: nothing depends on speed.
     let mut plant = fx.spawn_plant(
-        &loop_name,
+        &hosts.loop_name,
         "plant",
         fx.plant_opts("p")
             .realtime(600.0)
@@ -260,7 +253,7 @@ fn a_cut_link_brakes_the_plant_and_a_new_bridge_resumes_the_loop() {
             s.seq > driving.seq && safe(s)
         })
         .unwrap();
-    let mut second = controller_bridge("bridge-controller-2", "bb2");
+    let mut second = hosts.controller_bridge(&fx, "bridge-controller-2", "bb2");
     watch
         .expect("the loop resumed by the new bridge", TIMEOUT, |s| {
             s.seq > braked.seq && !safe(s)
@@ -305,4 +298,77 @@ fn a_cut_link_brakes_the_plant_and_a_new_bridge_resumes_the_loop() {
     assert!(a.link_down >= 1 && a.link_up >= 2, "{a:?}");
     let b2 = bridge_summary(&fx.out_dir("bb2"), BridgeSide::Controller).counters;
     assert!(b2.in_forwarded > 0 && b2.out_forwarded > 0, "{b2:?}");
+}
+
+#[test]
+fn a_monitor_on_the_far_side_of_the_link_records_every_sample_of_a_lockstep_run() {
+    let fx = Fixture::new("bridgemon");
+    let hosts = Hosts::new(&fx, "dm");
+    let loop_name = &hosts.loop_name;
+    let mut plant_bridge = hosts.plant_bridge(&fx, &[]);
+    let mut controller_bridge = hosts.controller_bridge(&fx, "bridge-controller", "bb");
+    let mut ctrl = hosts.controller(&fx);
+    // The monitor joins once the bridges have met (the plant side's bridge is then the
+    // controller of this bus): before that, its subscription to the states would look like
+    // the far bridge's to the plant side.
+    let name = LoopName::new(loop_name).expect("loop name");
+    let commands = Observer::<bus_types::Command>::commands(&name, &fx.bus_args())
+        .expect("observe the commands");
+    tests::wait_until("the plant-side bridge on the bus", || {
+        commands.publishers() > 0
+    });
+    // On neither bus: it sees the loop through the plant side's bridge only.
+    let path = fx.dir.join("remote.mcap");
+    let mut cmd = Command::new(bin("bench"));
+    cmd.args([
+        "monitor",
+        "--loop",
+        loop_name,
+        "--zenoh-connect",
+        &hosts.listen,
+    ])
+    .arg("--out")
+    .arg(&path);
+    let mut monitor = fx.spawn("monitor", cmd);
+    monitor
+        .wait_for_stderr("recording loop", TIMEOUT)
+        .expect("the monitor reaches the bridge");
+    let mut plant = fx.spawn_plant(
+        &loop_name,
+        "plant",
+        fx.plant_opts("p").lockstep(2.0).event().peer_timeout(60.0),
+    );
+    plant
+        .wait_success(TIMEOUT)
+        .expect("the plant runs to its end");
+    ctrl.wait_success(TIMEOUT)
+        .expect("the controller answers the last state");
+    monitor
+        .wait_success(TIMEOUT)
+        .expect("the monitor ends with the run");
+    for b in [&mut plant_bridge, &mut controller_bridge] {
+        b.terminate();
+        b.wait_success(TIMEOUT).expect("a bridge stops on SIGTERM");
+    }
+
+    let p = plant_summary(&fx.out_dir("p"));
+    let ticks = p.last_seq + 1;
+    let bytes = std::fs::read(&path).expect("the MCAP file");
+    let mut seqs = std::collections::BTreeMap::<String, Vec<u64>>::new();
+    for message in mcap::MessageStream::new(&bytes).expect("an MCAP file") {
+        let message = message.expect("every record parses");
+        if let "/state" | "/command" = message.channel.topic.as_str() {
+            let v: serde_json::Value = serde_json::from_slice(&message.data).expect("JSON");
+            let seq = v["seq"].as_u64().expect("a seq");
+            seqs.entry(message.channel.topic.clone())
+                .or_default()
+                .push(seq);
+        }
+    }
+    let every: Vec<u64> = (0..ticks).collect();
+    assert_eq!(seqs.get("/state"), Some(&every), "every state, in order");
+    assert_eq!(seqs.get("/command"), Some(&every), "every answer, in order");
+    assert_eq!(p.counters.states_published, ticks);
+    let a = bridge_summary(&fx.out_dir("ba"), BridgeSide::Plant).counters;
+    assert_eq!(a.link_up, 1, "the monitor is not a far bridge: {a:?}");
 }
