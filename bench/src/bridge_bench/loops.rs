@@ -127,16 +127,26 @@ impl Running {
         let ended = wait_exit(&mut self.plant, limit)
             .and_then(|()| wait_exit(&mut self.controller, Duration::from_secs(10)));
         // A loop that did not run is most often a bridge that did not: say what they said.
-        ended.map_err(|e| e.context(self.bridges_said()))?;
+        if let Err(e) = ended {
+            let said = self.bridges_said();
+            return Err(if said.is_empty() { e } else { e.context(said) });
+        }
         self.stop_bridges()
     }
 
+    /// The stderr of each bridge that ended or wrote anything (nothing after a signal).
     fn bridges_said(&mut self) -> String {
         let mut said = String::new();
+        if shutdown::requested() {
+            return said;
+        }
         for b in &mut self.bridges {
             let status = b.try_wait().ok().flatten();
-            let state = status.map_or("running".into(), |s| s.to_string());
-            said += &format!("{} ({state}):\n{}\n", b.name(), b.stderr_text());
+            let text = b.stderr_text();
+            if status.is_some() || !text.trim().is_empty() {
+                let state = status.map_or("running".into(), |s| s.to_string());
+                said += &format!("{} ({state}): {}\n", b.name(), text.trim());
+            }
         }
         said
     }
