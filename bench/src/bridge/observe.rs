@@ -76,6 +76,10 @@ impl ZenohObserver {
             connect: args.zenoh_connect.clone(),
             multicast_scouting: false,
         };
+        // Named by the monitor's own flag before the plan's check names `--connect`.
+        for e in &args.zenoh_connect {
+            super::link::check_endpoint("--zenoh-connect", e)?;
+        }
         plan.check()?;
         let session = plan.open()?;
         let names = loop_name.services();

@@ -220,8 +220,8 @@ fn cut(
     let plant_dir = dir.join("plant");
     let p = figures::plant_summary(&plant_dir)?;
     let (braked, resumed) = figures::brake_and_resume(&p, down_seq);
-    // The watchdog counts misses from the first tick without an answer, one period at most
-    // after the newest state seen before the cut.
+    // The watchdog brakes on its `watchdog_periods`-th tick in a row without an answer; the
+    // answer to `down_seq` itself may or may not have crossed: one period of slack.
     let within = braked.is_some_and(|b| b <= down_seq + p.watchdog_periods + 1);
     let cart = match (braked, resumed) {
         (Some(b), Some(r)) => figures::cart_between(&plant_dir, b, r)?,
