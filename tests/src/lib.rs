@@ -17,6 +17,7 @@ use bench::harness::{Binaries, Build, Launcher, Namespace};
 pub use bench::harness::{ControllerOptions, Loop, Options, PlantOptions, Reaped, StateWatch};
 use bus_types::LoopName;
 
+pub mod node;
 pub mod python;
 
 /// Default timeout of every wait in the tests: generous, since the machine is shared and

@@ -1,12 +1,14 @@
 //! `bench monitor` records a lockstep loop to MCAP from outside it: every state and every
 //! command (as many as the plant's ticks), with their schemas, the 3D frames, and the first
-//! and last states exactly the plant's trajectory; read back with the `mcap` crate's reader
-//! and with the Python `mcap` package. A monitor ended by SIGTERM finishes its file too.
+//! and last states exactly the plant's trajectory; read back with the `mcap` crate's reader,
+//! with the Python `mcap` package and with Foxglove's TypeScript `@mcap/core` (the Foxglove
+//! app's reader). A monitor ended by SIGTERM finishes its file too.
 
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::process::Command;
 
+use tests::node::{mcap_reader, read_mcap};
 use tests::python::{python, read_with};
 use tests::{Fixture, Reaped, TIMEOUT, bin};
 
@@ -59,6 +61,71 @@ fn read_back(path: &Path) -> (BTreeMap<String, (String, u64)>, Vec<serde_json::V
 fn x_of(state: &serde_json::Value) -> [f64; 6] {
     ["x", "x_dot", "theta1", "theta1_dot", "theta2", "theta2_dot"]
         .map(|k| state["x"][k].as_f64().expect("finite"))
+}
+
+/// What the `mcap` crate read from a lockstep run's file (per topic: schema, count; all
+/// messages; the states), the plant's first and last states, and the loop recorded.
+struct Expected<'a> {
+    topics: &'a BTreeMap<String, (String, u64)>,
+    total: u64,
+    states: &'a [serde_json::Value],
+    first: [f64; 6],
+    last: [f64; 6],
+    loop_name: &'a str,
+}
+
+/// Reads `path` with Foxglove's TypeScript reader (under `dir`): its indexed reader (the
+/// summary's and every chunk's CRC checked) and its stream reader (every record in file order,
+/// every chunk's CRC checked) both find what the `mcap` crate read.
+fn check_with_foxglove_ts(dir: &Path, path: &Path, want: &Expected) {
+    let theirs = read_mcap(&mcap_reader(dir), path);
+    let indexed = &theirs["indexed"];
+    let stats = &indexed["statistics"];
+    assert_eq!(stats["message_count"].as_u64(), Some(want.total), "{stats}");
+    assert_eq!(indexed["summary_crc_checked"], true);
+    assert_eq!(indexed["data_section_crc_checked"], true);
+    let chunks = stats["chunk_count"].as_u64().expect("a chunk count");
+    assert!(chunks >= 1);
+    assert_eq!(indexed["chunk_indexes"].as_u64(), Some(chunks));
+    assert_eq!(theirs["streamed"]["chunk_count"].as_u64(), Some(chunks));
+    assert_eq!(indexed["metadata"][0]["name"], "dip");
+    assert_eq!(indexed["metadata"][0]["metadata"]["loop"], want.loop_name);
+    for (topic, (_, n)) in want.topics {
+        assert_eq!(stats["channel_message_counts"][topic].as_u64(), Some(*n));
+    }
+    for (reader, r) in [("indexed", indexed), ("streamed", &theirs["streamed"])] {
+        assert_eq!(r["message_count"].as_u64(), Some(want.total), "{reader}");
+        let topics = r["topics"].as_object().expect("topics");
+        assert_eq!(topics.len(), want.topics.len(), "{reader}: {topics:?}");
+        for (topic, (schema, n)) in want.topics {
+            let t = &topics[topic];
+            assert_eq!(
+                t["schema"].as_str(),
+                Some(schema.as_str()),
+                "{reader} {topic}"
+            );
+            assert_eq!(t["schema_encoding"], "jsonschema", "{reader} {topic}");
+            assert_eq!(t["message_encoding"], "json", "{reader} {topic}");
+            assert_eq!(t["count"].as_u64(), Some(*n), "{reader} {topic}");
+        }
+        let (first, last) = (&r["first_state"], &r["last_state"]);
+        assert_eq!(x_of(first), want.first, "{reader}: the first state");
+        assert_eq!(x_of(last), want.last, "{reader}: the last state");
+        let ours = [&want.states[0], want.states.last().unwrap()];
+        for (s, ours) in [first, last].into_iter().zip(ours) {
+            let t = s["plant_time_s"].as_f64().unwrap();
+            assert_eq!(s["log_time"].as_u64(), Some((t * 1e9).round() as u64));
+            assert_eq!(s["seq"], ours["seq"], "{reader}");
+            // Compared with the crate's reading: JavaScript's JSON numbers are doubles, exact
+            // for a monotonic clock's ns only up to 2^53 (104 days of uptime).
+            assert_eq!(s["publish_time"], ours["t_published_ns"], "{reader}");
+        }
+        // The drawing is at 0; what the last state shows is stamped with its plant time.
+        assert_eq!(r["first_log_time"].as_u64(), Some(0), "{reader}");
+        assert_eq!(r["last_log_time"], last["log_time"], "{reader}");
+    }
+    assert_eq!(stats["message_start_time"], indexed["first_log_time"]);
+    assert_eq!(stats["message_end_time"], indexed["last_log_time"]);
 }
 
 #[test]
@@ -116,6 +183,17 @@ fn the_monitor_records_every_sample_of_a_lockstep_run() {
     }
     assert_eq!(x_of(&theirs["first_state"]), trajectory[0].x);
     assert_eq!(x_of(&theirs["last_state"]), plant.final_state);
+
+    // The reader the Foxglove app opens it with.
+    let want = Expected {
+        topics: &topics,
+        total,
+        states: &states,
+        first: trajectory[0].x,
+        last: plant.final_state,
+        loop_name: &name,
+    };
+    check_with_foxglove_ts(&fx.dir, &path, &want);
 }
 
 #[test]
@@ -175,6 +253,15 @@ fn plant_recording_converts_a_recording_to_the_monitors_mcap() {
     assert_eq!(theirs["topics"]["/state"]["count"].as_u64(), Some(ticks));
     assert_eq!(x_of(&theirs["first_state"]), trajectory[0].x);
     assert_eq!(x_of(&theirs["last_state"]), plant.final_state);
+    let want = Expected {
+        topics: &topics,
+        total,
+        states: &states,
+        first: trajectory[0].x,
+        last: plant.final_state,
+        loop_name: &fx.loop_name("a"),
+    };
+    check_with_foxglove_ts(&fx.dir, &path, &want);
 
     // A bad output path is refused before the recording is read, in one line.
     let out = Command::new(bin("plant"))
