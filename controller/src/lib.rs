@@ -254,6 +254,7 @@ pub mod excite_run;
 pub mod identify;
 pub mod judge;
 pub mod laws;
+pub mod levenberg;
 pub mod output_error;
 pub mod preset;
 pub mod state_check;

@@ -10,16 +10,16 @@
 //! Method: the equations of motion in their ratio form (`identify`'s module docs), integrated
 //! by RK4 at the recording's period with the drive's mean over each period; the parameters are
 //! the ratios, the friction ratios and the rods' state at the first sample. Levenberg-Marquardt
-//! (the `levenberg-marquardt` crate) on prefixes of the record of growing length, each started
-//! from the last, so the lightly damped modes never drift by a cycle before their frequencies
-//! are fitted. Pure: no I/O, no clock.
+//! (`crate::levenberg`, on nalgebra's SVD least squares) on prefixes of the record of growing
+//! length, each started from the last, so the lightly damped modes never drift by a cycle
+//! before their frequencies are fitted. Pure: no I/O, no clock.
 
-use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
-use lm_nalgebra::{DMatrix, DVector, Dyn, Owned};
+use nalgebra::{DMatrix, DVector};
 use plant::Params;
 use plant::model::COULOMB_WIDTH;
 
 use crate::identify::{Estimate, Recording};
+use crate::levenberg::{self, LeastSquares, Settings};
 
 /// Number of fitted values: 4 ratios, 4 friction ratios, the initial `th1, th1', th2, th2'`.
 const P: usize = 12;
@@ -111,16 +111,22 @@ pub fn refine(rec: &RodRecord, start: [f64; P]) -> Option<Refined> {
     let mut x = start;
     for &stage in &STAGES_S {
         let n = ((stage / rec.dt) as usize).min(rec.th1.len());
-        let problem = Problem::new(rec, n, x);
-        let (problem, report) = LevenbergMarquardt::new().minimize(problem);
-        if !report.termination.was_successful() {
-            return None;
-        }
-        x = problem.unscaled();
+        let problem = Problem {
+            rec: *rec,
+            n,
+            origin: x,
+        };
+        let found = levenberg::minimize(&problem, DVector::zeros(P), &Settings::tight(P)).ok()?;
+        x = at(&x, &found.x);
     }
-    let problem = Problem::new(rec, rec.th1.len(), x);
-    let r = problem.residuals()?;
-    let j = problem.jacobian()?;
+    let problem = Problem {
+        rec: *rec,
+        n: rec.th1.len(),
+        origin: x,
+    };
+    let z = DVector::zeros(P);
+    let r = problem.residuals(&z)?;
+    let j = problem.jacobian(&z)?;
     let m = r.len();
     let sigma2 = r.norm_squared() / (m - P).max(1) as f64;
     let cov = (j.transpose() * &j).try_inverse()?;
@@ -132,28 +138,15 @@ pub fn refine(rec: &RodRecord, start: [f64; P]) -> Option<Refined> {
     })
 }
 
+/// The fit on the first `n` samples; the solver's values `z` are the departures from `origin`
+/// in units of [`SCALES`].
 struct Problem<'a> {
     rec: RodRecord<'a>,
     n: usize,
     origin: [f64; P],
-    z: DVector<f64>,
 }
 
-impl<'a> Problem<'a> {
-    /// The problem on the first `n` samples, the solver's values relative to `origin`.
-    fn new(rec: &RodRecord<'a>, n: usize, origin: [f64; P]) -> Self {
-        Self {
-            rec: *rec,
-            n,
-            origin,
-            z: DVector::zeros(P),
-        }
-    }
-
-    fn unscaled(&self) -> [f64; P] {
-        at(&self.origin, &self.z)
-    }
-
+impl Problem<'_> {
     /// The residuals at `p` into `r` (`2 n` long): measured minus simulated angles, th1 then
     /// th2 per sample.
     fn residuals_into(&self, p: &[f64; P], r: &mut [f64]) {
@@ -174,30 +167,18 @@ fn at(origin: &[f64; P], z: &DVector<f64>) -> [f64; P] {
     std::array::from_fn(|i| origin[i] + z[i] * SCALES[i])
 }
 
-impl LeastSquaresProblem<f64, Dyn, Dyn> for Problem<'_> {
-    type ResidualStorage = Owned<f64, Dyn>;
-    type JacobianStorage = Owned<f64, Dyn, Dyn>;
-    type ParameterStorage = Owned<f64, Dyn>;
-
-    fn set_params(&mut self, z: &DVector<f64>) {
-        self.z.copy_from(z);
-    }
-
-    fn params(&self) -> DVector<f64> {
-        self.z.clone()
-    }
-
-    fn residuals(&self) -> Option<DVector<f64>> {
+impl LeastSquares for Problem<'_> {
+    fn residuals(&self, z: &DVector<f64>) -> Option<DVector<f64>> {
         let mut r = DVector::zeros(2 * self.n);
-        self.residuals_into(&self.unscaled(), r.as_mut_slice());
+        self.residuals_into(&at(&self.origin, z), r.as_mut_slice());
         Some(r)
     }
 
-    fn jacobian(&self) -> Option<DMatrix<f64>> {
+    fn jacobian(&self, z: &DVector<f64>) -> Option<DMatrix<f64>> {
         // Forward differences over a thousandth of each value's unit, each column computed in
         // place (column-major storage) and the base residuals taken off it.
         const H: f64 = 1e-3;
-        let p = self.unscaled();
+        let p = at(&self.origin, z);
         let m = 2 * self.n;
         let mut base = vec![0.0; m];
         self.residuals_into(&p, &mut base);
