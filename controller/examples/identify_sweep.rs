@@ -29,6 +29,14 @@ fn ratios(p: &Params) -> [f64; 4] {
     [c.a / c.p1, c.b / c.p1, c.b / c.p2, c.d / c.p2]
 }
 
+/// The friction values in the order they are compared.
+const FRICTION_NAMES: [&str; 4] = [
+    "joint 1 viscous",
+    "joint 1 Coulomb",
+    "joint 2 viscous",
+    "joint 2 Coulomb",
+];
+
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().collect();
     let n: usize = args.get(1).map_or(Ok(100), |s| s.parse())?;
@@ -132,16 +140,10 @@ fn main() -> anyhow::Result<()> {
         ok_drive[0], ok_drive[1]
     );
     println!("  every ratio, lag and gain within target: {ok_all}/{n}");
-    let fnames = [
-        "joint 1 viscous",
-        "joint 1 Coulomb",
-        "joint 2 viscous",
-        "joint 2 Coulomb",
-    ];
     for j in 0..4 {
         println!(
             "  {:<16} within 20 %: {}/{} (rigs with >= 1/5 of the range); within 4 % of the range: {}/{n}",
-            fnames[j], fric_ok[j], fric_n[j], fric_abs[j]
+            FRICTION_NAMES[j], fric_ok[j], fric_n[j], fric_abs[j]
         );
     }
     println!(

@@ -263,3 +263,27 @@ pub fn trajectory(dir: &Path) -> Vec<TrajectoryRow> {
         })
         .collect()
 }
+
+/// Runs an outside reader, `program script file`, and parses what it prints (JSON); `missing`
+/// says what is needed when `program` cannot be started.
+pub fn run_json_reader(
+    program: &std::ffi::OsStr,
+    script: &Path,
+    file: &Path,
+    missing: &str,
+) -> serde_json::Value {
+    let out = Command::new(program)
+        .arg(script)
+        .arg(file)
+        .output()
+        .expect(missing);
+    assert!(
+        out.status.success(),
+        "{} {} {} failed:\n{}",
+        program.to_string_lossy(),
+        script.display(),
+        file.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("the reader prints JSON")
+}

@@ -53,17 +53,10 @@ pub fn mcap_reader(dir: &Path) -> PathBuf {
 
 /// Runs the reader `script` (from [`mcap_reader`]) on `file` and parses what it prints (JSON).
 pub fn read_mcap(script: &Path, file: &Path) -> serde_json::Value {
-    let out = Command::new("node")
-        .arg(script)
-        .arg(file)
-        .output()
-        .expect("node is needed to check the files with Foxglove's TypeScript reader");
-    assert!(
-        out.status.success(),
-        "node {} {} failed:\n{}",
-        script.display(),
-        file.display(),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).expect("the reader prints JSON")
+    crate::run_json_reader(
+        "node".as_ref(),
+        script,
+        file,
+        "node is needed to check the files with Foxglove's TypeScript reader",
+    )
 }

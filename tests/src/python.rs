@@ -57,17 +57,5 @@ pub fn read_with(python: &Path, script: &str, file: &Path) -> serde_json::Value 
     let script = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("python")
         .join(script);
-    let out = Command::new(python)
-        .arg(&script)
-        .arg(file)
-        .output()
-        .expect("run python");
-    assert!(
-        out.status.success(),
-        "{} {} failed:\n{}",
-        script.display(),
-        file.display(),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).expect("the reader prints JSON")
+    crate::run_json_reader(python.as_os_str(), &script, file, "run python")
 }
