@@ -334,7 +334,7 @@ fn a_monitor_on_the_far_side_of_the_link_records_every_sample_of_a_lockstep_run(
         .wait_for_stderr("recording loop", TIMEOUT)
         .expect("the monitor reaches the bridge");
     let mut plant = fx.spawn_plant(
-        &loop_name,
+        loop_name,
         "plant",
         fx.plant_opts("p").lockstep(2.0).event().peer_timeout(60.0),
     );
