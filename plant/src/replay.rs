@@ -157,6 +157,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         cpu: None,
         wait: args.wait,
         watchdog_periods: 1,
+        command_max_age: 0,
         peer_timeout: args.peer_timeout,
         out_dir: args.out_dir.clone(),
         rt: RtArgs::default(),

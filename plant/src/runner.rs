@@ -115,6 +115,11 @@ pub struct RunArgs {
     /// the rail before it brakes.
     #[arg(long, default_value_t = 20, value_parser = within(1u64, 1000))]
     pub watchdog_periods: u64,
+    /// Count the answer to a state up to this many periods older than the newest one as the
+    /// tick's answer [0, 1000], and below --watchdog-periods: for a link whose round trip is
+    /// longer than the period (a bridge between hosts). 0: only the answer to the newest state.
+    #[arg(long, default_value_t = 0, value_parser = within(0u64, 1000))]
+    pub command_max_age: u64,
     /// Seconds to wait for the controller to appear, and (lockstep) for each command
     /// [0.001, 3600].
     #[arg(long, default_value_t = 5.0, value_parser = within(0.001, 3600.0))]
@@ -218,6 +223,8 @@ pub struct PlantConfig {
     pub substeps: u32,
     pub wait: WaitMode,
     pub watchdog_periods: u64,
+    /// Periods an answer may be older than the newest state and still count.
+    pub command_max_age: u64,
     pub peer_timeout: Duration,
 }
 
@@ -292,6 +299,13 @@ impl PlantConfig {
                 args.rate
             );
         }
+        if args.command_max_age >= args.watchdog_periods {
+            bail!(
+                "--command-max-age {} must be below --watchdog-periods {}: answers that old could never keep the watchdog from braking",
+                args.command_max_age,
+                args.watchdog_periods
+            );
+        }
         let peer_timeout = Duration::try_from_secs_f64(args.peer_timeout)
             .ok()
             .filter(|d| !d.is_zero())
@@ -312,6 +326,7 @@ impl PlantConfig {
             substeps: args.substeps,
             wait: args.wait,
             watchdog_periods: args.watchdog_periods,
+            command_max_age: args.command_max_age,
             peer_timeout,
         })
     }
@@ -534,7 +549,7 @@ pub fn execute<B: Backend>(
 fn print_report(summary: &PlantSummary, faults: Option<&FaultSpec>) {
     let c = &summary.counters;
     eprintln!(
-        "plant: {} ({}), loop {}: {} ticks, answered {}, missed {} (none {}, stale {}, refused {}, plant late {}, controller gone {}), late commands {}, gaps {}, safe-state entries {}, {:.0} steps/s",
+        "plant: {} ({}), loop {}: {} ticks, answered {}, missed {} (none {}, stale {}, refused {}, plant late {}, controller gone {}), late commands {}, aged answers {}, gaps {}, safe-state entries {}, {:.0} steps/s",
         match summary.run.outcome {
             Outcome::Completed => "completed",
             Outcome::Signal => "stopped by signal",
@@ -552,6 +567,7 @@ fn print_report(summary: &PlantSummary, faults: Option<&FaultSpec>) {
         c.missed_tick_late,
         c.missed_peer_absent,
         c.late_commands,
+        c.aged_answers,
         c.command_seq_gaps,
         c.safe_state_entries,
         summary.steps_per_s

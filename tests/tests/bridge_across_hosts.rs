@@ -221,6 +221,68 @@ fn lockstep_across_the_bridge(tag: &str, seconds: f64, plant_bridge: &[&str]) {
 }
 
 #[test]
+fn over_a_link_slower_than_the_period_the_answers_within_the_command_age_drive_the_plant() {
+    // Each command waits 2 ms at the plant side's bridge: it reaches the plant two periods
+    // after its state or later, never while that state is the newest (unless the plant itself
+    // stalls), so only `--command-max-age` lets it answer a tick.
+    let fx = Fixture::new("bridgeage");
+    let hosts = Hosts::new(&fx, "dg");
+    let mut plant_bridge = hosts.plant_bridge(&fx, &["--delay-ms", "2"]);
+    let mut controller_bridge = hosts.controller_bridge(&fx, "bridge-controller", "bb");
+    let mut ctrl = hosts.controller(&fx);
+    let mut plant = fx.spawn_plant(
+        &hosts.loop_name,
+        "plant",
+        fx.plant_opts("p")
+            .realtime(2.0)
+            .event()
+            .peer_timeout(60.0)
+            .args(["--command-max-age", "4"]),
+    );
+    plant
+        .wait_success(TIMEOUT)
+        .expect("the plant runs to its end");
+    // The answer to END_OF_RUN may come after the plant is gone; a controller still waiting is
+    // stopped like any process (exit 0 on SIGTERM).
+    let status = ctrl
+        .wait_or_terminate(std::time::Duration::from_secs(10))
+        .unwrap();
+    assert!(
+        status.is_some_and(|s| s.success()),
+        "{}",
+        ctrl.stderr_text()
+    );
+    for b in [&mut plant_bridge, &mut controller_bridge] {
+        b.terminate();
+        b.wait_success(TIMEOUT).expect("a bridge stops on SIGTERM");
+    }
+    let p = plant_summary(&fx.out_dir("p"));
+    assert_eq!(p.command_max_age, 4);
+    let c = p.counters;
+    assert_eq!(c.answered + c.missed, c.ticks, "{c:?}");
+    // Aged answers drive the plant, each counted as the answer of one tick.
+    assert!(c.aged_answers > 0 && c.aged_answers <= c.answered, "{c:?}");
+    // The per-tick record agrees: a tick answered with age has the answer's older seq (a
+    // refused one, HOLD or a non-finite u, has it too). The END_OF_RUN state's row is no tick.
+    let ticks = std::fs::read_to_string(plant::runtime::timing::ticks_path(&fx.out_dir("p")))
+        .expect("the ticks file");
+    let aged_rows = ticks
+        .lines()
+        .skip(1)
+        .filter(|line| {
+            let f: Vec<&str> = line.split(',').collect();
+            let (seq, answer): (i64, i64) = (f[0].parse().unwrap(), f[5].parse().unwrap());
+            seq < c.ticks as i64 && (0..seq).contains(&answer)
+        })
+        .count() as u64;
+    assert!(
+        aged_rows >= c.aged_answers
+            && aged_rows <= c.aged_answers + c.hold_commands + c.non_finite_commands,
+        "{aged_rows} ticks record an older answer; {c:?}"
+    );
+}
+
+#[test]
 fn a_cut_link_brakes_the_plant_and_a_new_bridge_resumes_the_loop() {
     let fx = Fixture::new("bridgecut");
     let hosts = Hosts::new(&fx, "dc");

@@ -96,6 +96,7 @@ fn plant_config(
         substeps: 4,
         wait,
         watchdog_periods: 20,
+        command_max_age: 0,
         peer_timeout: Duration::from_secs(30),
     }
 }

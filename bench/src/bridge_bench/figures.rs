@@ -42,6 +42,10 @@ pub struct Realtime {
     pub missed: u64,
     pub ticks: u64,
     pub late_commands: u64,
+    /// The plant's `--command-max-age` (periods), and the ticks answered by a command for
+    /// an older state within it (counted in the answered ticks, not in `missed`).
+    pub command_max_age: u64,
+    pub aged_answers: u64,
     pub max_consecutive_misses: u64,
     pub safe_state_entries: u64,
     pub end_stop_hits: u64,
@@ -138,6 +142,8 @@ pub fn realtime(plant_dir: &Path, bridges_dir: Option<&Path>) -> anyhow::Result<
         missed: c.missed,
         ticks: c.ticks,
         late_commands: c.late_commands,
+        command_max_age: p.command_max_age,
+        aged_answers: c.aged_answers,
         max_consecutive_misses: c.max_consecutive_misses,
         safe_state_entries: c.safe_state_entries,
         end_stop_hits: c.end_stop_hits,
@@ -197,7 +203,7 @@ fn opt(v: Option<f64>, digits: usize) -> String {
 /// The terminal table of the rows, and the cut's lines.
 pub fn table(rows: &[Row], cut: Option<&Cut>) -> String {
     let mut out = String::from(
-        "one-way delay | lockstep steps/s | same bits | 1 kHz swing-up | upright s | round trip p50/p99 us | added p50/p99 us | missed (late) | beyond local | max miss run | safe-state entries\n",
+        "one-way delay | lockstep steps/s | same bits | 1 kHz swing-up | upright s | round trip p50/p99 us | added p50/p99 us | missed (late) | age, aged answers | beyond local | max miss run | safe-state entries\n",
     );
     for r in rows {
         let rt = &r.realtime;
@@ -211,7 +217,7 @@ pub fn table(rows: &[Row], cut: Option<&Cut>) -> String {
             )
         });
         out += &format!(
-            "{:>13} | {:>16.0} | {:>9} | {:>14} | {:>9} | {:>21} | {:>16} | {:>13} | {:>12} | {:>12} | {}\n",
+            "{:>13} | {:>16.0} | {:>9} | {:>14} | {:>9} | {:>21} | {:>16} | {:>13} | {:>17} | {:>12} | {:>12} | {}\n",
             r.delay_ms.map_or("local".into(), |d| format!("{d} ms")),
             r.lockstep.steps_per_s,
             if r.lockstep.same_bits_as_local {
@@ -224,6 +230,7 @@ pub fn table(rows: &[Row], cut: Option<&Cut>) -> String {
             format!("{:.0} / {:.0}", rt.round_trip_p50_us, rt.round_trip_p99_us),
             added,
             format!("{} ({})", rt.missed, rt.late_commands),
+            format!("{}, {}", rt.command_max_age, rt.aged_answers),
             beyond,
             rt.max_consecutive_misses,
             rt.safe_state_entries,

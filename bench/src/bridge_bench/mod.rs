@@ -5,7 +5,9 @@
 //! lockstep loop (steps/s, and the final state against the local run's, bit for bit) and a
 //! real-time swing-up (success, upright time, round trip, misses, safe-state entries), beside
 //! the same loop on one bus without bridges; then a real-time run whose link is taken down in
-//! namespace B mid-balance and brought back (the watchdog's brake, then the resume).
+//! namespace B mid-balance and brought back (the watchdog's brake, then the resume). Over a
+//! delayed link the plant counts answers up to [`command_max_age`] periods old: a round trip
+//! longer than the period can never bring the answer to the newest state.
 //!
 //! Needs root (namespaces and links); refuses otherwise.
 
@@ -23,7 +25,7 @@ use plant::runtime::bus::shutdown;
 use plant::runtime::flags::within;
 use serde::Serialize;
 
-use crate::harness::{Binaries, Build, PlantOptions, StateWatch};
+use crate::harness::{Binaries, Build, Options, PlantOptions, StateWatch};
 use crate::outputs::OutputArgs;
 use figures::{Cut, OverLocal, Row};
 use loops::{Context, LOOP, check_stop};
@@ -105,7 +107,7 @@ pub fn run(args: BridgeBenchArgs) -> anyhow::Result<ExitCode> {
     };
     print!("{}", figures::table(&rows, cut.as_ref()));
     let report = Report {
-        rate_hz: 1000.0,
+        rate_hz: 1000.0 / PERIOD_MS,
         lockstep_s: args.lockstep_s,
         realtime_s: args.realtime_s,
         preset: args.preset,
@@ -135,7 +137,13 @@ fn all_rows(ctx: &Context, args: &BridgeBenchArgs, dir: &Path) -> anyhow::Result
         let rt_dir = dir.join(&name).join("realtime");
         for (sub, plant) in [
             (&lock_dir, plant_opts(&lock_dir).lockstep(args.lockstep_s)),
-            (&rt_dir, plant_opts(&rt_dir).realtime(args.realtime_s)),
+            (
+                &rt_dir,
+                plant_opts(&rt_dir).realtime(args.realtime_s).args([
+                    "--command-max-age".to_owned(),
+                    command_max_age(delay).to_string(),
+                ]),
+            ),
         ] {
             check_stop()?;
             let running = match delay {
@@ -158,6 +166,19 @@ fn all_rows(ctx: &Context, args: &BridgeBenchArgs, dir: &Path) -> anyhow::Result
         });
     }
     Ok(rows)
+}
+
+/// The period of every run, ms (the plant's and the default preset's 1 kHz).
+const PERIOD_MS: f64 = 1.0;
+
+/// The plant's `--command-max-age` across a link of one-way `delay_ms`: the periods its round
+/// trip takes, and one more for the bridges, the controller and the wake-ups. None without a
+/// delay of our own (the local loop and the bare veth pair keep the contract's default, 0).
+pub fn command_max_age(delay_ms: Option<f64>) -> u64 {
+    match delay_ms {
+        Some(d) if d > 0.0 => (2.0 * d / PERIOD_MS).ceil() as u64 + 1,
+        _ => 0,
+    }
 }
 
 fn plant_opts(dir: &Path) -> PlantOptions {

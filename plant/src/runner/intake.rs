@@ -32,7 +32,7 @@ impl<B: Backend> PlantLoop<B> {
     /// records its timing; the answer to state k is held and applied, a newer late one held.
     pub(super) fn take_command(&mut self, c: Command, received_ns: u64) {
         self.record(Entry::Command(c));
-        let sorted = command_intake::sort(&c, self.k, self.held.seq);
+        let sorted = command_intake::sort(&c, self.k, self.held.seq, self.cfg.command_max_age);
         match sorted {
             Sorted::BadVersion => self.counters.bad_version_commands += 1,
             Sorted::Unexpected => self.counters.unexpected_commands += 1,
@@ -70,7 +70,7 @@ impl<B: Backend> PlantLoop<B> {
                 self.counters.non_finite_commands += 1;
                 self.rejected = true;
             }
-            Sorted::Answer { shutdown } => {
+            Sorted::Answer { shutdown, .. } => {
                 self.shutdown_asked |= shutdown;
                 self.held = held;
                 self.answer = Some(c);

@@ -245,6 +245,7 @@ impl<B: Backend> PlantLoop<B> {
             period_ns: self.period_ns,
             substeps: self.cfg.substeps,
             watchdog_periods: self.cfg.watchdog_periods,
+            command_max_age: self.cfg.command_max_age,
             backend: self.backend.info().name.to_owned(),
             last_seq: self.k,
             plant_time_s: self.k as f64 * self.dt,

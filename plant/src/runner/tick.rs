@@ -31,6 +31,8 @@ impl<B: Backend> PlantLoop<B> {
         let signal = shutdown::requested();
         let actuated = self.actuator_path(k);
         let answered = self.answer.is_some() && !actuated.dropped;
+        // An answer within the command age answers this tick as the answer to k would.
+        self.counters.aged_answers += u64::from(answered && self.answer.is_some_and(|c| c.seq < k));
         self.watch(k, answered, actuated.dropped);
         let reading = self.step_backend(k, actuated.u)?;
         self.k = k + 1;

@@ -121,6 +121,10 @@ pub struct PlantCounters {
     pub missed_tick_late: u64,
     /// Commands that arrived after their deadline (answering an older state).
     pub late_commands: u64,
+    /// Ticks answered by a command for an older state within `--command-max-age` (a link
+    /// slower than the period); counted in `answered`, not in `late_commands`.
+    #[serde(default)]
+    pub aged_answers: u64,
     /// Command sequence numbers skipped between consecutive received commands.
     pub command_seq_gaps: u64,
     /// Commands with a seq ahead of the newest state (crosstalk or a confused peer).
@@ -225,6 +229,10 @@ pub struct PlantSummary {
     pub period_ns: u64,
     pub substeps: u32,
     pub watchdog_periods: u64,
+    /// How many periods older than the newest state an answer may be and still count
+    /// (`--command-max-age`; 0: only the answer to the newest state).
+    #[serde(default)]
+    pub command_max_age: u64,
     /// The backend's name (`simulator`, ...).
     pub backend: String,
     /// Seq of the last state published (it carries END_OF_RUN); in a periodic summary
