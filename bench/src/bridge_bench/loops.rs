@@ -87,7 +87,17 @@ pub fn across(
     let (plant, controller) = options(ctx, dir, plant);
     let delay = delay_ms.to_string();
     let bridge = |side: &str, flag: &str, ns: &Namespace, end: &End| {
-        let mut cmd = Command::new(&ctx.bench);
+        // With a real-time priority for the loop, the bridges (and the Zenoh threads they
+        // start, which inherit it) get it too: a hop that waits behind other work stalls the
+        // loop as surely as the plant would.
+        let mut cmd = match ctx.rt_priority {
+            Some(p) => {
+                let mut c = Command::new("chrt");
+                c.args(["-f", &p.to_string()]).arg(&ctx.bench);
+                c
+            }
+            None => Command::new(&ctx.bench),
+        };
         cmd.args(["bridge", "--loop", LOOP, "--side", side, flag, &endpoint])
             .args(["--delay-ms", &delay])
             .arg("--out-dir")

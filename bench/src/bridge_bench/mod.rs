@@ -53,7 +53,7 @@ pub struct BridgeBenchArgs {
     /// The controller's preset.
     #[arg(long, default_value = "default")]
     pub preset: String,
-    /// SCHED_FIFO priority of the plant and the controller [1, 99] (not the bridges).
+    /// SCHED_FIFO priority of the plant, the controller and the bridges (through `chrt`) [1, 99].
     #[arg(long, value_parser = clap::value_parser!(i32).range(1..=99))]
     pub rt_priority: Option<i32>,
     #[command(flatten)]
