@@ -172,7 +172,7 @@ fn all_rows(ctx: &Context, args: &BridgeBenchArgs, dir: &Path) -> anyhow::Result
 const PERIOD_MS: f64 = 1.0;
 
 /// The plant's `--command-max-age` across a link of one-way `delay_ms`: the periods its round
-/// trip takes, and one more for the bridges, the controller and the wake-ups. None without a
+/// trip takes, and one more for the bridges, the controller and the wake-ups; 0 without a
 /// delay of our own (the local loop and the bare veth pair keep the contract's default, 0).
 pub fn command_max_age(delay_ms: Option<f64>) -> u64 {
     match delay_ms {
