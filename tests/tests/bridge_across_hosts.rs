@@ -363,7 +363,7 @@ fn a_cut_link_brakes_the_plant_and_a_new_bridge_resumes_the_loop() {
 }
 
 #[test]
-fn a_monitor_on_the_far_side_of_the_link_records_every_sample_of_a_lockstep_run() {
+fn a_monitor_on_the_far_side_of_the_link_records_the_samples_of_a_lockstep_run_in_order() {
     let fx = Fixture::new("bridgemon");
     let hosts = Hosts::new(&fx, "dm");
     let loop_name = &hosts.loop_name;
@@ -427,9 +427,19 @@ fn a_monitor_on_the_far_side_of_the_link_records_every_sample_of_a_lockstep_run(
                 .push(seq);
         }
     }
-    let every: Vec<u64> = (0..ticks).collect();
-    assert_eq!(seqs.get("/state"), Some(&every), "every state, in order");
-    assert_eq!(seqs.get("/command"), Some(&every), "every answer, in order");
+    // The bridges publish latest-value (congestion control Drop): on a busy machine Zenoh may
+    // drop a sample on the monitor's way, never reorder or repeat one. The first and the
+    // END_OF_RUN state come through (the recording starts on the bridge's answer and ends on
+    // END_OF_RUN).
+    for topic in ["/state", "/command"] {
+        let got = seqs.get(topic).expect("the topic recorded");
+        assert!(got.windows(2).all(|w| w[0] < w[1]), "{topic}: in order");
+        assert_eq!(got.first(), Some(&0), "{topic}");
+        assert_eq!(got.last(), Some(&(ticks - 1)), "{topic}");
+        if got.len() as u64 != ticks {
+            eprintln!("{topic}: {} of {ticks} (Zenoh dropped the rest)", got.len());
+        }
+    }
     assert_eq!(p.counters.states_published, ticks);
     let a = bridge_summary(&fx.out_dir("ba"), BridgeSide::Plant).counters;
     assert_eq!(a.link_up, 1, "the monitor is not a far bridge: {a:?}");
