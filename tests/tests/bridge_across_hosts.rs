@@ -91,6 +91,24 @@ fn bridge_summary(dir: &Path, side: BridgeSide) -> BridgeSummary {
     plant::runtime::timing::read_json(&summary_path(dir, side)).expect("bridge summary")
 }
 
+/// After a real-time plant has ended: the controller ends too (the END_OF_RUN state, or its
+/// answer, may be superseded on a busy link, so one still waiting is stopped like any process,
+/// exit 0 on SIGTERM), then the bridges on SIGTERM.
+fn end_real_time_loop<const N: usize>(ctrl: &mut Reaped, bridges: [&mut Reaped; N]) {
+    let status = ctrl
+        .wait_or_terminate(std::time::Duration::from_secs(10))
+        .unwrap();
+    assert!(
+        status.is_some_and(|s| s.success()),
+        "{}",
+        ctrl.stderr_text()
+    );
+    for b in bridges {
+        b.terminate();
+        b.wait_success(TIMEOUT).expect("a bridge stops on SIGTERM");
+    }
+}
+
 #[test]
 fn a_state_and_a_command_cross_as_their_bytes_and_a_wrong_length_is_refused() {
     use bench::bridge::wire::{decode, encode};
@@ -242,20 +260,7 @@ fn over_a_link_slower_than_the_period_the_answers_within_the_command_age_drive_t
     plant
         .wait_success(TIMEOUT)
         .expect("the plant runs to its end");
-    // The answer to END_OF_RUN may come after the plant is gone; a controller still waiting is
-    // stopped like any process (exit 0 on SIGTERM).
-    let status = ctrl
-        .wait_or_terminate(std::time::Duration::from_secs(10))
-        .unwrap();
-    assert!(
-        status.is_some_and(|s| s.success()),
-        "{}",
-        ctrl.stderr_text()
-    );
-    for b in [&mut plant_bridge, &mut controller_bridge] {
-        b.terminate();
-        b.wait_success(TIMEOUT).expect("a bridge stops on SIGTERM");
-    }
+    end_real_time_loop(&mut ctrl, [&mut plant_bridge, &mut controller_bridge]);
     let p = plant_summary(&fx.out_dir("p"));
     assert_eq!(p.command_max_age, 4);
     let c = p.counters;
@@ -325,20 +330,7 @@ fn a_cut_link_brakes_the_plant_and_a_new_bridge_resumes_the_loop() {
     plant
         .wait_success(TIMEOUT)
         .expect("the plant ends on SIGINT");
-    // The END_OF_RUN state may be superseded on its way; a controller still waiting is
-    // stopped like any process (exit 0 on SIGTERM).
-    let status = ctrl
-        .wait_or_terminate(std::time::Duration::from_secs(10))
-        .unwrap();
-    assert!(
-        status.is_some_and(|s| s.success()),
-        "{}",
-        ctrl.stderr_text()
-    );
-    for b in [&mut plant_bridge, &mut second] {
-        b.terminate();
-        b.wait_success(TIMEOUT).expect("a bridge stops on SIGTERM");
-    }
+    end_real_time_loop(&mut ctrl, [&mut plant_bridge, &mut second]);
 
     let p = plant_summary(&fx.out_dir("p"));
     use plant::runtime::summary::PlantEventKind::{SafeStateEntered, SafeStateLeft};
