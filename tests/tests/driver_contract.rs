@@ -425,18 +425,31 @@ fn open_loop_push(ck: &mut Checker, mut s: State, period: f64) -> State {
 fn refused_commands(ck: &mut Checker, mut s: State) -> State {
     // A command beyond the actuator: clamped, finite, and flagged ACTUATOR_SATURATED.
     answer_with(ck, &mut s, 10, |st| good_command(st, 0.0));
-    let seen = answer_with(ck, &mut s, 3, |st| good_command(st, 1000.0));
-    for st in seen[1..]
-        .iter()
-        .filter(|st| st.flags & (StateFlags::COMMAND_MISSED | StateFlags::SAFE_STATE) == 0)
-    {
-        assert!(
-            st.flags & StateFlags::ACTUATOR_SATURATED != 0
-                && st.u_applied > 0.0
-                && st.u_applied < 1000.0,
-            "u = 1000 m/s^2 was not clamped and flagged ACTUATOR_SATURATED: {st:?}"
-        );
+    // Only a state that reports an applied answer says anything: on a stalled host every one
+    // of a few may report a miss, so try again (a few periods each) until one does.
+    let mut checked = 0;
+    for _ in 0..5 {
+        let seen = answer_with(ck, &mut s, 3, |st| good_command(st, 1000.0));
+        for st in seen[1..]
+            .iter()
+            .filter(|st| st.flags & (StateFlags::COMMAND_MISSED | StateFlags::SAFE_STATE) == 0)
+        {
+            assert!(
+                st.flags & StateFlags::ACTUATOR_SATURATED != 0
+                    && st.u_applied > 0.0
+                    && st.u_applied < 1000.0,
+                "u = 1000 m/s^2 was not clamped and flagged ACTUATOR_SATURATED: {st:?}"
+            );
+            checked += 1;
+        }
+        if checked > 0 {
+            break;
+        }
     }
+    assert!(
+        checked > 0,
+        "no state reported u = 1000 m/s^2 applied in 15 periods (every one a miss): the clamp was not checked"
+    );
 
     // 3. Commands a driver must not apply: HOLD, a NaN, another contract's. Each is a miss:
     // the previous command is held (u = 0 here) and the tick flagged COMMAND_MISSED. Five in
