@@ -24,6 +24,7 @@ pub mod collect;
 mod monitor_compare;
 mod orchestrate;
 pub mod render;
+pub mod slices;
 
 pub use analyse::{PerTick, analyse_ticks};
 pub use render::write_outputs;
@@ -89,6 +90,11 @@ pub struct LoopArgs {
     /// trips and misses (`monitor-comparison.json`).
     #[arg(long)]
     pub with_monitor: bool,
+    /// Alternate the floors and the loop in this many slices of `--seconds / N` each (fresh
+    /// processes per slice, each with its warm-up), and report the loop-to-floor ratio of every
+    /// slice and its spread (`slices.json`) instead of one long run [1, 1000] (1: one run).
+    #[arg(long, default_value_t = 1, value_parser = within(1u32, 1000))]
+    pub slices: u32,
 }
 
 /// One run of the loop with its floors, and what it recorded beyond the report.
@@ -202,9 +208,29 @@ pub fn run_once(
     })
 }
 
+/// Runs `bench loop --slices N` into `out_dir`.
+fn run_slices(args: &LoopArgs, out_dir: &Path) -> anyhow::Result<ExitCode> {
+    let report = slices::run(&args.opts, args.rate, args.wait, args.slices, out_dir)?;
+    println!("{}", report.table());
+    timing::write_json(&out_dir.join("slices.json"), &report)?;
+    if let Some(json) = &args.outputs.json {
+        timing::write_json(json, &report)?;
+    }
+    println!("wrote {}", out_dir.display());
+    Ok(ExitCode::SUCCESS)
+}
+
 /// Runs `bench loop`.
 pub fn run(args: LoopArgs) -> anyhow::Result<ExitCode> {
     plant::runner::ticks_for("--seconds", args.opts.seconds + args.opts.warmup, args.rate)?;
+    if args.slices > 1 {
+        if args.with_monitor {
+            bail!("--slices and --with-monitor: give one of them");
+        }
+        slices::slice_options(&args.opts, args.rate, args.slices)?;
+        let out_dir = args.outputs.prepare("loop")?;
+        return run_slices(&args, &out_dir);
+    }
     let out_dir = args.outputs.prepare("loop")?;
     let mut run = run_once(&args.opts, args.rate, args.wait, &out_dir, false, true)?;
     let mut failures = write_outputs(&mut run, &out_dir, args.plots.no_plots);
