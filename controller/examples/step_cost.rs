@@ -1,14 +1,46 @@
 //! What one `Controller::step` costs, per stage, with measured and estimated velocities:
 //! `cargo run --release -p controller --example step_cost`. (A rough timing, not a benchmark:
 //! the percentiles are of single calls timed with the clock, on a shared machine.)
-use std::time::Instant;
+//!
+//! `step_cost GAP_US [spin|sleep|spin-warm|sleep-warm] [LEAD_US]` waits that long between
+//! steps, busy-polling the clock or sleeping, as a real-time loop at one step per period does:
+//! the law's time after such a gap against back to back, with no bus at all (pin it with
+//! `taskset -c 1`); `-warm` rehearses the step (`Controller::rehearse`) LEAD_US before it.
+use std::time::{Duration, Instant};
 
 use controller::{Config, Controller, Measurement};
 use plant::{Limits, Model, Simulator, StateVector};
 
+/// Waits `gap` after a step: spinning on the clock, or sleeping.
+fn wait(gap: Duration, sleep: bool) {
+    if gap.is_zero() {
+        return;
+    }
+    if sleep {
+        std::thread::sleep(gap);
+    } else {
+        let start = Instant::now();
+        while start.elapsed() < gap {
+            std::hint::spin_loop();
+        }
+    }
+}
+
 fn main() -> anyhow::Result<()> {
+    let args: Vec<String> = std::env::args().collect();
+    let gap = Duration::from_micros(args.get(1).map_or(Ok(0), |s| s.parse())?);
+    let sleep = args.get(2).is_some_and(|m| m.starts_with("sleep"));
+    // `spin-warm` / `sleep-warm`: a rehearsal (`Controller::rehearse`) before the timed step,
+    // REHEARSAL_US (third argument, default 0) ahead of it.
+    let warm = args.get(2).is_some_and(|m| m.ends_with("warm"));
+    let after_rehearsal = Duration::from_micros(args.get(3).map_or(Ok(0), |s| s.parse())?);
+    if !gap.is_zero() {
+        let how = if sleep { "sleeping" } else { "spinning" };
+        println!("{} us {how} between steps", gap.as_micros());
+    }
     for estimate in [false, true] {
         let mut controller = Controller::new(Config::preset("default")?)?;
+        let mut scratch = controller.clone();
         let mut sim = Simulator::new(
             Model::default(),
             Limits::default(),
@@ -25,6 +57,10 @@ fn main() -> anyhow::Result<()> {
                 x: [s[0], s[1], s[2], s[3], s[4], s[5]],
                 velocities_valid: !estimate,
             };
+            if warm {
+                controller.rehearse(&mut scratch);
+                wait(after_rehearsal, false);
+            }
             let t0 = Instant::now();
             let out = std::hint::black_box(controller.step(std::hint::black_box(&m)));
             let dt = t0.elapsed().as_nanos();
@@ -32,6 +68,7 @@ fn main() -> anyhow::Result<()> {
             each.push(dt);
             n[out.stage as usize] += 1;
             sim.step(out.u, 0.001);
+            wait(gap, sleep);
         }
         each.sort_unstable();
         let pct = |q: f64| each[((each.len() - 1) as f64 * q) as usize];

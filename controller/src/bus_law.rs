@@ -30,6 +30,22 @@ pub trait BusLaw {
     }
     /// Back to a fresh start: the plant started over, or a new plant came.
     fn reset(&mut self);
+    /// What a rehearsal needs, made once off the steady-state path (`None`: this law does not
+    /// rehearse).
+    fn rehearsal_scratch(&self) -> Option<Self>
+    where
+        Self: Sized,
+    {
+        None
+    }
+    /// Runs the law once more on its last input and puts back all it changed, so that its
+    /// code and data are warm when the next state comes (`scratch` from
+    /// [`Self::rehearsal_scratch`]).
+    fn rehearse(&mut self, _scratch: &mut Self)
+    where
+        Self: Sized,
+    {
+    }
     /// After a run that ended as it should: whether the law's own purpose failed (why, in one
     /// line). Off the steady-state path.
     fn verdict(&self) -> Result<(), String> {
@@ -58,5 +74,13 @@ impl BusLaw for Controller {
 
     fn reset(&mut self) {
         Controller::reset(self);
+    }
+
+    fn rehearsal_scratch(&self) -> Option<Self> {
+        Some(self.clone())
+    }
+
+    fn rehearse(&mut self, scratch: &mut Self) {
+        Controller::rehearse(self, scratch);
     }
 }

@@ -53,6 +53,8 @@ pub struct Controller {
     actuator: Actuator,
     last_u: f64,
     last_state: StateVector,
+    /// The measurement of the last step (what a rehearsal runs on).
+    last_measurement: Measurement,
 }
 
 impl Default for Controller {
@@ -95,6 +97,11 @@ impl Controller {
             balance_since: 0.0,
             last_u: 0.0,
             last_state: StateVector::zeros(),
+            last_measurement: Measurement {
+                t: 0.0,
+                x: plant::model::HANGING,
+                velocities_valid: true,
+            },
             config,
         })
     }
@@ -138,8 +145,36 @@ impl Controller {
         &self.last_state
     }
 
+    /// Runs the step that would follow the last one, on the last measurement a period on, and
+    /// then puts back everything it changed (`scratch` holds it meanwhile: a clone of this
+    /// controller, made once). After an idle wait the law's code and data are cold: a step
+    /// after a 1 ms wait costs several times one back to back (`examples/step_cost`), so a loop
+    /// rehearses shortly before the next state is due. Allocation-free.
+    pub fn rehearse(&mut self, scratch: &mut Controller) {
+        scratch.copy_memory_from(self);
+        let mut m = self.last_measurement;
+        m.t += self.config.period_s;
+        std::hint::black_box(self.step(&m));
+        self.copy_memory_from(scratch);
+    }
+
+    /// Copies what [`Self::step`] changes (not the configuration, model and gains, which
+    /// both sides share) without allocating.
+    fn copy_memory_from(&mut self, other: &Controller) {
+        self.balance_since = other.balance_since;
+        self.supervisor.clone_from(&other.supervisor);
+        self.stage1 = other.stage1;
+        self.stage2 = other.stage2;
+        self.estimator.clone_from(&other.estimator);
+        self.actuator.clone_from(&other.actuator);
+        self.last_u = other.last_u;
+        self.last_state = other.last_state;
+        self.last_measurement = other.last_measurement;
+    }
+
     /// Computes the command for one measurement. Allocation-free, lock-free, no I/O.
     pub fn step(&mut self, m: &Measurement) -> ControlOutput {
+        self.last_measurement = *m;
         let estimated = !m.velocities_valid;
         let mut s = if estimated {
             self.estimator

@@ -92,6 +92,11 @@ pub struct ProcessArgs {
     /// Where to write the summary and histograms.
     #[arg(long)]
     pub out_dir: Option<PathBuf>,
+    /// In real time, rehearse the law this long before the next state is due (one period
+    /// after the last), so that its code and data are warm when the state comes; every
+    /// command stays as it was [0, 1000000] us (0: off).
+    #[arg(long, value_name = "US", default_value_t = 0.0, value_parser = within(0.0, 1e6))]
+    pub rehearse_us: f64,
     #[command(flatten)]
     pub rt: RtArgs,
     #[command(flatten)]
@@ -112,6 +117,7 @@ impl ProcessArgs {
             peer_timeout: self.peer_timeout,
             state_timeout: self.state_timeout,
             out_dir: self.out_dir.as_deref(),
+            rehearse_lead: Duration::from_secs_f64(self.rehearse_us * 1e-6),
             estimate_velocities,
             rt_priority: self.rt.rt_priority,
             mlock: self.rt.mlock,
@@ -188,6 +194,12 @@ pub struct ControllerLoop<L: BusLaw = Controller> {
     next_liveness_check_ns: u64,
     /// The ring to the periodic summary's writer, when there is one.
     progress: Option<NoteTx<Progress>>,
+    /// The law's rehearsal: its scratch, when to rehearse (ns before the next state is due),
+    /// the law's period (ns), and the arrival of the state last rehearsed after.
+    scratch: Option<L>,
+    rehearse_lead_ns: u64,
+    period_ns: u64,
+    rehearsed_after_ns: u64,
 }
 
 impl<L: BusLaw> std::fmt::Debug for ControllerLoop<L> {
@@ -207,6 +219,7 @@ impl<L: BusLaw> ControllerLoop<L> {
         peer_timeout: Duration,
     ) -> Self {
         let check = controller.state_check();
+        let period_ns = (controller.period_s() * 1e9).round() as u64;
         Self {
             bus,
             controller,
@@ -229,7 +242,44 @@ impl<L: BusLaw> ControllerLoop<L> {
             plant_lost: false,
             next_liveness_check_ns: 0,
             progress: None,
+            scratch: None,
+            rehearse_lead_ns: 0,
+            period_ns,
+            rehearsed_after_ns: 0,
         }
+    }
+
+    /// Rehearses the law `lead` before each state is due in real time (zero: never).
+    pub fn set_rehearsal(&mut self, lead: Duration) {
+        self.rehearse_lead_ns = (lead.as_nanos() as u64).min(self.period_ns);
+        self.scratch = if self.rehearse_lead_ns > 0 {
+            self.controller.rehearsal_scratch()
+        } else {
+            None
+        };
+    }
+
+    /// When the next rehearsal is due, ns on the monotonic clock: in real time, after a state
+    /// and not yet rehearsed after it.
+    fn rehearsal_due_ns(&self) -> Option<u64> {
+        (self.scratch.is_some()
+            && !self.lockstep
+            && self.last_seq.is_some()
+            && self.rehearsed_after_ns != self.last_state_ns)
+            .then(|| self.last_state_ns + self.period_ns - self.rehearse_lead_ns)
+    }
+
+    /// Rehearses the law if it is due at `now`; returns when the next one is due otherwise.
+    fn rehearse_if_due(&mut self, now: u64) -> Option<u64> {
+        let due = self.rehearsal_due_ns()?;
+        if now < due {
+            return Some(due);
+        }
+        if let Some(scratch) = &mut self.scratch {
+            self.controller.rehearse(scratch);
+        }
+        self.rehearsed_after_ns = self.last_state_ns;
+        None
     }
 
     /// Sends the counters to the writer behind `tx` about once a second from now on.
@@ -300,9 +350,11 @@ impl<L: BusLaw> ControllerLoop<L> {
     }
 
     /// Handles one state that was taken off the bus at `received_ns`: notes it, decides the
-    /// answer ([`answer::decide`]) and sends it. Allocation-free.
+    /// answer ([`answer::decide`]) and sends it, then records its timings. Allocation-free.
     pub fn handle(&mut self, state: &State, received_ns: u64) -> anyhow::Result<Handled> {
         let flags = self.note_arrival(state, received_ns);
+        // What the plant's report in this state is about (the send below replaces it).
+        let reported = self.last_sent;
         let decision =
             self.controller
                 .decide(&self.check, self.estimate_velocities, state, received_ns);
@@ -325,14 +377,17 @@ impl<L: BusLaw> ControllerLoop<L> {
             command.flags |= CommandFlags::SHUTDOWN;
         }
         self.send(command, state.t_published_ns, received_ns, end_of_run)?;
+        // After the answer is out: the histograms are cold after an idle wait, and their
+        // cache misses need not delay it.
+        self.record_arrival(state, received_ns, reported);
         Ok(Handled::Answered {
             seq: state.seq,
             end_of_run,
         })
     }
 
-    /// Notes the arrival of `state` at `received_ns`: counted, seq tracked, the plant's report
-    /// of the last command timed. Returns its flags (none for another contract's state).
+    /// Notes the arrival of `state` at `received_ns`: counted, seq tracked. Returns its flags
+    /// (none for another contract's state).
     fn note_arrival(&mut self, state: &State, received_ns: u64) -> u32 {
         self.counters.states_received += 1;
         self.last_state_ns = received_ns;
@@ -344,11 +399,23 @@ impl<L: BusLaw> ControllerLoop<L> {
         let flags = if ours { state.flags } else { 0 };
         if ours {
             self.track_seq(state);
-            self.record_plant_report(state, flags);
+        }
+        flags
+    }
+
+    /// Records the timings `state` brought: its own way here, and the plant's report of the
+    /// command `reported` (the one sent before it), for a state of this contract.
+    fn record_arrival(
+        &mut self,
+        state: &State,
+        received_ns: u64,
+        reported: Option<(u64, u64, u64)>,
+    ) {
+        if state.contract_version == CONTRACT_VERSION {
+            self.record_plant_report(state, reported);
         }
         self.rec
             .record_span(Metric::StateToController, state.t_published_ns, received_ns);
-        flags
     }
 
     /// Stamps and sends `command`, answering a state published at `state_published_ns` and
@@ -398,12 +465,14 @@ impl<L: BusLaw> ControllerLoop<L> {
         self.last_time_s = state.plant_time_s;
     }
 
-    /// Command -> plant and the round trip of the last command, from the plant's report of it in
-    /// `state` (when it applied that command and says when it received it).
-    fn record_plant_report(&mut self, state: &State, flags: u32) {
-        let Some((seq, state_published, command_published)) = self.last_sent else {
+    /// Command -> plant and the round trip of the command `reported` (its seq, when its state
+    /// and it were published), from the plant's report of it in `state` (when it applied that
+    /// command and says when it received it).
+    fn record_plant_report(&mut self, state: &State, reported: Option<(u64, u64, u64)>) {
+        let Some((seq, state_published, command_published)) = reported else {
             return;
         };
+        let flags = state.flags;
         let received = state.t_command_received_ns;
         if state.command_seq_applied == seq && received != 0 && flags & StateFlags::SAFE_STATE == 0
         {
@@ -441,6 +510,7 @@ impl<L: BusLaw> ControllerLoop<L> {
             if quiet >= self.state_timeout_ns {
                 self.on_quiet_bus(now);
             }
+            let rehearsal = self.rehearse_if_due(now);
             if quiet >= timeout_ns {
                 bail!(
                     "no state from the plant for {:.1} s (--peer-timeout); last seq {}",
@@ -461,7 +531,8 @@ impl<L: BusLaw> ControllerLoop<L> {
                 WaitMode::Event => {
                     // Bounded slices so a signal is seen soon even if the wait is retried.
                     let slice = (timeout_ns - quiet).min(50_000_000);
-                    self.bus.wait_event(Duration::from_nanos(slice))?;
+                    let slice = rehearsal.map_or(slice, |due| slice.min(due.saturating_sub(now)));
+                    self.bus.wait_event(Duration::from_nanos(slice.max(1)))?;
                 }
             }
         }
@@ -570,6 +641,8 @@ pub struct ProcessFlags<'a> {
     pub peer_timeout: f64,
     pub state_timeout: f64,
     pub out_dir: Option<&'a Path>,
+    /// `--rehearse-us` (zero: off).
+    pub rehearse_lead: Duration,
     pub estimate_velocities: bool,
     pub rt_priority: Option<i32>,
     pub mlock: bool,
@@ -603,6 +676,7 @@ pub fn serve<L: BusLaw>(
         Duration::from_secs_f64(flags.peer_timeout),
     );
     ctl.set_state_timeout(Duration::from_secs_f64(flags.state_timeout));
+    ctl.set_rehearsal(flags.rehearse_lead);
     ctl.wait_for_peer()?;
     let mut info = RunInfo::running(
         flags.loop_name.as_str(),

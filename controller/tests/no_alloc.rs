@@ -104,3 +104,39 @@ fn step_never_allocates() {
         }
     }
 }
+
+/// A rehearsal before every step allocates nothing and leaves every command as it was.
+#[test]
+fn a_rehearsal_allocates_nothing_and_changes_no_command() {
+    for estimate in [false, true] {
+        let mut plain = Controller::new(Config::preset("default").unwrap()).unwrap();
+        let mut rehearsed = plain.clone();
+        let mut scratch = plain.clone();
+        let hanging = StateVector::from(plant::model::HANGING);
+        let mut sim = Simulator::new(Model::default(), Limits::default(), 4, hanging);
+        let mut during_rehearsal = 0;
+        let mut seen = [false; 5];
+        for k in 0..15_500u64 {
+            if k == 15_000 {
+                sim.reset(StateVector::new(0.4, 2.0, 0.0, 0.0, 0.0, 0.0));
+            }
+            let s = *sim.state();
+            let m = Measurement {
+                t: k as f64 * 0.001,
+                x: [s[0], s[1], s[2], s[3], s[4], s[5]],
+                velocities_valid: !estimate,
+            };
+            let before = ALLOCATIONS.load(Ordering::Relaxed);
+            ARMED.with(|a| a.set(true));
+            rehearsed.rehearse(&mut scratch);
+            ARMED.with(|a| a.set(false));
+            during_rehearsal += ALLOCATIONS.load(Ordering::Relaxed) - before;
+            let out = plain.step(&m);
+            assert_eq!(rehearsed.step(&m), out, "estimate {estimate}, step {k}");
+            seen[out.stage as usize] = true;
+            sim.step(out.u, 0.001);
+        }
+        assert_eq!(during_rehearsal, 0, "estimate {estimate}");
+        assert!(seen[Stage::Balance as usize] && seen[Stage::RailGuard as usize]);
+    }
+}

@@ -62,6 +62,10 @@ pub struct LoopOptions {
     /// Controller preset (`controller run --preset`).
     #[arg(long, default_value = "default")]
     pub preset: String,
+    /// `controller run --rehearse-us`: rehearse the law this long before each state is due
+    /// [0, 1000000] us (0: off).
+    #[arg(long, value_name = "US", default_value_t = 0.0, value_parser = within(0.0, 1e6))]
+    pub rehearse_us: f64,
 }
 
 /// Arguments of `bench loop`.

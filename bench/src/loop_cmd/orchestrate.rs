@@ -13,7 +13,7 @@ use crate::environment::Granted;
 use crate::floor_periodic::{self, PeriodicRecord, SleepMethod};
 use crate::floor_pingpong::{self, PingPongConfig, PingPongRecord};
 use crate::harness::{
-    Binaries, ControllerOptions, Launcher, Loop, LoopFlags, Namespace, PlantOptions,
+    Binaries, ControllerOptions, Launcher, Loop, LoopFlags, Namespace, Options, PlantOptions,
 };
 use crate::monitor::{Background, Recording};
 use crate::report::Floors;
@@ -150,7 +150,9 @@ pub fn run_loop(
     let mut lp = launcher.launch(
         &flags.apply(plant_opts, Some(opts.plant_cpu)),
         &flags.apply(
-            ControllerOptions::new(out_dir).preset(&opts.preset),
+            ControllerOptions::new(out_dir)
+                .preset(&opts.preset)
+                .args(["--rehearse-us".to_owned(), opts.rehearse_us.to_string()]),
             Some(opts.controller_cpu),
         ),
     )?;
