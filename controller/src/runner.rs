@@ -251,7 +251,7 @@ impl<L: BusLaw> ControllerLoop<L> {
 
     /// Rehearses the law `lead` before each state is due in real time (zero: never).
     pub fn set_rehearsal(&mut self, lead: Duration) {
-        self.rehearse_lead_ns = (lead.as_nanos() as u64).min(self.period_ns);
+        self.rehearse_lead_ns = lead.as_nanos() as u64;
         self.scratch = if self.rehearse_lead_ns > 0 {
             self.controller.rehearsal_scratch()
         } else {
@@ -260,13 +260,20 @@ impl<L: BusLaw> ControllerLoop<L> {
     }
 
     /// When the next rehearsal is due, ns on the monotonic clock: in real time, after a state
-    /// and not yet rehearsed after it.
+    /// and not yet rehearsed after it, `--rehearse-us` before the plant's period (as seen on
+    /// the bus, else the law's) has passed since it came.
     fn rehearsal_due_ns(&self) -> Option<u64> {
-        (self.scratch.is_some()
-            && !self.lockstep
-            && self.last_seq.is_some()
-            && self.rehearsed_after_ns != self.last_state_ns)
-            .then(|| self.last_state_ns + self.period_ns - self.rehearse_lead_ns)
+        if self.scratch.is_none()
+            || self.lockstep
+            || self.last_seq.is_none()
+            || self.rehearsed_after_ns == self.last_state_ns
+        {
+            return None;
+        }
+        let period = self
+            .plant_period_s()
+            .map_or(self.period_ns, |p| (p * 1e9) as u64);
+        Some(self.last_state_ns + period.saturating_sub(self.rehearse_lead_ns))
     }
 
     /// Rehearses the law if it is due at `now`; returns when the next one is due otherwise.
@@ -277,6 +284,7 @@ impl<L: BusLaw> ControllerLoop<L> {
         }
         if let Some(scratch) = &mut self.scratch {
             self.controller.rehearse(scratch);
+            self.counters.rehearsals += 1;
         }
         self.rehearsed_after_ns = self.last_state_ns;
         None

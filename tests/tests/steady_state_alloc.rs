@@ -199,10 +199,12 @@ fn run_controller<L: BusLaw>(
     answer_limit: Option<(u64, mpsc::Receiver<()>)>,
     out: PathBuf,
     law: L,
-) -> (u64, u64) {
+) -> (u64, u64, u64) {
     let loop_name = LoopName::new(name).unwrap();
     let bus = ControllerEndpoint::controller(&loop_name, &args, wait).unwrap();
     let mut c = ControllerLoop::new(bus, law, false, Duration::from_secs(30));
+    // In real time the law is rehearsed before each state is due (lockstep never does).
+    c.set_rehearsal(Duration::from_micros(100));
     c.wait_for_peer().unwrap();
     let next = |c: &mut ControllerLoop<L>| match c.handle_next().unwrap() {
         Handled::Answered { end_of_run, .. } => !end_of_run,
@@ -220,12 +222,14 @@ fn run_controller<L: BusLaw>(
         .map(|&m| c.recorder().histogram(m).len())
         .collect();
     let writer = controller_stream_to(&mut c, &out);
+    let rehearsed_before = c.counters().rehearsals;
     let before = allocations();
     let measured_n = MEASURED.min(limit - warm - 1);
     for _ in 0..measured_n {
         assert!(next(&mut c));
     }
     let measured = allocations() - before;
+    let rehearsed = c.counters().rehearsals - rehearsed_before;
     match answer_limit {
         None => while next(&mut c) {},
         // Stay connected but silent until the plant is done: a peer leaving changes the
@@ -247,7 +251,7 @@ fn run_controller<L: BusLaw>(
         timing::read_json(&timing::summary_path(&out, timing::Role::Controller)).unwrap();
     assert_eq!(s.run.outcome, timing::Outcome::Running);
     assert!(s.counters.states_received > warm, "{:?}", s.counters);
-    (measured, measured_n)
+    (measured, measured_n, rehearsed)
 }
 
 /// Allocations of one `Endpoint::send` (iceoryx2's per-loan box), measured on a scratch loop.
@@ -280,8 +284,9 @@ fn lockstep_case<L: BusLaw + Send + 'static>(tag: &str, wait: WaitMode, law: L) 
     let ctl_out = fx.out_dir("c");
     let ctl = std::thread::spawn(move || run_controller(&ctl_name, ca, wait, None, ctl_out, law));
     let (plant_allocs, counters) = plant.join().unwrap();
-    let (ctl_allocs, ctl_measured) = ctl.join().unwrap();
+    let (ctl_allocs, ctl_measured, rehearsed) = ctl.join().unwrap();
     assert_eq!(ctl_measured, MEASURED);
+    assert_eq!(rehearsed, 0, "a lockstep loop rehearsed");
     assert_eq!(counters.ticks, ticks);
     assert_eq!(counters.answered, ticks);
     // One state published per tick, one command per state; nothing else.
@@ -344,9 +349,11 @@ fn realtime_plant_allocates_nothing_through_misses_and_the_safe_state() {
         )
     });
     let (plant_allocs, counters) = plant.join().unwrap();
-    let (ctl_allocs, ctl_measured) = ctl.join().unwrap();
+    let (ctl_allocs, ctl_measured, rehearsed) = ctl.join().unwrap();
     assert_eq!(counters.ticks, ticks);
     assert_eq!(counters.answered + counters.missed, ticks);
+    // Rehearsed between the answered states, inside the measured window.
+    assert!(rehearsed > 0, "no rehearsal in real time");
     assert!(counters.safe_state_entries >= 1, "{counters:?}");
     assert_eq!(
         plant_allocs,
@@ -426,7 +433,7 @@ fn lockstep_plant_allocates_nothing_while_injecting_faults() {
         )
     });
     let (plant_allocs, published, counters) = plant.join().unwrap();
-    let (ctl_allocs, ctl_measured) = ctl.join().unwrap();
+    let (ctl_allocs, ctl_measured, _) = ctl.join().unwrap();
     assert_eq!(counters.fault_kicks, 1);
     assert!(counters.fault_states_dropped > 5 && counters.fault_commands_dropped > 4);
     assert_eq!(

@@ -286,6 +286,9 @@ pub struct ControllerCounters {
     pub plant_losses: u64,
     /// The END_OF_RUN state was answered.
     pub end_of_run: bool,
+    /// Rehearsals of the law before a state was due (`controller run --rehearse-us`).
+    #[serde(default)]
+    pub rehearsals: u64,
 }
 
 /// `controller-summary.json`.
