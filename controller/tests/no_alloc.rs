@@ -46,6 +46,16 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
+/// What the controller measures of `sim` at period `k`.
+fn measurement(sim: &Simulator, k: u64, estimate: bool) -> Measurement {
+    let s = *sim.state();
+    Measurement {
+        t: k as f64 * 0.001,
+        x: [s[0], s[1], s[2], s[3], s[4], s[5]],
+        velocities_valid: !estimate,
+    }
+}
+
 /// Runs the control periods `steps` on `sim`; returns the allocations made inside `step`.
 fn run(
     controller: &mut Controller,
@@ -56,12 +66,7 @@ fn run(
 ) -> usize {
     let mut during_step = 0;
     for k in steps {
-        let s = *sim.state();
-        let m = Measurement {
-            t: k as f64 * 0.001,
-            x: [s[0], s[1], s[2], s[3], s[4], s[5]],
-            velocities_valid: !estimate,
-        };
+        let m = measurement(sim, k, estimate);
         let before = ALLOCATIONS.load(Ordering::Relaxed);
         ARMED.with(|a| a.set(true));
         let out = controller.step(&m);
@@ -120,12 +125,7 @@ fn a_rehearsal_allocates_nothing_and_changes_no_command() {
             if k == 15_000 {
                 sim.reset(StateVector::new(0.4, 2.0, 0.0, 0.0, 0.0, 0.0));
             }
-            let s = *sim.state();
-            let m = Measurement {
-                t: k as f64 * 0.001,
-                x: [s[0], s[1], s[2], s[3], s[4], s[5]],
-                velocities_valid: !estimate,
-            };
+            let m = measurement(&sim, k, estimate);
             let before = ALLOCATIONS.load(Ordering::Relaxed);
             ARMED.with(|a| a.set(true));
             rehearsed.rehearse(&mut scratch);
