@@ -384,10 +384,14 @@ impl<L: BusLaw> ControllerLoop<L> {
         if self.controller.ends_run() {
             command.flags |= CommandFlags::SHUTDOWN;
         }
-        self.send(command, state.t_published_ns, received_ns, end_of_run)?;
+        let sent_ns = self.send(command, state.t_published_ns, received_ns, end_of_run)?;
         // After the answer is out: the histograms are cold after an idle wait, and their
-        // cache misses need not delay it.
+        // cache misses need not delay it. Before the interval may close, so that it holds
+        // every span of this state.
         self.record_arrival(state, received_ns, reported);
+        // Before the progress note: a summary on disk then promises the intervals before it.
+        self.rec.rotate_due(sent_ns);
+        self.send_progress(sent_ns);
         Ok(Handled::Answered {
             seq: state.seq,
             end_of_run,
@@ -427,15 +431,15 @@ impl<L: BusLaw> ControllerLoop<L> {
     }
 
     /// Stamps and sends `command`, answering a state published at `state_published_ns` and
-    /// received at `received_ns` (`end_of_run`: the state ends the run); then the cycle's
-    /// timing and, once per interval, the histograms and the progress note.
+    /// received at `received_ns` (`end_of_run`: the state ends the run), and records the
+    /// cycle's timing; returns when it was sent.
     fn send(
         &mut self,
         mut command: Command,
         state_published_ns: u64,
         received_ns: u64,
         end_of_run: bool,
-    ) -> anyhow::Result<()> {
+    ) -> anyhow::Result<u64> {
         command.t_published_ns = monotonic_ns();
         self.bus.send(command)?;
         self.last_sent = Some((command.seq, state_published_ns, command.t_published_ns));
@@ -446,10 +450,7 @@ impl<L: BusLaw> ControllerLoop<L> {
         if end_of_run {
             self.counters.end_of_run = true;
         }
-        // Before the progress note: a summary on disk then promises the intervals before it.
-        self.rec.rotate_due(command.t_published_ns);
-        self.send_progress(command.t_published_ns);
-        Ok(())
+        Ok(command.t_published_ns)
     }
 
     /// Counts gaps in `state`'s seq, and starts the law over when the plant does.
