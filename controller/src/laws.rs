@@ -62,7 +62,8 @@ impl Default for Stage1State {
 }
 
 /// Stage 1: `u = lambda1 sat((E* - E1)/band) sign(th1' cos th1) - kx x - kv x'`, the sign with
-/// hysteresis (or a boundary layer when `rate_band > 0`).
+/// hysteresis (or a boundary layer when `rate_band > 0`), the `sat` kept from draining where
+/// `cos th1 < drain_min_cos`.
 #[inline]
 pub fn stage1(model: &Model, cfg: &Stage1Config, st: &mut Stage1State, s: &Vector6<f64>) -> f64 {
     let e = rod1_energy(model, s);
@@ -83,7 +84,13 @@ pub fn stage1(model: &Model, cfg: &Stage1Config, st: &mut Stage1State, s: &Vecto
         let power = (c.p1 * s[3] * s[2].cos() + c.p2 * s[5] * s[4].cos()) / (c.p1 + c.p2);
         -cfg.settle_gain * soft_sign(power, SETTLE_RATE_BAND)
     } else {
-        cfg.lambda * soft_sign(cfg.energy_target - e, cfg.energy_band) * sign
+        let amplitude = soft_sign(cfg.energy_target - e, cfg.energy_band);
+        let amplitude = if s[2].cos() < cfg.drain_min_cos {
+            amplitude.max(0.0)
+        } else {
+            amplitude
+        };
+        cfg.lambda * amplitude * sign
     };
     // Rail-aware: fade an outward pump when the cart would stop near the rail end.
     let stop = s[0] + s[1] * s[1].abs() / (2.0 * cfg.stop_decel);

@@ -118,6 +118,12 @@ pub struct Stage1Config {
     pub settle_energy: f64,
     /// Amplitude of the drain, m/s^2.
     pub settle_gain: f64,
+    /// The relay drains rod 1 (energy above target) only where `cos th1` is at least this;
+    /// lower it only pumps (-1 = drains anywhere). Through the bottom rod 1 is fastest, and
+    /// there the energy leans most on the kinetic term, `a/p1` of the model: a rig whose rod 1
+    /// is shorter than believed reads above target there and was drained where a push does
+    /// the most.
+    pub drain_min_cos: f64,
 }
 
 /// How stage 2 holds rod 1.
@@ -365,6 +371,7 @@ impl Default for Stage1Config {
             fade_end: 0.4,
             settle_energy: 0.5,
             settle_gain: 6.0,
+            drain_min_cos: -0.5,
         }
     }
 }

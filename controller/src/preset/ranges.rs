@@ -12,7 +12,7 @@ pub(super) const OFF: f64 = 1e9;
 pub(super) const ACCEL: f64 = 1e3;
 
 impl Stage1Config {
-    pub(super) fn ranges(&self) -> [KeyRange; 12] {
+    pub(super) fn ranges(&self) -> [KeyRange; 13] {
         [
             ("stage1.lambda", self.lambda, 0.0, ACCEL),
             ("stage1.energy_target", self.energy_target, -1.0, 10.0),
@@ -26,6 +26,7 @@ impl Stage1Config {
             ("stage1.fade_end", self.fade_end, 0.0, 2.0 * OFF),
             ("stage1.settle_energy", self.settle_energy, 0.0, 100.0),
             ("stage1.settle_gain", self.settle_gain, 0.0, ACCEL),
+            ("stage1.drain_min_cos", self.drain_min_cos, -1.0, 1.0),
         ]
     }
 }
