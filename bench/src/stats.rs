@@ -35,6 +35,42 @@ pub fn stats_of_values(values: impl IntoIterator<Item = u64>) -> Stats {
     Stats::of(&h)
 }
 
+/// Order statistics of a set of values (empty sets give `None`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Spread {
+    pub n: usize,
+    pub min: f64,
+    /// Quartiles by linear interpolation between order statistics.
+    pub q1: f64,
+    pub median: f64,
+    pub q3: f64,
+    pub max: f64,
+}
+
+impl Spread {
+    /// The spread of the finite values in `values`.
+    pub fn of(values: impl IntoIterator<Item = f64>) -> Option<Self> {
+        let mut v: Vec<f64> = values.into_iter().filter(|x| x.is_finite()).collect();
+        if v.is_empty() {
+            return None;
+        }
+        v.sort_by(f64::total_cmp);
+        let at = |q: f64| {
+            let pos = q * (v.len() - 1) as f64;
+            let (lo, hi) = (pos.floor() as usize, pos.ceil() as usize);
+            v[lo] + (v[hi] - v[lo]) * (pos - lo as f64)
+        };
+        Some(Self {
+            n: v.len(),
+            min: v[0],
+            q1: at(0.25),
+            median: at(0.5),
+            q3: at(0.75),
+            max: v[v.len() - 1],
+        })
+    }
+}
+
 /// One figure beside its floor: `ratio = figure / floor` for p50, p99 and p99.9
 /// (`None` where the floor is 0 or either side is empty).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
@@ -76,6 +112,19 @@ pub fn fmt_ratio(r: Option<f64>) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_spread_interpolates_the_quartiles_between_order_statistics() {
+        let s = Spread::of([4.0, 1.0, 3.0, 2.0, 5.0, f64::NAN]).expect("values");
+        assert_eq!(s.n, 5);
+        assert_eq!(
+            (s.min, s.q1, s.median, s.q3, s.max),
+            (1.0, 2.0, 3.0, 4.0, 5.0)
+        );
+        let even = Spread::of([1.0, 2.0, 3.0, 4.0]).expect("values");
+        assert_eq!((even.q1, even.median, even.q3), (1.75, 2.5, 3.25));
+        assert!(Spread::of([f64::NAN]).is_none());
+    }
 
     #[test]
     fn percentiles_of_one_to_a_thousand_are_exact() {

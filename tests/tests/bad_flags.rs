@@ -107,7 +107,14 @@ const SUBCOMMANDS: &[(&str, &str, &[&str])] = &[
     (
         "bench",
         "transports",
-        &["steps", "payloads", "loops", "plant-cpu", "controller-cpu"],
+        &[
+            "steps",
+            "rounds",
+            "payloads",
+            "loops",
+            "plant-cpu",
+            "controller-cpu",
+        ],
     ),
     (
         "bench",

@@ -55,7 +55,8 @@ fn run_bench(out: &std::path::Path) -> Value {
 fn every_transport_computes_the_in_process_commands() {
     let out = std::env::temp_dir().join(format!("dip-transports-test-{}", std::process::id()));
     let r = run_bench(&out);
-    assert_eq!(r["schema"], "dip.bench.transports/1");
+    assert_eq!(r["schema"], "dip.bench.transports/2");
+    assert_eq!(r["rounds"], 1);
     assert_eq!(r["steps"], STEPS);
     let warmup = r["warmup_steps"].as_u64().expect("warmup_steps");
     let digest = &r["reference"]["command_digest"];
@@ -102,6 +103,20 @@ fn every_transport_computes_the_in_process_commands() {
     for t in ["shm", "iox", "uds", "udp"] {
         assert!(cases.iter().any(|c| c["transport"] == t), "{t} ran");
     }
+    // One round: each case's figures over the rounds are its own.
+    let over = r["over_rounds"].as_array().expect("over_rounds");
+    assert_eq!(over.len(), cases.len());
+    for (o, c) in over.iter().zip(cases) {
+        assert_eq!(
+            (&o["transport"], &o["payload_bytes"]),
+            (&c["transport"], &c["payload_bytes"])
+        );
+        assert_eq!(
+            o["round_trip_p50_ns"]["median"].as_f64(),
+            c["round_trip"]["p50"].as_f64()
+        );
+        assert_eq!(o["all_match_reference"], true);
+    }
 
     let scale = r["scale"].as_array().expect("scale");
     assert_eq!(scale.len(), 1);
@@ -120,6 +135,66 @@ fn every_transport_computes_the_in_process_commands() {
     assert!(r["environment"]["cpu_model"].is_string());
     check_realtime(&r["realtime"]);
     let _ = std::fs::remove_dir_all(&out);
+}
+
+/// With `--rounds 3` every case runs once a round, the floor first, and a case's ratio to the
+/// floor is taken against the floor of its own round; the figures over the rounds are the
+/// spread of those.
+#[test]
+fn rounds_pair_each_case_with_the_floor_of_its_own_round() {
+    let dir = std::env::temp_dir().join(format!("dip-transports-rounds-{}", std::process::id()));
+    let json = dir.join("r.json");
+    let output = Command::new(bin("bench"))
+        .args(["transports", "--steps", "40", "--rounds", "3"])
+        .args(["--transports", "shm,iox", "--waits", "spin"])
+        .args(["--payloads", "0", "--reads", "roi", "--loops", "0"])
+        .args(["--realtime-s", "0", "--no-plots", "--out-dir"])
+        .arg(&dir)
+        .arg("--json")
+        .arg(&json)
+        .output()
+        .expect("bench runs");
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let r: Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).expect("report")).expect("JSON");
+    assert_eq!(r["rounds"], 3);
+    let cases = r["cases"].as_array().expect("cases");
+    let order: Vec<(u64, &str)> = cases
+        .iter()
+        .map(|c| (n(&c["round"]), c["transport"].as_str().expect("transport")))
+        .collect();
+    let expected = [0, 1, 2].into_iter().flat_map(|k| [(k, "shm"), (k, "iox")]);
+    assert_eq!(order, expected.collect::<Vec<_>>());
+    let p50 = |c: &Value| n(&c["round_trip"]["p50"]) as f64;
+    let mut ratios = Vec::new();
+    for pair in cases.chunks(2) {
+        let (floor, iox) = (&pair[0], &pair[1]);
+        assert_eq!(iox["matches_reference"], true);
+        assert_eq!(floor["vs_floor"]["p50"].as_f64(), Some(1.0));
+        let ratio = p50(iox) / p50(floor);
+        assert_eq!(
+            iox["vs_floor"]["p50"].as_f64(),
+            Some(ratio),
+            "its own round's floor"
+        );
+        ratios.push(ratio);
+    }
+    ratios.sort_by(f64::total_cmp);
+    let over = r["over_rounds"].as_array().expect("over_rounds");
+    assert_eq!(over.len(), 2);
+    let iox = &over[1];
+    assert_eq!(iox["transport"], "iox");
+    assert_eq!((n(&iox["rounds"]), n(&iox["ok_rounds"])), (3, 3));
+    assert_eq!(iox["all_match_reference"], true);
+    let spread = &iox["vs_floor_p50"];
+    let got = ["min", "median", "max"].map(|k| spread[k].as_f64().expect("spread"));
+    assert_eq!(got, [ratios[0], ratios[1], ratios[2]]);
+    assert_eq!(over[0]["vs_floor_p50"]["max"].as_f64(), Some(1.0));
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 fn n(v: &Value) -> u64 {

@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 
 use super::{LoopOptions, run_once};
 use crate::WaitMode;
-use crate::stats::fmt_us;
+use crate::stats::{Spread, fmt_us};
 
 /// The fewest ticks a slice may have: below this its p50 is no figure.
 const MIN_SLICE_TICKS: f64 = 100.0;
@@ -32,42 +32,6 @@ pub struct Slice {
     pub control_law_p99_ns: u64,
     /// Ticks the loop missed in the slice (after its warm-up).
     pub misses: u64,
-}
-
-/// Order statistics of a set of values (empty sets give `None`).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Spread {
-    pub n: usize,
-    pub min: f64,
-    /// Quartiles by linear interpolation between order statistics.
-    pub q1: f64,
-    pub median: f64,
-    pub q3: f64,
-    pub max: f64,
-}
-
-impl Spread {
-    /// The spread of the finite values in `values`.
-    pub fn of(values: impl IntoIterator<Item = f64>) -> Option<Self> {
-        let mut v: Vec<f64> = values.into_iter().filter(|x| x.is_finite()).collect();
-        if v.is_empty() {
-            return None;
-        }
-        v.sort_by(f64::total_cmp);
-        let at = |q: f64| {
-            let pos = q * (v.len() - 1) as f64;
-            let (lo, hi) = (pos.floor() as usize, pos.ceil() as usize);
-            v[lo] + (v[hi] - v[lo]) * (pos - lo as f64)
-        };
-        Some(Self {
-            n: v.len(),
-            min: v[0],
-            q1: at(0.25),
-            median: at(0.5),
-            q3: at(0.75),
-            max: v[v.len() - 1],
-        })
-    }
 }
 
 /// Ranks of `v` from 0, ties sharing their mean rank.
@@ -253,19 +217,6 @@ pub fn run(
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn the_spread_interpolates_the_quartiles_between_order_statistics() {
-        let s = Spread::of([4.0, 1.0, 3.0, 2.0, 5.0, f64::NAN]).expect("values");
-        assert_eq!(s.n, 5);
-        assert_eq!(
-            (s.min, s.q1, s.median, s.q3, s.max),
-            (1.0, 2.0, 3.0, 4.0, 5.0)
-        );
-        let even = Spread::of([1.0, 2.0, 3.0, 4.0]).expect("values");
-        assert_eq!((even.q1, even.median, even.q3), (1.75, 2.5, 3.25));
-        assert!(Spread::of([f64::NAN]).is_none());
-    }
 
     #[test]
     fn rank_correlation_follows_order_not_size_and_shares_ties() {

@@ -30,7 +30,7 @@ use crate::outputs::{OutputArgs, PlotArgs};
 use crate::stats::Ratios;
 use link::{ReadMode, Transport};
 use orchestrate::{LoopOutcome, LoopSpec, RunSettings};
-use report::{CaseReport, Reference, ScaleLoop, ScaleReport, TransportsReport};
+use report::{CaseReport, CaseRounds, Reference, ScaleLoop, ScaleReport, TransportsReport};
 
 /// Arguments of `bench transports`.
 #[derive(Debug, clap::Args)]
@@ -41,6 +41,10 @@ pub struct TransportsArgs {
     /// Lockstep steps of every loop [10, 10000000].
     #[arg(long, default_value_t = 5000, value_parser = within(10u64, 10_000_000))]
     pub steps: u64,
+    /// Rounds of the lockstep cases [1, 100]: each round runs every case once, the floor of
+    /// each payload first, and a case's ratio to the floor is taken against its own round's.
+    #[arg(long, default_value_t = 1, value_parser = within(1usize, 100))]
+    pub rounds: usize,
     /// Transports to compare.
     #[arg(
         long,
@@ -157,8 +161,14 @@ fn steps_per_s(o: &LoopOutcome) -> f64 {
     o.plant.steps as f64 / (o.plant.elapsed_ns.max(1) as f64 * 1e-9)
 }
 
-fn case_report(spec: &LoopSpec, outcome: anyhow::Result<LoopOutcome>, r: &Reference) -> CaseReport {
+fn case_report(
+    spec: &LoopSpec,
+    round: usize,
+    outcome: anyhow::Result<LoopOutcome>,
+    r: &Reference,
+) -> CaseReport {
     let mut case = CaseReport {
+        round,
         transport: spec.transport,
         wait: spec.wait,
         payload_bytes: spec.payload,
@@ -195,18 +205,18 @@ fn case_report(spec: &LoopSpec, outcome: anyhow::Result<LoopOutcome>, r: &Refere
     case
 }
 
-/// Puts each case's round trip beside the floor's of the same payload and read mode.
+/// Puts each case's round trip beside the floor's of the same payload, read mode and round.
 fn add_floor_ratios(cases: &mut [CaseReport]) {
     let floors: Vec<_> = cases
         .iter()
         .filter(|c| c.transport == Transport::Shm)
-        .filter_map(|c| Some((c.payload_bytes, c.read, c.round_trip?)))
+        .filter_map(|c| Some((c.payload_bytes, c.read, c.round, c.round_trip?)))
         .collect();
     for case in cases.iter_mut() {
         let floor = floors
             .iter()
-            .find(|(p, r, _)| *p == case.payload_bytes && *r == case.read);
-        if let (Some((_, _, floor)), Some(rt)) = (floor, &case.round_trip) {
+            .find(|(p, r, k, _)| *p == case.payload_bytes && *r == case.read && *k == case.round);
+        if let (Some((_, _, _, floor)), Some(rt)) = (floor, &case.round_trip) {
             case.vs_floor = Some(Ratios::of(rt, floor));
         }
     }
@@ -257,6 +267,41 @@ fn scale_report(
     report
 }
 
+/// Every lockstep case of every round, in the order they ran.
+fn lockstep_cases(
+    args: &TransportsArgs,
+    settings: &RunSettings,
+    reference: &Reference,
+) -> Vec<CaseReport> {
+    let mut reports = Vec::new();
+    for round in 0..args.rounds {
+        for spec in cases(args) {
+            let of_rounds = if args.rounds > 1 {
+                format!(", round {}/{}", round + 1, args.rounds)
+            } else {
+                String::new()
+            };
+            eprintln!(
+                "bench transports: {} {} payload {} B, {} read{of_rounds}",
+                spec.transport.as_str(),
+                spec.wait.as_str(),
+                spec.payload,
+                spec.read.as_str()
+            );
+            if let Some(why) = skip_reason(&spec) {
+                let mut case = case_report(&spec, round, Err(anyhow::anyhow!("{why}")), reference);
+                case.outcome = "skipped".into();
+                reports.push(case);
+                continue;
+            }
+            let outcome = orchestrate::run_loops("case", &[spec], settings)
+                .and_then(|mut v| v.pop().ok_or_else(|| anyhow::anyhow!("no outcome")));
+            reports.push(case_report(&spec, round, outcome, reference));
+        }
+    }
+    reports
+}
+
 /// Runs `bench transports`.
 pub fn run(args: TransportsArgs) -> anyhow::Result<ExitCode> {
     realtime_runs::validate(&args.realtime)?;
@@ -269,26 +314,9 @@ pub fn run(args: TransportsArgs) -> anyhow::Result<ExitCode> {
         rate_hz: None,
     };
     let reference = reference(args.steps)?;
-    let mut reports = Vec::new();
-    for spec in cases(&args) {
-        eprintln!(
-            "bench transports: {} {} payload {} B, {} read",
-            spec.transport.as_str(),
-            spec.wait.as_str(),
-            spec.payload,
-            spec.read.as_str()
-        );
-        if let Some(why) = skip_reason(&spec) {
-            let mut case = case_report(&spec, Err(anyhow::anyhow!("{why}")), &reference);
-            case.outcome = "skipped".into();
-            reports.push(case);
-            continue;
-        }
-        let outcome = orchestrate::run_loops("case", &[spec], &settings)
-            .and_then(|mut v| v.pop().ok_or_else(|| anyhow::anyhow!("no outcome")));
-        reports.push(case_report(&spec, outcome, &reference));
-    }
+    let mut reports = lockstep_cases(&args, &settings, &reference);
     add_floor_ratios(&mut reports);
+    let rounds = CaseRounds::of_all(&reports);
     let mut scale = Vec::new();
     for &n in args.loops.iter().filter(|&&n| n > 0) {
         eprintln!(
@@ -323,7 +351,9 @@ pub fn run(args: TransportsArgs) -> anyhow::Result<ExitCode> {
         steps: settings.steps,
         warmup_steps: settings.warmup,
         reference,
+        rounds: args.rounds,
         cases: reports,
+        over_rounds: rounds,
         scale,
         realtime,
     };

@@ -5,19 +5,24 @@ use std::path::Path;
 use plant::runtime::timing;
 
 use super::link::{ReadMode, Transport};
-use super::report::{CaseReport, TransportsReport};
+use super::report::{CaseRounds, TransportsReport};
 use crate::WaitMode;
 use crate::plot::{self, Series};
-use crate::stats::{fmt_ratio, fmt_us};
+use crate::stats::{Spread, fmt_ratio, fmt_us};
 
-fn opt_us(v: Option<u64>) -> String {
-    v.map_or_else(|| "-".to_owned(), fmt_us)
-}
-
-/// The table: one line per case, then one per side-by-side run.
+/// The table: one line per case (with several rounds, the medians over them and the paired
+/// ratio's quartiles), then one per side-by-side run.
 pub fn table(r: &TransportsReport) -> String {
-    let mut out = format!(
-        "{:<5} {:<5} {:>9} {:<4} {:>10} {:>9} {:>9} {:>9} {:>8} {:>5}  (us; {} lockstep steps)\n",
+    let several = r.rounds > 1;
+    let mut out = String::new();
+    if several {
+        out += &format!(
+            "medians over {} rounds; vs floor: this round's floor, quartiles over the rounds\n",
+            r.rounds
+        );
+    }
+    out += &format!(
+        "{:<5} {:<5} {:>9} {:<4} {:>10} {:>9} {:>9} {:>9} {:>8} {:>13} {:>5}  (us; {} lockstep steps)\n",
         "tr",
         "wait",
         "payload",
@@ -27,32 +32,43 @@ pub fn table(r: &TransportsReport) -> String {
         "rt p99",
         "ctl p50",
         "vs floor",
+        if several { "q1-q3" } else { "" },
         "same",
         r.steps
     );
-    for c in &r.cases {
-        let rt = c.round_trip.as_ref();
-        let same = match (c.matches_reference, c.payload_mismatches) {
-            (Some(true), Some(0)) => "yes",
-            (None, _) => "-",
-            _ => "NO",
+    let us = |s: &Option<Spread>| s.map_or_else(|| "-".to_owned(), |s| fmt_us(s.median as u64));
+    for c in &r.over_rounds {
+        let same = match (c.ok_rounds, c.all_match_reference) {
+            (0, _) => "-",
+            (_, true) => "yes",
+            (_, false) => "NO",
+        };
+        let quartiles = match c.vs_floor_p50.filter(|_| several) {
+            Some(v) => format!("{:.2}-{:.2}x", v.q1, v.q3),
+            None => String::new(),
         };
         out += &format!(
-            "{:<5} {:<5} {:>9} {:<4} {:>10} {:>9} {:>9} {:>9} {:>8} {:>5}",
+            "{:<5} {:<5} {:>9} {:<4} {:>10} {:>9} {:>9} {:>9} {:>8} {:>13} {:>5}",
             c.transport.as_str(),
             c.wait.as_str(),
             c.payload_bytes,
             c.read.as_str(),
             c.steps_per_s
-                .map_or_else(|| "-".to_owned(), |s| format!("{s:.0}")),
-            opt_us(rt.map(|s| s.p50)),
-            opt_us(rt.map(|s| s.p99)),
-            opt_us(c.controller_time.as_ref().map(|s| s.p50)),
-            fmt_ratio(c.vs_floor.and_then(|v| v.p50)),
+                .map_or_else(|| "-".to_owned(), |s| format!("{:.0}", s.median)),
+            us(&c.round_trip_p50_ns),
+            us(&c.round_trip_p99_ns),
+            us(&c.controller_time_p50_ns),
+            fmt_ratio(c.vs_floor_p50.map(|v| v.median)),
+            quartiles,
             same,
         );
-        if let Some(e) = &c.error {
-            out += &format!("  {}: {}", c.outcome, e.lines().next().unwrap_or(""));
+        let failed = r.cases.iter().find(|k| {
+            k.error.is_some()
+                && (k.transport, k.wait, k.payload_bytes, k.read)
+                    == (c.transport, c.wait, c.payload_bytes, c.read)
+        });
+        if let Some(e) = failed.and_then(|k| Some((k, k.error.as_ref()?))) {
+            out += &format!("  {}: {}", e.0.outcome, e.1.lines().next().unwrap_or(""));
         }
         out.push('\n');
     }
@@ -141,7 +157,7 @@ pub fn write_outputs(
     if !no_plots {
         for read in [ReadMode::Full, ReadMode::Roi] {
             for (q, pick) in [("p50", Pick::P50), ("p99", Pick::P99)] {
-                let series = payload_series(&r.cases, read, pick);
+                let series = payload_series(&r.over_rounds, read, pick);
                 if series.is_empty() {
                     continue;
                 }
@@ -181,9 +197,9 @@ enum Pick {
     P99,
 }
 
-/// The round trip (us) at `pick` against frame bytes, one colour per transport, solid for
-/// spin and dashed for event.
-fn payload_series(cases: &[CaseReport], read: ReadMode, pick: Pick) -> Vec<Series> {
+/// The round trip (us) at `pick` (its median over the rounds) against frame bytes, one colour
+/// per transport, solid for spin and dashed for event.
+fn payload_series(cases: &[CaseRounds], read: ReadMode, pick: Pick) -> Vec<Series> {
     let transports = [
         Transport::Shm,
         Transport::Iox,
@@ -197,12 +213,11 @@ fn payload_series(cases: &[CaseReport], read: ReadMode, pick: Pick) -> Vec<Serie
                 .iter()
                 .filter(|c| c.transport == t && c.wait == w && c.read == read)
                 .filter_map(|c| {
-                    let rt = c.round_trip?;
                     let ns = match pick {
-                        Pick::P50 => rt.p50,
-                        Pick::P99 => rt.p99,
+                        Pick::P50 => c.round_trip_p50_ns?,
+                        Pick::P99 => c.round_trip_p99_ns?,
                     };
-                    Some((c.frame_bytes as f64, ns as f64 / 1e3))
+                    Some((c.frame_bytes as f64, ns.median / 1e3))
                 })
                 .collect();
             if !points.is_empty() {

@@ -8,10 +8,10 @@ use super::link::{ReadMode, Transport};
 use super::paced::RealtimeFigures;
 use crate::WaitMode;
 use crate::environment::Environment;
-use crate::stats::{Ratios, Stats};
+use crate::stats::{Ratios, Spread, Stats};
 
 /// The report's format name; a change of meaning changes its number.
-pub const SCHEMA: &str = "dip.bench.transports/1";
+pub const SCHEMA: &str = "dip.bench.transports/2";
 
 /// The whole report.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -29,8 +29,14 @@ pub struct TransportsReport {
     /// The same loop in one process (`controller simulate`'s closed loop, no transport): what
     /// every loop over a transport must reproduce bit for bit.
     pub reference: Reference,
-    /// One entry per transport, wake-up, payload size and read mode.
+    /// How many times every lockstep case ran (`--rounds`), interleaved: round after round.
+    pub rounds: usize,
+    /// One entry per transport, wake-up, payload size, read mode and round, in the order they
+    /// ran.
     pub cases: Vec<CaseReport>,
+    /// One entry per transport, wake-up, payload size and read mode: its figures over the
+    /// rounds (with one round, that round's).
+    pub over_rounds: Vec<CaseRounds>,
     /// iceoryx2 loops side by side, one entry per number of loops.
     pub scale: Vec<ScaleReport>,
     /// The same loops paced by the clock (`None` with `--realtime-s 0`).
@@ -48,9 +54,11 @@ pub struct Reference {
     pub command_digest: u64,
 }
 
-/// One loop over one transport.
+/// One loop over one transport, in one round.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CaseReport {
+    /// The round it ran in, from 0.
+    pub round: usize,
     pub transport: Transport,
     /// `spin` (busy-poll) or `event` (blocking wake-up: iceoryx2 events, `ppoll` on a socket).
     pub wait: WaitMode,
@@ -77,7 +85,7 @@ pub struct CaseReport {
     /// `controller::answer::decide` (the intake check, the law, the guard).
     #[serde(default)]
     pub law: Option<Stats>,
-    /// Round trip over the physical floor's (`shm`) of the same payload and read mode.
+    /// Round trip over the physical floor's (`shm`) of the same payload, read mode and round.
     pub vs_floor: Option<Ratios>,
     /// Frames whose payload (the part read) was not the bytes written for that step: 0.
     pub payload_mismatches: Option<u64>,
@@ -85,6 +93,75 @@ pub struct CaseReport {
     pub matches_reference: Option<bool>,
     pub command_digest: Option<u64>,
     pub final_state: Option<[f64; 6]>,
+}
+
+/// One case over the rounds it ran in. A shared host moves the cost of moving bytes between
+/// cores by 2-4x from one second to the next (which cores the two vCPUs land on), so one
+/// run's ratio to a floor measured seconds earlier can read anything in that range; the ratio
+/// taken within each round, a few seconds apart at most, and its spread over the rounds are
+/// the figures to read.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CaseRounds {
+    pub transport: Transport,
+    pub wait: WaitMode,
+    pub payload_bytes: usize,
+    pub read: ReadMode,
+    pub frame_bytes: usize,
+    /// Rounds it ran in, and of them those that ran (`ok`).
+    pub rounds: usize,
+    pub ok_rounds: usize,
+    /// Over the rounds that ran: steps/s, the round trip's p50 and p99 (ns), the controller's
+    /// share p50 (ns), and the round trip p50 over the floor's of the same round.
+    pub steps_per_s: Option<Spread>,
+    pub round_trip_p50_ns: Option<Spread>,
+    pub round_trip_p99_ns: Option<Spread>,
+    pub controller_time_p50_ns: Option<Spread>,
+    pub vs_floor_p50: Option<Spread>,
+    /// Every round that ran reproduced the reference and saw only the payloads written.
+    pub all_match_reference: bool,
+}
+
+impl CaseRounds {
+    /// The cases of `cases` grouped over their rounds, in the order they first ran (pure).
+    pub fn of_all(cases: &[CaseReport]) -> Vec<Self> {
+        let key = |c: &CaseReport| (c.transport, c.wait, c.payload_bytes, c.read);
+        let mut keys = Vec::new();
+        for c in cases {
+            if !keys.contains(&key(c)) {
+                keys.push(key(c));
+            }
+        }
+        keys.into_iter()
+            .map(|k| {
+                let of: Vec<&CaseReport> = cases.iter().filter(|c| key(c) == k).collect();
+                Self::of(&of)
+            })
+            .collect()
+    }
+
+    fn of(rounds: &[&CaseReport]) -> Self {
+        let ok: Vec<&&CaseReport> = rounds.iter().filter(|c| c.outcome == "ok").collect();
+        let spread =
+            |f: &dyn Fn(&CaseReport) -> Option<f64>| Spread::of(ok.iter().filter_map(|c| f(c)));
+        let first = rounds[0];
+        Self {
+            transport: first.transport,
+            wait: first.wait,
+            payload_bytes: first.payload_bytes,
+            read: first.read,
+            frame_bytes: first.frame_bytes,
+            rounds: rounds.len(),
+            ok_rounds: ok.len(),
+            steps_per_s: spread(&|c| c.steps_per_s),
+            round_trip_p50_ns: spread(&|c| c.round_trip.map(|s| s.p50 as f64)),
+            round_trip_p99_ns: spread(&|c| c.round_trip.map(|s| s.p99 as f64)),
+            controller_time_p50_ns: spread(&|c| c.controller_time.map(|s| s.p50 as f64)),
+            vs_floor_p50: spread(&|c| c.vs_floor.and_then(|v| v.p50)),
+            all_match_reference: ok
+                .iter()
+                .all(|c| c.matches_reference == Some(true) && c.payload_mismatches == Some(0)),
+        }
+    }
 }
 
 /// iceoryx2 loops side by side in lockstep (each its own loop name and services, every plant
