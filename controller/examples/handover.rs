@@ -1,6 +1,6 @@
 //! Diagnosis: the true state at each random rig's first stage-1 -> stage-2 hand-over (cart,
 //! rods, quasi-car `xi` and its rate, rod 2's energy) beside the outcome, one line a rig.
-//! `handover N SEED [PRESET]`.
+//! `handover N SEED [PRESET] [told]`.
 use controller::Config;
 use controller::campaign::{self, RigRanges};
 use controller::closed_loop;
@@ -11,7 +11,8 @@ fn main() -> anyhow::Result<()> {
     let seed: u64 = args.get(2).map_or(Ok(12), |s| s.parse())?;
     let preset = args.get(3).map_or("default", String::as_str);
     let config = Config::load(preset)?;
-    let cases = campaign::rig_random_cases(n, seed, &RigRanges::RIG, false);
+    let told = args.get(4).is_some_and(|s| s == "told");
+    let cases = campaign::rig_random_cases(n, seed, &RigRanges::RIG, told);
     println!("i ok guard1s x v th1 w1 th2 w2 xi xid e2");
     for (i, c) in cases.iter().enumerate() {
         let mut rc = c.run_config(&config);
