@@ -95,11 +95,11 @@ pub struct CaseReport {
     pub final_state: Option<[f64; 6]>,
 }
 
-/// One case over the rounds it ran in. A shared host moves the cost of moving bytes between
-/// cores by 2-4x from one second to the next (which cores the two vCPUs land on), so one
-/// run's ratio to a floor measured seconds earlier can read anything in that range; the ratio
-/// taken within each round, a few seconds apart at most, and its spread over the rounds are
-/// the figures to read.
+/// One case over the rounds it ran in. A shared host can move the cost of moving bytes
+/// between the two cores by 2-4x from one second to the next (most likely where it places the
+/// two vCPUs), so one run's ratio to a floor measured seconds earlier can read anything in
+/// that range; the ratio taken within each round, a few seconds apart at most, and its spread
+/// over the rounds are the figures to read.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CaseRounds {
     pub transport: Transport,
