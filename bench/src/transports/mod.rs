@@ -422,6 +422,28 @@ mod tests {
     }
 
     #[test]
+    fn a_case_over_rounds_names_its_first_failed_round() {
+        let spec = LoopSpec {
+            transport: Transport::Udp,
+            wait: WaitMode::Spin,
+            payload: 0,
+            read: ReadMode::Full,
+        };
+        let r = Reference {
+            final_state: [0.0; 6],
+            command_digest: 0,
+        };
+        let mut skipped = case_report(&spec, 0, Err(anyhow::anyhow!("no room")), &r);
+        skipped.outcome = "skipped".into();
+        let failed = case_report(&spec, 1, Err(anyhow::anyhow!("peer lost")), &r);
+        let over = CaseRounds::of_all(&[skipped, failed]);
+        assert_eq!(over.len(), 1);
+        assert_eq!((over[0].rounds, over[0].ok_rounds), (2, 0));
+        assert_eq!(over[0].first_failure.as_deref(), Some("skipped: no room"));
+        assert!(over[0].vs_floor_p50.is_none());
+    }
+
+    #[test]
     fn only_udp_can_be_skipped() {
         let spec = |transport| LoopSpec {
             transport,

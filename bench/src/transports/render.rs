@@ -62,13 +62,8 @@ pub fn table(r: &TransportsReport) -> String {
             quartiles,
             same,
         );
-        let failed = r.cases.iter().find(|k| {
-            k.error.is_some()
-                && (k.transport, k.wait, k.payload_bytes, k.read)
-                    == (c.transport, c.wait, c.payload_bytes, c.read)
-        });
-        if let Some(e) = failed.and_then(|k| Some((k, k.error.as_ref()?))) {
-            out += &format!("  {}: {}", e.0.outcome, e.1.lines().next().unwrap_or(""));
+        if let Some(e) = &c.first_failure {
+            out += &format!("  {}", e.lines().next().unwrap_or(""));
         }
         out.push('\n');
     }

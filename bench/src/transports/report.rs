@@ -119,6 +119,8 @@ pub struct CaseRounds {
     pub vs_floor_p50: Option<Spread>,
     /// Every round that ran reproduced the reference and saw only the payloads written.
     pub all_match_reference: bool,
+    /// The first round that did not run: its outcome and why (`skipped: ...`, `error: ...`).
+    pub first_failure: Option<String>,
 }
 
 impl CaseRounds {
@@ -160,6 +162,9 @@ impl CaseRounds {
             all_match_reference: ok
                 .iter()
                 .all(|c| c.matches_reference == Some(true) && c.payload_mismatches == Some(0)),
+            first_failure: rounds
+                .iter()
+                .find_map(|c| Some(format!("{}: {}", c.outcome, c.error.as_ref()?))),
         }
     }
 }
