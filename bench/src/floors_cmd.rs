@@ -124,5 +124,6 @@ pub fn measure_floors(
     Ok(crate::report::Floors {
         periodic: periodic.summary(method, plant_cpu, warmup_ticks),
         pingpong: pingpong.summary(&cfg),
+        cache: None,
     })
 }

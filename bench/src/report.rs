@@ -12,6 +12,7 @@ use hdrhistogram::serialization::interval_log::{IntervalLogWriterBuilder, Tag};
 use serde::{Deserialize, Serialize};
 
 use crate::environment::Environment;
+use crate::floor_cache::CacheFloorSummary;
 use crate::floor_periodic::PeriodicSummary;
 use crate::floor_pingpong::PingPongSummary;
 use crate::stats::{Ratios, Stats, fmt_ratio, fmt_us};
@@ -91,6 +92,10 @@ pub struct Budget {
 pub struct Floors {
     pub periodic: PeriodicSummary,
     pub pingpong: PingPongSummary,
+    /// What a wait between states does to memory touched before it, on the controller's core
+    /// (`bench loop` only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cache: Option<CacheFloorSummary>,
 }
 
 /// Our figures over the floors' (p50, p99, p99.9).
@@ -347,6 +352,23 @@ fn figure_rows(out: &mut String, r: &LoopReport) {
     for (name, stats) in floor_rows {
         row(out, name, stats, None);
     }
+    if let Some(c) = &fl.cache {
+        let kib = c.working_set_bytes / 1024;
+        row(
+            out,
+            &format!("{kib} KiB re-read, back to back"),
+            &c.back_to_back,
+            None,
+        );
+        for g in &c.after_gap {
+            let name = format!(
+                "{kib} KiB re-read after {} us {}",
+                fmt_us(g.gap_ns),
+                c.wait.as_str()
+            );
+            row(out, &name, &g.reread, None);
+        }
+    }
 }
 
 /// The deadline budget, the misses beside the floors', and the targets.
@@ -524,6 +546,17 @@ mod tests {
                 pong_to_ping: Stats::default(),
                 ping_ticks: periodic(&lateness),
             },
+            cache: Some(CacheFloorSummary {
+                cpu: Some(1),
+                wait: WaitMode::Spin,
+                working_set_bytes: 16384,
+                samples: 3,
+                back_to_back: stats_of_values([100, 110, 120]),
+                after_gap: vec![crate::floor_cache::GapFigures {
+                    gap_ns: 1_000_000,
+                    reread: stats_of_values([300, 900, 2500]),
+                }],
+            }),
         };
         let budget = Budget {
             misses: 3,

@@ -10,6 +10,7 @@ use plant::runner::ClockMode;
 use super::LoopOptions;
 use crate::WaitMode;
 use crate::environment::Granted;
+use crate::floor_cache::{self, CacheFloorConfig, CacheFloorSummary};
 use crate::floor_periodic::{self, PeriodicRecord, SleepMethod};
 use crate::floor_pingpong::{self, PingPongConfig, PingPongRecord};
 use crate::harness::{
@@ -91,6 +92,7 @@ pub fn measure_floors(
         ),
     );
     let pingpong = floor_pingpong::measure(&pp_cfg)?;
+    let cache = measure_cache_floor(opts, schedule, progress)?;
     if opts.rt_priority.is_some() {
         crate::rt::reset_scheduler();
     }
@@ -98,10 +100,42 @@ pub fn measure_floors(
         summaries: Floors {
             periodic: periodic.summary(method, Some(opts.plant_cpu), warmup_ticks),
             pingpong: pingpong.summary(&pp_cfg),
+            cache: Some(cache),
         },
         periodic,
         pingpong,
     })
+}
+
+/// The cache floor on the controller's core: the re-read after one period of the loop's wait,
+/// and after the rehearsal's lead when the law rehearses (the gap its data then sees).
+fn measure_cache_floor(
+    opts: &LoopOptions,
+    schedule: &Schedule,
+    progress: bool,
+) -> anyhow::Result<CacheFloorSummary> {
+    let mut gaps_ns = vec![schedule.period_ns];
+    let lead_ns = (opts.rehearse_us * 1e3).round() as u64;
+    if lead_ns > 0 && lead_ns < schedule.period_ns {
+        gaps_ns.insert(0, lead_ns);
+    }
+    let cfg = CacheFloorConfig {
+        cpu: Some(opts.controller_cpu),
+        wait: schedule.wait,
+        gaps_ns,
+        samples: schedule.ticks,
+    };
+    say(
+        progress,
+        &format!(
+            "cache floor ({} KiB, {} samples per gap, {}, cpu {})",
+            floor_cache::WORKING_SET_BYTES / 1024,
+            cfg.samples.min(floor_cache::MAX_SAMPLES),
+            schedule.wait.as_str(),
+            opts.controller_cpu
+        ),
+    );
+    floor_cache::measure(&cfg)
 }
 
 /// Runs the loop's two processes on a loop name of their own until the plant ends, recorded

@@ -32,6 +32,10 @@ pub struct Slice {
     pub control_law_p99_ns: u64,
     /// Ticks the loop missed in the slice (after its warm-up).
     pub misses: u64,
+    /// The cache floor's re-read p99 after the gap the law's data sees (the rehearsal's lead
+    /// when it rehearses, else one period), same slice.
+    #[serde(default)]
+    pub cache_reread_p99_ns: Option<u64>,
 }
 
 /// Ranks of `v` from 0, ties sharing their mean rank.
@@ -86,6 +90,8 @@ pub struct SlicesReport {
     pub floor_round_trip_p50_ns: Option<Spread>,
     pub control_law_p50_ns: Option<Spread>,
     pub control_law_p99_ns: Option<Spread>,
+    #[serde(default)]
+    pub cache_reread_p99_ns: Option<Spread>,
     /// Spearman's rank correlation over the slices of the law's p50 in the loop with the
     /// floor's round trip p50: near 1 when the law is slow in the slices where the bare
     /// transport is slow too (the host, not the law's own code; `None` below 3 slices).
@@ -107,6 +113,7 @@ impl SlicesReport {
             floor_round_trip_p50_ns: spread(|s| Some(s.floor_round_trip_p50_ns as f64)),
             control_law_p50_ns: spread(|s| Some(s.control_law_p50_ns as f64)),
             control_law_p99_ns: spread(|s| Some(s.control_law_p99_ns as f64)),
+            cache_reread_p99_ns: spread(|s| s.cache_reread_p99_ns.map(|v| v as f64)),
             law_vs_floor_rank_correlation: rank_correlation(
                 &slices
                     .iter()
@@ -125,7 +132,7 @@ impl SlicesReport {
     pub fn table(&self) -> String {
         let mut out = format!(
             "bench loop --slices: {} slices of {} s (+ {} s warm-up each) at {} Hz, {}\n\
-             slice  loop rt p50  floor rt p50  loop/floor  law p50  law p99  misses\n",
+             slice  loop rt p50  floor rt p50  loop/floor  law p50  law p99  re-read p99  misses\n",
             self.slices.len(),
             self.slice_seconds,
             self.warmup_seconds,
@@ -134,12 +141,13 @@ impl SlicesReport {
         );
         for (k, s) in self.slices.iter().enumerate() {
             out += &format!(
-                "{k:5}  {:>11}  {:>12}  {:>10}  {:>7}  {:>7}  {:>6}\n",
+                "{k:5}  {:>11}  {:>12}  {:>10}  {:>7}  {:>7}  {:>11}  {:>6}\n",
                 fmt_us(s.loop_round_trip_p50_ns),
                 fmt_us(s.floor_round_trip_p50_ns),
                 s.ratio.map_or("-".into(), |r| format!("{r:.3}x")),
                 fmt_us(s.control_law_p50_ns),
                 fmt_us(s.control_law_p99_ns),
+                s.cache_reread_p99_ns.map_or("-".into(), fmt_us),
                 s.misses
             );
         }
@@ -162,6 +170,11 @@ impl SlicesReport {
         out += &line("floor round trip p50", &self.floor_round_trip_p50_ns, us);
         out += &line("law p50 in the loop", &self.control_law_p50_ns, us);
         out += &line("law p99 in the loop", &self.control_law_p99_ns, us);
+        out += &line(
+            "cache floor re-read p99 (the law's gap)",
+            &self.cache_reread_p99_ns,
+            us,
+        );
         if let Some(rho) = self.law_vs_floor_rank_correlation {
             out +=
                 &format!("law p50 against floor p50 over the slices: rank correlation {rho:.2}\n");
@@ -187,6 +200,18 @@ pub fn slice_options(opts: &LoopOptions, rate: f64, n: u32) -> anyhow::Result<Lo
     })
 }
 
+/// The gap the law's data sees between its last use and the next state: the rehearsal's lead
+/// when the law rehearses, else one period.
+fn law_gap_ns(opts: &LoopOptions, rate: f64) -> u64 {
+    let period = (1e9 / rate).round() as u64;
+    let lead = (opts.rehearse_us * 1e3).round() as u64;
+    if lead > 0 && lead < period {
+        lead
+    } else {
+        period
+    }
+}
+
 /// Runs the slices one after the other, each into `out_dir/slice-K`.
 pub fn run(
     opts: &LoopOptions,
@@ -209,6 +234,12 @@ pub fn run(
             control_law_p50_ns: r.loop_figures.control_law.p50,
             control_law_p99_ns: r.loop_figures.control_law.p99,
             misses: r.budget.misses,
+            cache_reread_p99_ns: r
+                .floors
+                .cache
+                .as_ref()
+                .and_then(|c| c.after(law_gap_ns(&each, rate)))
+                .map(|st| st.p99),
         });
     }
     Ok(SlicesReport::of(rate, wait, &each, slices))
