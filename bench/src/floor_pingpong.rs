@@ -11,6 +11,7 @@
 //! controller does, minus the control law. The round trip, both one-way latencies and the ping
 //! side's tick lateness (the OS floor with the transport running) come from those timestamps.
 
+use std::os::unix::process::CommandExt as _;
 use std::path::PathBuf;
 use std::process::{Child, Command as Process, Stdio};
 use std::time::{Duration, Instant};
@@ -130,8 +131,8 @@ impl PingPongRecord {
 }
 
 fn spawn_pong(scope: &Namespace, cfg: &PingPongConfig) -> anyhow::Result<Child> {
-    let exe = std::env::current_exe().context("cannot find the bench binary")?;
-    let mut cmd = Process::new(exe);
+    let mut cmd = Process::new(crate::harness::binaries::running_exe()?);
+    cmd.arg0("bench");
     cmd.arg("__pong")
         .args(scope.args())
         .arg("--wait")

@@ -81,7 +81,7 @@ pub fn run(args: BridgeBenchArgs) -> anyhow::Result<ExitCode> {
     let dir = args.out.prepare("bridge-bench")?;
     shutdown::install();
     let binaries = Binaries::locate(Build::WhenStale)?;
-    let bench = std::env::current_exe().context("cannot find this executable")?;
+    let bench = crate::harness::binaries::running_exe()?;
     let pair = VethPair::make()?;
     eprintln!(
         "bench bridge-bench: namespaces {} and {} joined by {} / {}; outputs in {}",

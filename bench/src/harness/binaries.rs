@@ -109,6 +109,17 @@ const BENCH_FEATURES: &[&str] = if cfg!(feature = "bridge") {
     &[]
 };
 
+/// A path that runs this very executable, for spawning its own hidden subcommands: the
+/// running image through `/proc` (Linux), which stays valid when a nested build has replaced
+/// the file on disk (a bench run from a stale binary rebuilds itself), else its path.
+pub fn running_exe() -> anyhow::Result<PathBuf> {
+    let image = PathBuf::from(format!("/proc/{}/exe", std::process::id()));
+    if image.exists() {
+        return Ok(image);
+    }
+    std::env::current_exe().context("cannot locate the running executable")
+}
+
 /// The cargo profile directory of the running executable: its own directory, or the parent of
 /// `deps` for a test executable (`<target>/<profile>/deps/<test>`).
 pub fn profile_dir() -> anyhow::Result<PathBuf> {

@@ -2,6 +2,7 @@
 //! hands them their endpoints, starts them together and collects what they wrote.
 
 use std::io::Write;
+use std::os::unix::process::CommandExt as _;
 use std::path::{Path, PathBuf};
 use std::process::{Command as Process, Stdio};
 use std::time::Duration;
@@ -63,8 +64,8 @@ fn peer_command(
     name: &str,
     scope: &Namespace,
 ) -> anyhow::Result<Process> {
-    let exe = std::env::current_exe().context("cannot find the bench binary")?;
-    let mut cmd = Process::new(exe);
+    let mut cmd = Process::new(crate::harness::binaries::running_exe()?);
+    cmd.arg0("bench");
     cmd.arg("__transport-peer")
         .args(["--role", role])
         .args(["--transport", spec.transport.as_str()])
