@@ -253,6 +253,11 @@ impl<L: BusLaw> ControllerLoop<L> {
     pub fn set_rehearsal(&mut self, lead: Duration) {
         self.rehearse_lead_ns = lead.as_nanos() as u64;
         self.scratch = if self.rehearse_lead_ns > 0 {
+            // A blocked wait for the rehearsal ends up to the timer slack late (50 us for a
+            // normal thread), which is as late as the state itself: measured, 11 rehearsals in
+            // 797 states in event mode. So this thread's timed waits keep to the nanosecond.
+            // SAFETY: PR_SET_TIMERSLACK takes a plain integer and touches no memory of ours.
+            unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong) };
             self.controller.rehearsal_scratch()
         } else {
             None
