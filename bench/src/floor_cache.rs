@@ -24,6 +24,17 @@ const LINE_BYTES: usize = 64;
 /// The most samples of each gap (a sample costs one gap).
 pub const MAX_SAMPLES: u64 = 2000;
 
+/// The gap the law's data sees between its last use and the next state: the rehearsal's lead
+/// when the law rehearses (a lead of a period or more rehearses nothing), else one period.
+pub fn law_gap_ns(period_ns: u64, rehearse_us: f64) -> u64 {
+    let lead_ns = (rehearse_us * 1e3).round() as u64;
+    if lead_ns > 0 && lead_ns < period_ns {
+        lead_ns
+    } else {
+        period_ns
+    }
+}
+
 /// Settings of one cache floor run.
 #[derive(Debug, Clone)]
 pub struct CacheFloorConfig {
@@ -139,6 +150,13 @@ mod tests {
         }
         // Words 0, 8, 16, ... 56: one per 64-byte line.
         assert_eq!(read_lines(&set), (0..8).map(|k| k * 8).sum::<u64>());
+    }
+
+    #[test]
+    fn the_law_s_gap_is_the_rehearsal_s_lead_inside_a_period() {
+        assert_eq!(law_gap_ns(1_000_000, 0.0), 1_000_000);
+        assert_eq!(law_gap_ns(1_000_000, 50.0), 50_000);
+        assert_eq!(law_gap_ns(1_000_000, 1000.0), 1_000_000);
     }
 
     #[test]

@@ -114,10 +114,10 @@ fn measure_cache_floor(
     schedule: &Schedule,
     progress: bool,
 ) -> anyhow::Result<CacheFloorSummary> {
+    let law_gap = floor_cache::law_gap_ns(schedule.period_ns, opts.rehearse_us);
     let mut gaps_ns = vec![schedule.period_ns];
-    let lead_ns = (opts.rehearse_us * 1e3).round() as u64;
-    if lead_ns > 0 && lead_ns < schedule.period_ns {
-        gaps_ns.insert(0, lead_ns);
+    if law_gap != schedule.period_ns {
+        gaps_ns.insert(0, law_gap);
     }
     let cfg = CacheFloorConfig {
         cpu: Some(opts.controller_cpu),

@@ -14,6 +14,7 @@ use serde::{Deserialize, Serialize};
 
 use super::{LoopOptions, run_once};
 use crate::WaitMode;
+use crate::floor_cache::law_gap_ns;
 use crate::stats::{Spread, fmt_us};
 
 /// The fewest ticks a slice may have: below this its p50 is no figure.
@@ -200,18 +201,6 @@ pub fn slice_options(opts: &LoopOptions, rate: f64, n: u32) -> anyhow::Result<Lo
     })
 }
 
-/// The gap the law's data sees between its last use and the next state: the rehearsal's lead
-/// when the law rehearses, else one period.
-fn law_gap_ns(opts: &LoopOptions, rate: f64) -> u64 {
-    let period = (1e9 / rate).round() as u64;
-    let lead = (opts.rehearse_us * 1e3).round() as u64;
-    if lead > 0 && lead < period {
-        lead
-    } else {
-        period
-    }
-}
-
 /// Runs the slices one after the other, each into `out_dir/slice-K`.
 pub fn run(
     opts: &LoopOptions,
@@ -238,7 +227,7 @@ pub fn run(
                 .floors
                 .cache
                 .as_ref()
-                .and_then(|c| c.after(law_gap_ns(&each, rate)))
+                .and_then(|c| c.after(law_gap_ns((1e9 / rate).round() as u64, each.rehearse_us)))
                 .map(|st| st.p99),
         });
     }
