@@ -356,13 +356,13 @@ fn figure_rows(out: &mut String, r: &LoopReport) {
         let kib = c.working_set_bytes / 1024;
         row(
             out,
-            &format!("{kib} KiB re-read, back to back"),
+            &format!("{kib} KiB re-read back to back"),
             &c.back_to_back,
             None,
         );
         for g in &c.after_gap {
             let name = format!(
-                "{kib} KiB re-read after {} us {}",
+                "{kib} KiB re-read, {} us {}",
                 fmt_us(g.gap_ns),
                 c.wait.as_str()
             );
