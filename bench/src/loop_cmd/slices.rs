@@ -227,7 +227,7 @@ pub fn run(
                 .floors
                 .cache
                 .as_ref()
-                .and_then(|c| c.after(law_gap_ns((1e9 / rate).round() as u64, each.rehearse_us)))
+                .and_then(|c| c.after(law_gap_ns(r.settings.period_ns, each.rehearse_us)))
                 .map(|st| st.p99),
         });
     }
