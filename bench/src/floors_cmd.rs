@@ -125,5 +125,6 @@ pub fn measure_floors(
         periodic: periodic.summary(method, plant_cpu, warmup_ticks),
         pingpong: pingpong.summary(&cfg),
         cache: None,
+        law: None,
     })
 }

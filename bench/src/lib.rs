@@ -41,6 +41,7 @@ pub mod campaign;
 pub mod environment;
 pub mod faults_cmd;
 pub mod floor_cache;
+pub mod floor_law;
 pub mod floor_periodic;
 pub mod floor_pingpong;
 pub mod floors_cmd;

@@ -13,6 +13,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::environment::Environment;
 use crate::floor_cache::CacheFloorSummary;
+use crate::floor_law::LawFloorSummary;
 use crate::floor_periodic::PeriodicSummary;
 use crate::floor_pingpong::PingPongSummary;
 use crate::stats::{Ratios, Stats, fmt_ratio, fmt_us};
@@ -96,6 +97,10 @@ pub struct Floors {
     /// (`bench loop` only).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cache: Option<CacheFloorSummary>,
+    /// The control law on the controller's core after the loop's wait, with no bus, and hot
+    /// (`bench loop` only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub law: Option<LawFloorSummary>,
 }
 
 /// Our figures over the floors' (p50, p99, p99.9).
@@ -369,6 +374,18 @@ fn figure_rows(out: &mut String, r: &LoopReport) {
             row(out, &name, &g.reread, None);
         }
     }
+    if let Some(l) = &fl.law {
+        let wait = l.wait.as_str();
+        row(out, "law floor, back to back", &l.hot, None);
+        let name = if l.rehearse_lead_ns > 0 {
+            format!("law floor, rehearsed {} us", fmt_us(l.rehearse_lead_ns))
+        } else {
+            format!("law floor, a period {wait}")
+        };
+        row(out, &name, &l.after_wait, None);
+        let name = format!("law floor, {} us {wait}", fmt_us(l.short_gap_ns));
+        row(out, &name, &l.after_short_wait, None);
+    }
 }
 
 /// The deadline budget, the misses beside the floors', and the targets.
@@ -556,6 +573,17 @@ mod tests {
                     gap_ns: 1_000_000,
                     reread: stats_of_values([300, 900, 2500]),
                 }],
+            }),
+            law: Some(LawFloorSummary {
+                cpu: Some(1),
+                wait: WaitMode::Spin,
+                preset: "default".into(),
+                samples: 3,
+                rehearse_lead_ns: 50_000,
+                hot: stats_of_values([60, 70, 80]),
+                after_wait: stats_of_values([300, 400, 1500]),
+                short_gap_ns: 50_000,
+                after_short_wait: stats_of_values([120, 150, 300]),
             }),
         };
         let budget = Budget {

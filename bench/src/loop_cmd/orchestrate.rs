@@ -11,6 +11,7 @@ use super::LoopOptions;
 use crate::WaitMode;
 use crate::environment::Granted;
 use crate::floor_cache::{self, CacheFloorConfig, CacheFloorSummary};
+use crate::floor_law::{self, LawFloorConfig, LawFloorSummary};
 use crate::floor_periodic::{self, PeriodicRecord, SleepMethod};
 use crate::floor_pingpong::{self, PingPongConfig, PingPongRecord};
 use crate::harness::{
@@ -93,6 +94,7 @@ pub fn measure_floors(
     );
     let pingpong = floor_pingpong::measure(&pp_cfg)?;
     let cache = measure_cache_floor(opts, schedule, progress)?;
+    let law = measure_law_floor(opts, schedule, progress)?;
     if opts.rt_priority.is_some() {
         crate::rt::reset_scheduler();
     }
@@ -101,6 +103,7 @@ pub fn measure_floors(
             periodic: periodic.summary(method, Some(opts.plant_cpu), warmup_ticks),
             pingpong: pingpong.summary(&pp_cfg),
             cache: Some(cache),
+            law: Some(law),
         },
         periodic,
         pingpong,
@@ -136,6 +139,38 @@ fn measure_cache_floor(
         ),
     );
     floor_cache::measure(&cfg)
+}
+
+/// The law floor on the controller's core: the law stepped through the nominal swing-up one
+/// period apart, waited and rehearsed the loop's way, with no bus; and back to back.
+fn measure_law_floor(
+    opts: &LoopOptions,
+    schedule: &Schedule,
+    progress: bool,
+) -> anyhow::Result<LawFloorSummary> {
+    let lead_ns = (opts.rehearse_us * 1e3).round() as u64;
+    let cfg = LawFloorConfig {
+        cpu: Some(opts.controller_cpu),
+        wait: schedule.wait,
+        preset: opts.preset.clone(),
+        period_ns: schedule.period_ns,
+        rehearse_lead_ns: if lead_ns < schedule.period_ns {
+            lead_ns
+        } else {
+            0
+        },
+        samples: schedule.ticks,
+    };
+    say(
+        progress,
+        &format!(
+            "law floor ({} steps, {}, cpu {})",
+            cfg.samples.min(floor_law::MAX_SAMPLES),
+            schedule.wait.as_str(),
+            opts.controller_cpu
+        ),
+    );
+    floor_law::measure(&cfg)
 }
 
 /// Runs the loop's two processes on a loop name of their own until the plant ends, recorded

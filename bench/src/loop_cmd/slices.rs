@@ -37,6 +37,9 @@ pub struct Slice {
     /// when it rehearses, else one period), same slice.
     #[serde(default)]
     pub cache_reread_p99_ns: Option<u64>,
+    /// The law floor's p99 (the law after the loop's wait, with no bus), same slice.
+    #[serde(default)]
+    pub law_floor_p99_ns: Option<u64>,
 }
 
 /// Ranks of `v` from 0, ties sharing their mean rank.
@@ -93,6 +96,8 @@ pub struct SlicesReport {
     pub control_law_p99_ns: Option<Spread>,
     #[serde(default)]
     pub cache_reread_p99_ns: Option<Spread>,
+    #[serde(default)]
+    pub law_floor_p99_ns: Option<Spread>,
     /// Spearman's rank correlation over the slices of the law's p50 in the loop with the
     /// floor's round trip p50: near 1 when the law is slow in the slices where the bare
     /// transport is slow too (the host, not the law's own code; `None` below 3 slices).
@@ -115,6 +120,7 @@ impl SlicesReport {
             control_law_p50_ns: spread(|s| Some(s.control_law_p50_ns as f64)),
             control_law_p99_ns: spread(|s| Some(s.control_law_p99_ns as f64)),
             cache_reread_p99_ns: spread(|s| s.cache_reread_p99_ns.map(|v| v as f64)),
+            law_floor_p99_ns: spread(|s| s.law_floor_p99_ns.map(|v| v as f64)),
             law_vs_floor_rank_correlation: rank_correlation(
                 &slices
                     .iter()
@@ -133,7 +139,7 @@ impl SlicesReport {
     pub fn table(&self) -> String {
         let mut out = format!(
             "bench loop --slices: {} slices of {} s (+ {} s warm-up each) at {} Hz, {}\n\
-             slice  loop rt p50  floor rt p50  loop/floor  law p50  law p99  re-read p99  misses\n",
+             slice  loop rt p50  floor rt p50  loop/floor  law p50  law p99  re-read p99  law floor p99  misses\n",
             self.slices.len(),
             self.slice_seconds,
             self.warmup_seconds,
@@ -142,13 +148,14 @@ impl SlicesReport {
         );
         for (k, s) in self.slices.iter().enumerate() {
             out += &format!(
-                "{k:5}  {:>11}  {:>12}  {:>10}  {:>7}  {:>7}  {:>11}  {:>6}\n",
+                "{k:5}  {:>11}  {:>12}  {:>10}  {:>7}  {:>7}  {:>11}  {:>13}  {:>6}\n",
                 fmt_us(s.loop_round_trip_p50_ns),
                 fmt_us(s.floor_round_trip_p50_ns),
                 s.ratio.map_or("-".into(), |r| format!("{r:.3}x")),
                 fmt_us(s.control_law_p50_ns),
                 fmt_us(s.control_law_p99_ns),
                 s.cache_reread_p99_ns.map_or("-".into(), fmt_us),
+                s.law_floor_p99_ns.map_or("-".into(), fmt_us),
                 s.misses
             );
         }
@@ -174,6 +181,11 @@ impl SlicesReport {
         out += &line(
             "cache floor re-read p99 (the law's gap)",
             &self.cache_reread_p99_ns,
+            us,
+        );
+        out += &line(
+            "law floor p99 (after the loop's wait, no bus)",
+            &self.law_floor_p99_ns,
             us,
         );
         if let Some(rho) = self.law_vs_floor_rank_correlation {
@@ -229,6 +241,7 @@ pub fn run(
                 .as_ref()
                 .and_then(|c| c.after(law_gap_ns(r.settings.period_ns, each.rehearse_us)))
                 .map(|st| st.p99),
+            law_floor_p99_ns: r.floors.law.as_ref().map(|l| l.after_wait.p99),
         });
     }
     Ok(SlicesReport::of(rate, wait, &each, slices))
