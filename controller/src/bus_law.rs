@@ -24,6 +24,9 @@ pub trait BusLaw {
         state: &State,
         received_ns: u64,
     ) -> Decision;
+    /// Between states, after the answer to the last one is sent: work the law does ahead for
+    /// the next one, off the deadline's path (the swing-up's foresight of its catch).
+    fn foresee(&mut self) {}
     /// Whether the answers should now ask the plant to end the run (`SHUTDOWN`).
     fn ends_run(&self) -> bool {
         false
@@ -74,6 +77,10 @@ impl BusLaw for Controller {
 
     fn reset(&mut self) {
         Controller::reset(self);
+    }
+
+    fn foresee(&mut self) {
+        Controller::foresee(self);
     }
 
     fn rehearsal_scratch(&self) -> Option<Self> {

@@ -334,6 +334,8 @@ pub fn run_on<B: Backend>(cfg: &RunConfig, mut plant: B) -> anyhow::Result<RunRe
                 x,
                 velocities_valid: !estimate,
             });
+            // Between states, as the process loop does after its answer is out.
+            controller.foresee();
             answer = (out.u, out.stage);
         }
         let (u, stage) = answer;

@@ -55,7 +55,15 @@ pub struct Controller {
     last_state: StateVector,
     /// The measurement of the last step (what a rehearsal runs on).
     last_measurement: Measurement,
+    /// The catch of rod 2 simulated ahead (`supervisor.catch2_foresight_s`), and the drive's
+    /// replayed delivered acceleration before the last command (where its simulation starts).
+    foresight: Option<Foresight>,
+    drive_before_send: f64,
 }
+
+/// How far outside eps1, eps2 the foresight already judges a catch: a rod moves less than this
+/// in one period.
+const FORESIGHT_MARGIN: f64 = 0.05;
 
 impl Default for Controller {
     fn default() -> Self {
@@ -82,6 +90,9 @@ impl Controller {
         } else {
             lqr
         };
+        let horizon = config.supervisor.catch2_foresight_s;
+        let foresight = (horizon > 0.0)
+            .then(|| Foresight::new(model, config.u_max, horizon, config.period_s));
         let mut supervisor = Supervisor::new(config.supervisor);
         supervisor.set_basin(&cost);
         supervisor.set_rod1_gain(model.upright_h_g().1[0]);
@@ -102,6 +113,8 @@ impl Controller {
                 x: plant::model::HANGING,
                 velocities_valid: true,
             },
+            foresight,
+            drive_before_send: 0.0,
             config,
         })
     }
@@ -121,6 +134,7 @@ impl Controller {
         self.balance_since = 0.0;
         self.last_u = 0.0;
         self.last_state = StateVector::zeros();
+        self.drive_before_send = 0.0;
     }
 
     /// The configuration.
@@ -168,6 +182,7 @@ impl Controller {
         self.estimator.clone_from(&other.estimator);
         self.actuator.clone_from(&other.actuator);
         self.last_u = other.last_u;
+        self.drive_before_send = other.drive_before_send;
         self.last_state = other.last_state;
         self.last_measurement = other.last_measurement;
     }
@@ -235,6 +250,40 @@ impl Controller {
         self.finish(u, stage, s, estimated, lead)
     }
 
+    /// Between states: the foresight's verdict on catching rod 2 at the next state, from the
+    /// state just answered (no-op unless `supervisor.catch2_foresight_s`). Allocation-free, but
+    /// it simulates the horizon's periods of the model (about 0.1 ms for 0.5 s), so a loop runs
+    /// it after the answer is sent.
+    pub fn foresee(&mut self) {
+        let Some(foresight) = &mut self.foresight else {
+            return;
+        };
+        let c = &self.config.supervisor;
+        let s = &self.last_state;
+        let near = s[2].abs() <= c.eps1 + FORESIGHT_MARGIN && s[4].abs() <= c.eps2 + FORESIGHT_MARGIN;
+        let waiting = matches!(
+            self.supervisor.stage(),
+            Stage::SwingRod2 | Stage::RailGuard
+        );
+        let clear = waiting && near && {
+            let law = BalanceLaw {
+                gains: &self.lqr,
+                stage3: &self.config.stage3,
+                lead: self.lqr[6] == 0.0,
+                u_max: self.config.u_max,
+            };
+            foresight.balance_holds(
+                s,
+                self.last_u,
+                self.drive_before_send,
+                &self.actuator,
+                &law,
+                &self.supervisor,
+            )
+        };
+        self.supervisor.set_catch2_clear(clear);
+    }
+
     /// The stage-3 gain at time `t`: the catching gains, then (`stage3.hold_r`) the holding
     /// ones, blended in over [`preset::HOLD_BLEND_S`] so that the command does not jump.
     #[inline]
@@ -267,6 +316,7 @@ impl Controller {
         } else {
             0.0
         };
+        self.drive_before_send = self.actuator.delivered();
         self.actuator.sent(u);
         self.last_u = u;
         self.last_state = s;
@@ -286,6 +336,7 @@ pub mod closed_loop;
 pub mod estimator;
 pub mod excite;
 pub mod excite_run;
+pub mod foresight;
 pub mod identify;
 pub mod judge;
 pub mod laws;
@@ -299,6 +350,7 @@ pub use preset::Config;
 
 use actuator::Actuator;
 use estimator::Estimator;
+use foresight::{BalanceLaw, Foresight};
 use laws::{LqrError, Stage1State, Stage2State};
 use plant::model::wrap_angle;
 use plant::{Model, StateVector};

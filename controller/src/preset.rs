@@ -304,6 +304,10 @@ pub struct SupervisorConfig {
     pub catch2_basin_only: bool,
     /// Rod 2 is also lost (stage 3 -> 2) when the normalised cost to go exceeds this. 0 = off.
     pub lost2_basin: f64,
+    /// Catch rod 2 (both rods inside eps1, eps2) only when the controller's own model,
+    /// simulated this long from its own estimate under the balance law, stays balanced (no
+    /// rod lost, no rail guard); this replaces the rate and predicted-angle gates. s, 0 = off.
+    pub catch2_foresight_s: f64,
 }
 
 /// Compensation of the drive's lag (the model's `actuator_tau`).
@@ -452,6 +456,7 @@ impl Default for SupervisorConfig {
             catch2_basin: 0.0,
             catch2_basin_only: false,
             lost2_basin: 0.0,
+            catch2_foresight_s: 0.0,
         }
     }
 }

@@ -390,6 +390,9 @@ impl<L: BusLaw> ControllerLoop<L> {
             command.flags |= CommandFlags::SHUTDOWN;
         }
         let sent_ns = self.send(command, state.t_published_ns, received_ns, end_of_run)?;
+        if decision.law_ran() {
+            self.controller.foresee();
+        }
         // After the answer is out: the histograms are cold after an idle wait, and their
         // cache misses need not delay it. Before the interval may close, so that it holds
         // every span of this state.

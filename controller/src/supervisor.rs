@@ -119,6 +119,9 @@ pub struct Supervisor {
     basin: Matrix6<f64>,
     /// Rod 1's upright input gain `th1'' / u`, 1/m (zero until set).
     rod1_gain: f64,
+    /// The foresight's verdict for the next state: a balance begun there holds
+    /// (`catch2_foresight_s`; consumed by the next decision).
+    catch2_clear: bool,
 }
 
 impl Supervisor {
@@ -129,6 +132,7 @@ impl Supervisor {
             log: TransitionLog::default(),
             basin: Matrix6::zeros(),
             rod1_gain: 0.0,
+            catch2_clear: false,
         }
     }
 
@@ -164,6 +168,7 @@ impl Supervisor {
     /// Back to Idle with an empty log.
     pub fn reset(&mut self) {
         self.stage = Stage::Idle;
+        self.catch2_clear = false;
         self.log.clear();
     }
 
@@ -223,9 +228,39 @@ impl Supervisor {
                 || self.stop_after_catch1(s).abs() <= self.cfg.catch1_stop)
     }
 
-    fn both_up(&self, s: &Vector6<f64>) -> bool {
+    /// Sets the foresight's verdict for the next decision: a balance begun at the next state
+    /// holds (`catch2_foresight_s`).
+    pub fn set_catch2_clear(&mut self, clear: bool) {
+        self.catch2_clear = clear;
+    }
+
+    /// Why a balance at `s` would end there (rod 1 or rod 2 lost, or the rail guard), if it
+    /// would.
+    pub fn balance_ends(&self, s: &Vector6<f64>) -> Option<(Stage, Why)> {
+        let c = &self.cfg;
+        if self.guard_needed(s[0], s[1]) {
+            Some((Stage::RailGuard, Why::RailGuard))
+        } else if s[2].abs() > c.lost1 {
+            Some((Stage::SwingRod1, Why::Rod1Lost))
+        } else if (s[4] + c.catch2_horizon * s[5]).abs() > c.lost2
+            || (c.lost2_basin > 0.0 && self.basin_level(s) > c.lost2_basin)
+        {
+            // On the predicted angle: a rod 2 leaving fast is lost before the cart has run to
+            // the rail trying to save it (the LQR's basin in th2' is narrow).
+            Some((Stage::SwingRod2, Why::Rod2Lost))
+        } else {
+            None
+        }
+    }
+
+    /// Both rods caught at `s`: inside eps1, eps2, and the foresight's verdict clear when it is
+    /// on and `foresee` (no verdict is made before the first state), else the rate gates.
+    fn both_up(&self, s: &Vector6<f64>, foresee: bool) -> bool {
         let c = &self.cfg;
         let inside = s[2].abs() <= c.eps1 && s[4].abs() <= c.eps2;
+        if foresee && c.catch2_foresight_s > 0.0 {
+            return inside && self.catch2_clear;
+        }
         let rate_gates = s[5].abs() <= c.catch2_rate
             && s[3].abs() <= c.catch2_rate1
             && (s[4] + c.catch2_horizon * s[5]).abs() <= c.catch2_predicted;
@@ -238,7 +273,7 @@ impl Supervisor {
 
     /// The stage to enter from scratch (start, after the guard).
     fn entry(&self, s: &Vector6<f64>) -> (Stage, Why) {
-        if self.both_up(s) {
+        if self.both_up(s, self.stage != Stage::Idle) {
             (Stage::Balance, Why::Rod2Caught)
         } else if self.rod1_up(s) {
             (Stage::SwingRod2, Why::Rod1Up)
@@ -270,26 +305,15 @@ impl Supervisor {
             Stage::SwingRod2 => {
                 if s[2].abs() > c.lost1 {
                     Some((Stage::SwingRod1, Why::Rod1Lost))
-                } else if self.both_up(s) {
+                } else if self.both_up(s, true) {
                     Some((Stage::Balance, Why::Rod2Caught))
                 } else {
                     None
                 }
             }
-            Stage::Balance => {
-                if s[2].abs() > c.lost1 {
-                    Some((Stage::SwingRod1, Why::Rod1Lost))
-                } else if (s[4] + c.catch2_horizon * s[5]).abs() > c.lost2
-                    || (c.lost2_basin > 0.0 && self.basin_level(s) > c.lost2_basin)
-                {
-                    // On the predicted angle: a rod 2 leaving fast is lost before the cart has
-                    // run to the rail trying to save it (the LQR's basin in th2' is narrow).
-                    Some((Stage::SwingRod2, Why::Rod2Lost))
-                } else {
-                    None
-                }
-            }
+            Stage::Balance => self.balance_ends(s),
         };
+        self.catch2_clear = false;
         match next {
             Some((to, why)) if to != self.stage => {
                 self.log.push(Transition {

@@ -135,6 +135,13 @@ impl Simulator {
         self.state[index] += delta;
     }
 
+    /// Overwrites the state and the drive's delivered acceleration (a prediction from a known
+    /// state of both), time and end-stop count kept.
+    pub fn set_state(&mut self, state: StateVector, delivered: f64) {
+        self.state = state;
+        self.delivered = delivered;
+    }
+
     /// Overwrites the state (restarting a run).
     pub fn reset(&mut self, state: StateVector) {
         self.state = state;

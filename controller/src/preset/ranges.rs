@@ -116,7 +116,7 @@ const Q_NAMES: [&str; 6] = [
 ];
 
 impl SupervisorConfig {
-    pub(super) fn ranges(&self) -> [KeyRange; 19] {
+    pub(super) fn ranges(&self) -> [KeyRange; 20] {
         // A gate of 1e-6 still lets something through; 0 would let nothing.
         let gate = |name, value| (name, value, 1e-6, OFF);
         [
@@ -139,6 +139,7 @@ impl SupervisorConfig {
             gate("supervisor.guard_release", self.guard_release),
             ("supervisor.catch2_basin", self.catch2_basin, 0.0, OFF),
             ("supervisor.lost2_basin", self.lost2_basin, 0.0, OFF),
+            ("supervisor.catch2_foresight_s", self.catch2_foresight_s, 0.0, 10.0),
         ]
     }
 }
