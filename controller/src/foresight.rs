@@ -89,3 +89,41 @@ impl Foresight {
         true
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Controller;
+
+    fn holds(s: [f64; 6]) -> bool {
+        let c = Controller::default();
+        let cfg = c.config();
+        let mut f = Foresight::new(Model::new(cfg.model), cfg.u_max, 0.5, cfg.period_s);
+        let drive = Actuator::new(&cfg.model, cfg.period_s, cfg.actuator.lead_tau);
+        let law = BalanceLaw {
+            gains: c.lqr_gain(),
+            stage3: &cfg.stage3,
+            lead: true,
+            u_max: cfg.u_max,
+        };
+        let sup = Supervisor::new(cfg.supervisor);
+        f.balance_holds(
+            &Vector6::from_column_slice(&s),
+            0.0,
+            0.0,
+            &drive,
+            &law,
+            &sup,
+        )
+    }
+
+    #[test]
+    fn a_rod_2_near_upright_holds_one_leaving_fast_does_not() {
+        assert!(holds([0.0, 0.0, 0.02, 0.0, 0.05, 0.0]));
+        assert!(holds([0.0, 0.0, 0.0, 0.0, 0.25, -1.5]));
+        // Tilted and leaving at 4 rad/s: lost within the horizon.
+        assert!(!holds([0.0, 0.0, 0.0, 0.0, 0.3, 4.0]));
+        // Upright, but the cart racing at the rail: the guard would take over.
+        assert!(!holds([0.35, 1.5, 0.0, 0.0, 0.0, 0.0]));
+    }
+}

@@ -91,8 +91,8 @@ impl Controller {
             lqr
         };
         let horizon = config.supervisor.catch2_foresight_s;
-        let foresight = (horizon > 0.0)
-            .then(|| Foresight::new(model, config.u_max, horizon, config.period_s));
+        let foresight =
+            (horizon > 0.0).then(|| Foresight::new(model, config.u_max, horizon, config.period_s));
         let mut supervisor = Supervisor::new(config.supervisor);
         supervisor.set_basin(&cost);
         supervisor.set_rod1_gain(model.upright_h_g().1[0]);
@@ -260,11 +260,9 @@ impl Controller {
         };
         let c = &self.config.supervisor;
         let s = &self.last_state;
-        let near = s[2].abs() <= c.eps1 + FORESIGHT_MARGIN && s[4].abs() <= c.eps2 + FORESIGHT_MARGIN;
-        let waiting = matches!(
-            self.supervisor.stage(),
-            Stage::SwingRod2 | Stage::RailGuard
-        );
+        let near =
+            s[2].abs() <= c.eps1 + FORESIGHT_MARGIN && s[4].abs() <= c.eps2 + FORESIGHT_MARGIN;
+        let waiting = matches!(self.supervisor.stage(), Stage::SwingRod2 | Stage::RailGuard);
         let clear = waiting && near && {
             let law = BalanceLaw {
                 gains: &self.lqr,

@@ -436,7 +436,7 @@ impl Default for SupervisorConfig {
     fn default() -> Self {
         Self {
             eps1: 0.19,
-            eps2: 0.2,
+            eps2: 0.35,
             sigma: 1.049,
             catch1_rate: 7.963124571563697,
             catch1_x: 0.35,
@@ -456,7 +456,7 @@ impl Default for SupervisorConfig {
             catch2_basin: 0.0,
             catch2_basin_only: false,
             lost2_basin: 0.0,
-            catch2_foresight_s: 0.0,
+            catch2_foresight_s: 0.5,
         }
     }
 }

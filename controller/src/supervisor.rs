@@ -336,6 +336,8 @@ mod tests {
 
     fn sup() -> Supervisor {
         Supervisor::new(SupervisorConfig {
+            // The gates on the state (the foresight's verdict has its own test).
+            catch2_foresight_s: 0.0,
             lost2: 0.6,
             catch2_horizon: 0.1,
             catch2_predicted: 0.12,
@@ -455,6 +457,33 @@ mod tests {
         assert_eq!(s.decide(1.2, &inward), (Stage::Balance, true));
         // Moving inward fast is no reason to brake.
         assert!(!s.guard_needed(0.45, -3.0));
+    }
+
+    #[test]
+    fn with_foresight_rod_2_is_caught_inside_eps_only_on_a_clear_verdict_used_once() {
+        let mut s = Supervisor::new(SupervisorConfig {
+            catch2_foresight_s: 0.5,
+            eps2: 0.35,
+            ..SupervisorConfig::default()
+        });
+        let rod1 = Vector6::new(0.0, 0.0, 0.1, 1.0, 2.0, 0.0);
+        assert_eq!(s.decide(0.0, &rod1), (Stage::SwingRod2, true));
+        // Inside eps1 and eps2 at 3 rad/s: beyond the rate gates, yet caught when clear.
+        let passing = Vector6::new(0.0, 0.0, 0.05, 0.0, 0.3, -3.0);
+        assert_eq!(s.decide(0.1, &passing).0, Stage::SwingRod2);
+        s.set_catch2_clear(true);
+        assert_eq!(s.decide(0.2, &passing), (Stage::Balance, true));
+        // A verdict serves one decision only.
+        let mut t = Supervisor::new(SupervisorConfig {
+            catch2_foresight_s: 0.5,
+            ..SupervisorConfig::default()
+        });
+        assert_eq!(t.decide(0.0, &rod1).0, Stage::SwingRod2);
+        t.set_catch2_clear(true);
+        let outside = Vector6::new(0.0, 0.0, 0.05, 0.0, 1.0, 0.0);
+        assert_eq!(t.decide(0.1, &outside).0, Stage::SwingRod2);
+        let inside = Vector6::new(0.0, 0.0, 0.05, 0.0, 0.1, 0.0);
+        assert_eq!(t.decide(0.2, &inside).0, Stage::SwingRod2);
     }
 
     #[test]

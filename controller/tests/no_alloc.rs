@@ -1,5 +1,5 @@
 //! `Controller::step` allocates nothing, in every stage (the swing-up to balance, then the rail
-//! guard) and with the observer on.
+//! guard) and with the observer on; nor does `Controller::foresee`, the work between states.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -56,7 +56,8 @@ fn measurement(sim: &Simulator, k: u64, estimate: bool) -> Measurement {
     }
 }
 
-/// Runs the control periods `steps` on `sim`; returns the allocations made inside `step`.
+/// Runs the control periods `steps` on `sim`; returns the allocations made inside `step` and
+/// `foresee`.
 fn run(
     controller: &mut Controller,
     sim: &mut Simulator,
@@ -70,6 +71,7 @@ fn run(
         let before = ALLOCATIONS.load(Ordering::Relaxed);
         ARMED.with(|a| a.set(true));
         let out = controller.step(&m);
+        controller.foresee();
         ARMED.with(|a| a.set(false));
         during_step += ALLOCATIONS.load(Ordering::Relaxed) - before;
         seen[out.stage as usize] = true;
@@ -133,6 +135,9 @@ fn a_rehearsal_allocates_nothing_and_changes_no_command() {
             during_rehearsal += ALLOCATIONS.load(Ordering::Relaxed) - before;
             let out = plain.step(&m);
             assert_eq!(rehearsed.step(&m), out, "estimate {estimate}, step {k}");
+            // The work between states, as a loop does after its answer.
+            plain.foresee();
+            rehearsed.foresee();
             seen[out.stage as usize] = true;
             sim.step(out.u, 0.001);
         }

@@ -139,7 +139,12 @@ impl SupervisorConfig {
             gate("supervisor.guard_release", self.guard_release),
             ("supervisor.catch2_basin", self.catch2_basin, 0.0, OFF),
             ("supervisor.lost2_basin", self.lost2_basin, 0.0, OFF),
-            ("supervisor.catch2_foresight_s", self.catch2_foresight_s, 0.0, 10.0),
+            (
+                "supervisor.catch2_foresight_s",
+                self.catch2_foresight_s,
+                0.0,
+                10.0,
+            ),
         ]
     }
 }
