@@ -6,6 +6,9 @@
 //! steps, busy-polling the clock or sleeping, as a real-time loop at one step per period does:
 //! the law's time after such a gap against back to back, with no bus at all (pin it with
 //! `taskset -c 1`); `-warm` rehearses the step (`Controller::rehearse`) LEAD_US before it.
+//!
+//! Beside it, the work between states (`Controller::foresee`, timed after each step): the
+//! calls that simulated a catch of rod 2 ahead, and what they cost.
 use std::time::{Duration, Instant};
 
 use controller::{Config, Controller, Measurement};
@@ -50,6 +53,7 @@ fn main() -> anyhow::Result<()> {
         let mut ns = [0u128; 5];
         let mut n = [0u64; 5];
         let mut each = Vec::with_capacity(20_000);
+        let mut foresight = Vec::with_capacity(20_000);
         for k in 0..20_000 {
             let s = *sim.state();
             let m = Measurement {
@@ -67,6 +71,9 @@ fn main() -> anyhow::Result<()> {
             ns[out.stage as usize] += dt;
             each.push(dt);
             n[out.stage as usize] += 1;
+            let t1 = Instant::now();
+            controller.foresee();
+            foresight.push(t1.elapsed().as_nanos());
             sim.step(out.u, 0.001);
             wait(gap, sleep);
         }
@@ -79,6 +86,18 @@ fn main() -> anyhow::Result<()> {
             pct(0.999),
             each[each.len() - 1]
         );
+        // A call that simulated nothing returns in well under a microsecond.
+        let mut ran: Vec<u128> = foresight.into_iter().filter(|&t| t > 2_000).collect();
+        ran.sort_unstable();
+        if let (Some(first), Some(last)) = (ran.first(), ran.last()) {
+            println!(
+                "estimate {estimate:<5} foresight: {} of 20000 calls simulated a catch: min {} ns, p50 {} ns, max {} ns",
+                ran.len(),
+                first,
+                ran[ran.len() / 2],
+                last
+            );
+        }
         for (i, name) in ["idle", "swing_rod1", "swing_rod2", "balance", "rail_guard"]
             .iter()
             .enumerate()

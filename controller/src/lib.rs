@@ -59,6 +59,8 @@ pub struct Controller {
     /// replayed delivered acceleration before the last command (where its simulation starts).
     foresight: Option<Foresight>,
     drive_before_send: f64,
+    /// `foresee` ran since the last step (else the next step runs it first).
+    foreseen: bool,
 }
 
 /// How far outside eps1, eps2 the foresight already judges a catch: a rod moves less than this
@@ -115,6 +117,7 @@ impl Controller {
             },
             foresight,
             drive_before_send: 0.0,
+            foreseen: false,
             config,
         })
     }
@@ -135,6 +138,7 @@ impl Controller {
         self.last_u = 0.0;
         self.last_state = StateVector::zeros();
         self.drive_before_send = 0.0;
+        self.foreseen = false;
     }
 
     /// The configuration.
@@ -183,12 +187,20 @@ impl Controller {
         self.actuator.clone_from(&other.actuator);
         self.last_u = other.last_u;
         self.drive_before_send = other.drive_before_send;
+        self.foreseen = other.foreseen;
         self.last_state = other.last_state;
         self.last_measurement = other.last_measurement;
     }
 
-    /// Computes the command for one measurement. Allocation-free, lock-free, no I/O.
+    /// Computes the command for one measurement (first the foresight, when [`Self::foresee`] did
+    /// not run since the last step). Allocation-free, lock-free, no I/O.
     pub fn step(&mut self, m: &Measurement) -> ControlOutput {
+        if !self.foreseen {
+            // Nobody ran the work between states: run it now, on the same inputs, so that a
+            // caller of `step` alone gets the same commands (only later).
+            self.foresee();
+        }
+        self.foreseen = false;
         self.last_measurement = *m;
         let estimated = !m.velocities_valid;
         let mut s = if estimated {
@@ -252,9 +264,10 @@ impl Controller {
 
     /// Between states: the foresight's verdict on catching rod 2 at the next state, from the
     /// state just answered (no-op unless `supervisor.catch2_foresight_s`). Allocation-free, but
-    /// it simulates the horizon's periods of the model (about 0.1 ms for 0.5 s), so a loop runs
-    /// it after the answer is sent.
+    /// it simulates the horizon's periods of the model, so a loop runs it after the answer is
+    /// sent; [`Self::step`] runs it first when nobody did.
     pub fn foresee(&mut self) {
+        self.foreseen = true;
         let Some(foresight) = &mut self.foresight else {
             return;
         };

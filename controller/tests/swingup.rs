@@ -218,3 +218,33 @@ fn the_stiffer_holding_gains_keep_coulomb_friction_from_a_limit_cycle() {
         "catching gains only: max |th1| {catching_only}"
     );
 }
+
+/// The foresight of rod 2's catch runs between states (`foresee`) or, when nobody calls it, at
+/// the start of the next step: the commands are the same bit for bit either way, and the
+/// catch it clears does happen.
+#[test]
+fn the_foresight_gives_the_same_commands_between_states_or_inside_the_step() {
+    use controller::{Controller, Measurement};
+    use plant::{Limits, Model, Simulator, StateVector};
+    let mut ahead = Controller::new(Config::preset("default").unwrap()).unwrap();
+    let mut inline = ahead.clone();
+    let hanging = StateVector::from(plant::model::HANGING);
+    let mut sim = Simulator::new(Model::default(), Limits::default(), 4, hanging);
+    let mut balanced = false;
+    for k in 0..10_000u64 {
+        let s = *sim.state();
+        let m = Measurement {
+            t: k as f64 * 0.001,
+            x: [s[0], s[1], s[2], s[3], s[4], s[5]],
+            velocities_valid: true,
+        };
+        let out = ahead.step(&m);
+        ahead.foresee();
+        let other = inline.step(&m);
+        assert_eq!(out.u.to_bits(), other.u.to_bits(), "step {k}");
+        assert_eq!(out.stage, other.stage, "step {k}");
+        balanced |= out.stage == Stage::Balance;
+        sim.step(out.u, 0.001);
+    }
+    assert!(balanced, "rod 2 never caught");
+}
