@@ -7,8 +7,6 @@
 //! is what the wait leaves of its caches; what the loop's law costs beyond this floor is the
 //! loop's own (the bus's receive between the rehearsal and the step, the records).
 
-use std::time::Duration;
-
 use controller::closed_loop::{RunConfig, run};
 use controller::{Config, Controller, Measurement};
 use hdrhistogram::Histogram;
@@ -16,6 +14,7 @@ use plant::runtime::timing::monotonic_ns;
 use serde::{Deserialize, Serialize};
 
 use crate::WaitMode;
+use crate::rt::wait_for_deadline;
 use crate::stats::{self, Stats};
 
 /// The most steps timed each way (one costs a period of waiting).
@@ -76,23 +75,6 @@ fn nominal_states(config: &Config, samples: u64) -> anyhow::Result<Vec<Measureme
         .collect())
 }
 
-/// Waits until `until_ns` on the monotonic clock, the loop's way.
-fn wait_until(wait: WaitMode, until_ns: u64) {
-    match wait {
-        WaitMode::Spin => {
-            while monotonic_ns() < until_ns {
-                core::hint::spin_loop();
-            }
-        }
-        WaitMode::Event => {
-            let now = monotonic_ns();
-            if until_ns > now {
-                std::thread::sleep(Duration::from_nanos(until_ns - now));
-            }
-        }
-    }
-}
-
 /// Steps a fresh copy of `template` through `states`, timing each step; `paced`: one period
 /// apart (`period_ns`), rehearsed `lead_ns` before each when nonzero; else back to back.
 fn time_steps(
@@ -109,10 +91,10 @@ fn time_steps(
         if let Some((period_ns, lead_ns)) = paced {
             due += period_ns;
             if lead_ns > 0 && lead_ns < period_ns {
-                wait_until(wait, due - lead_ns);
+                wait_for_deadline(wait, due - lead_ns);
                 law.rehearse(&mut scratch);
             }
-            wait_until(wait, due);
+            wait_for_deadline(wait, due);
         }
         let t0 = monotonic_ns();
         std::hint::black_box(law.step(std::hint::black_box(m)));

@@ -5,6 +5,21 @@
 pub use plant::runtime::rt::{pin_to_cpu, sleep_until, try_mlock_all, try_rt_priority};
 pub use plant::runtime::timing::monotonic_ns;
 
+/// Waits until `deadline_ns` on the monotonic clock the way a loop of `wait` mode waits:
+/// spinning on the clock, or asleep on it (an absolute-deadline sleep).
+pub fn wait_for_deadline(wait: crate::WaitMode, deadline_ns: u64) {
+    match wait {
+        crate::WaitMode::Spin => {
+            while monotonic_ns() < deadline_ns {
+                core::hint::spin_loop();
+            }
+        }
+        crate::WaitMode::Event => {
+            sleep_until(deadline_ns);
+        }
+    }
+}
+
 /// Back to SCHED_OTHER for the calling thread (after a floor ran at RT priority).
 pub fn reset_scheduler() {
     let param = libc::sched_param { sched_priority: 0 };

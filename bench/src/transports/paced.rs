@@ -8,11 +8,11 @@
 //! The simulator advances the law's period per tick whatever the wall rate, so a run without
 //! a miss computes the in-process run's commands bit for bit at any rate.
 
+use crate::rt::wait_for_deadline;
 use anyhow::bail;
 use bus_types::{CommandFlags, State, StateFlags};
 use plant::backend::{Backend, SimBackend};
 use plant::runtime::bus::WaitMode;
-use plant::runtime::rt::sleep_until;
 use plant::runtime::timing::monotonic_ns;
 use serde::{Deserialize, Serialize};
 use std::time::Duration;
@@ -59,20 +59,6 @@ pub struct RealtimeFigures {
     /// The answer taken after the tick's deadline (the wake's lateness, the frame, the round
     /// trip), answered ticks; a miss is one of `period_ns` or more.
     pub answer_lateness: Stats,
-}
-
-/// Waits until `deadline_ns`: spinning on the clock, or asleep on it.
-fn wait_for_deadline(wait: WaitMode, deadline_ns: u64) {
-    match wait {
-        WaitMode::Spin => {
-            while monotonic_ns() < deadline_ns {
-                core::hint::spin_loop();
-            }
-        }
-        WaitMode::Event => {
-            sleep_until(deadline_ns);
-        }
-    }
 }
 
 /// The answer to frame `seq` and when it was taken, if it came before `due_ns` (older
