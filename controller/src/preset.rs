@@ -435,7 +435,7 @@ impl Default for Stage3Config {
 impl Default for SupervisorConfig {
     fn default() -> Self {
         Self {
-            eps1: 0.19,
+            eps1: 0.25,
             eps2: 0.35,
             sigma: 1.049,
             catch1_rate: 7.963124571563697,
