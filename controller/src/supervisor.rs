@@ -237,10 +237,17 @@ impl Supervisor {
     /// Why a balance at `s` would end there (rod 1 or rod 2 lost, or the rail guard), if it
     /// would.
     pub fn balance_ends(&self, s: &Vector6<f64>) -> Option<(Stage, Why)> {
-        let c = &self.cfg;
         if self.guard_needed(s[0], s[1]) {
             Some((Stage::RailGuard, Why::RailGuard))
-        } else if s[2].abs() > c.lost1 {
+        } else {
+            self.rod_lost(s)
+        }
+    }
+
+    /// Which rod a balance at `s` has lost, if one (rod 1 first).
+    fn rod_lost(&self, s: &Vector6<f64>) -> Option<(Stage, Why)> {
+        let c = &self.cfg;
+        if s[2].abs() > c.lost1 {
             Some((Stage::SwingRod1, Why::Rod1Lost))
         } else if (s[4] + c.catch2_horizon * s[5]).abs() > c.lost2
             || (c.lost2_basin > 0.0 && self.basin_level(s) > c.lost2_basin)
@@ -311,7 +318,8 @@ impl Supervisor {
                     None
                 }
             }
-            Stage::Balance => self.balance_ends(s),
+            // The rail guard was checked above for every stage.
+            Stage::Balance => self.rod_lost(s),
         };
         self.catch2_clear = false;
         match next {
