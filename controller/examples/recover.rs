@@ -79,6 +79,10 @@ fn main() -> anyhow::Result<()> {
                 s.rail_touched,
                 initial[*i].map(|v| (v * 100.0).round() / 100.0)
             );
+            if std::env::var("RECOVER_EXACT").is_ok() {
+                let exact: Vec<String> = initial[*i].iter().map(f64::to_string).collect();
+                println!("      exact {}", exact.join(","));
+            }
         }
     }
     times.sort_by(f64::total_cmp);

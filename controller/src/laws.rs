@@ -78,7 +78,9 @@ pub fn stage1(model: &Model, cfg: &Stage1Config, st: &mut Stage1State, s: &Vecto
         }
         st.relay_sign
     };
-    let pump = if cfg.settle_energy > 0.0 && total_energy(model, s) > cfg.settle_energy {
+    let settle = (cfg.settle_energy > 0.0 && total_energy(model, s) > cfg.settle_energy)
+        || rod2_energy(model, s) > cfg.settle_energy2;
+    let pump = if settle {
         // dE/dt = u (p1 th1' cos th1 + p2 th2' cos th2): push against it.
         let c = model.coefficients();
         let power = (c.p1 * s[3] * s[2].cos() + c.p2 * s[5] * s[4].cos()) / (c.p1 + c.p2);

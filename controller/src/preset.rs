@@ -116,6 +116,10 @@ pub struct Stage1Config {
     /// instead of pumping rod 1 (0 = off). A controller that restarts on falling, spinning rods
     /// meets such states; pumping rod 1 then only feeds the chaos.
     pub settle_energy: f64,
+    /// Drain too while rod 2's own energy (normalised by `p2 g`) is above this: a rod 2
+    /// spinning over a rod 1 that hangs low is little of both rods' energy, and the catch of
+    /// rod 1 waits for rod 2 to calm (`supervisor.catch1_energy2`) (1e9 = off).
+    pub settle_energy2: f64,
     /// Amplitude of the drain, m/s^2.
     pub settle_gain: f64,
     /// The relay drains rod 1 (energy above target) only where `cos th1` is at least this;
@@ -258,6 +262,9 @@ pub const HOLD_BLEND_S: f64 = 0.25;
 pub struct SupervisorConfig {
     /// Rod 1 "up" threshold eps1, rad.
     pub eps1: f64,
+    /// Rod 1's own catch (stage 1 to 2) inside this, rad (0 = eps1, which then only bounds
+    /// rod 1 in rod 2's catch).
+    pub catch1_eps: f64,
     /// Rod 2 "up" threshold eps2, rad.
     pub eps2: f64,
     /// Boundary between the lower and upper pump regions sigma, rad.
@@ -272,6 +279,10 @@ pub struct SupervisorConfig {
     pub catch1_stop: f64,
     /// How hard stage 2 can brake the cart (through rod 1's tilt: about `g tan tilt_max`), m/s^2.
     pub catch1_decel: f64,
+    /// Stage 1 -> 2 only with rod 2's energy (normalised by `p2 g`: 0 upright at rest, -2
+    /// hanging at rest) at most this: holding rod 1 against a rod 2 that spins takes more than
+    /// the drive has, and stage 2's pump cannot drain it.
+    pub catch1_energy2: f64,
     /// Stage 2 -> 3 only with |th2'| below this (the rate gate), rad/s.
     pub catch2_rate: f64,
     /// Stage 2 -> 3 only with |th1'| below this, rad/s.
@@ -375,6 +386,7 @@ impl Default for Stage1Config {
             fade_end: 0.4,
             settle_energy: 0.5,
             settle_gain: 6.0,
+            settle_energy2: 3.0,
             drain_min_cos: -0.5,
         }
     }
@@ -410,7 +422,7 @@ impl Default for Stage2Config {
             apex_loss_smoothing: 0.5,
             apex_geometry: true,
             brake_x: 0.3,
-            brake_tilt: 0.45,
+            brake_tilt: 0.35,
         }
     }
 }
@@ -436,12 +448,14 @@ impl Default for SupervisorConfig {
     fn default() -> Self {
         Self {
             eps1: 0.25,
+            catch1_eps: 0.5,
             eps2: 0.35,
             sigma: 1.049,
             catch1_rate: 7.963124571563697,
             catch1_x: 0.35,
             catch1_stop: 0.0,
             catch1_decel: 1.5,
+            catch1_energy2: 1.0,
             catch2_rate: 2.0,
             catch2_rate1: 3.0,
             catch2_horizon: 0.2,

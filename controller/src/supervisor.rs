@@ -119,6 +119,8 @@ pub struct Supervisor {
     basin: Matrix6<f64>,
     /// Rod 1's upright input gain `th1'' / u`, 1/m (zero until set).
     rod1_gain: f64,
+    /// `d / (2 p2 g)` of the model: rod 2's kinetic energy per squared rate, normalised.
+    rod2_kinetic: f64,
     /// The foresight's verdict for the next state: a balance begun there holds
     /// (`catch2_foresight_s`; consumed by the next decision).
     catch2_clear: bool,
@@ -132,6 +134,7 @@ impl Supervisor {
             log: TransitionLog::default(),
             basin: Matrix6::zeros(),
             rod1_gain: 0.0,
+            rod2_kinetic: 0.0,
             catch2_clear: false,
         }
     }
@@ -208,6 +211,17 @@ impl Supervisor {
         self.rod1_gain = gain;
     }
 
+    /// Sets rod 2's kinetic energy per squared rate, `d / (2 p2 g)` of the model, for the
+    /// catch of rod 1's gate on rod 2's energy.
+    pub fn set_rod2_kinetic(&mut self, per_rate2: f64) {
+        self.rod2_kinetic = per_rate2;
+    }
+
+    /// Rod 2's energy at `s`, normalised by `p2 g` (0 upright at rest, -2 hanging at rest).
+    fn rod2_energy(&self, s: &Vector6<f64>) -> f64 {
+        self.rod2_kinetic * s[5] * s[5] + s[4].cos() - 1.0
+    }
+
     /// Where the cart would stop if rod 1 were caught now: stopping its rate `th1'` takes a
     /// cart velocity change of `-th1' / (th1''/u)`, and stage 2 can then brake the cart only
     /// through rod 1's tilt, at about `catch1_decel`.
@@ -221,9 +235,15 @@ impl Supervisor {
     }
 
     fn rod1_up(&self, s: &Vector6<f64>) -> bool {
-        s[2].abs() <= self.cfg.eps1
+        let eps = if self.cfg.catch1_eps > 0.0 {
+            self.cfg.catch1_eps
+        } else {
+            self.cfg.eps1
+        };
+        s[2].abs() <= eps
             && s[3].abs() <= self.cfg.catch1_rate
             && s[0].abs() <= self.cfg.catch1_x
+            && self.rod2_energy(s) <= self.cfg.catch1_energy2
             && (self.cfg.catch1_stop <= 0.0
                 || self.stop_after_catch1(s).abs() <= self.cfg.catch1_stop)
     }
@@ -407,6 +427,40 @@ mod tests {
         assert!(!no_lag.guard_needed(0.3, 1.9));
         assert!(lagged.guard_needed(0.3, 1.9));
         assert!(!lagged.guard_needed(0.3, -1.9));
+    }
+
+    #[test]
+    fn rod_1_is_caught_in_its_own_window_and_not_beside_a_spinning_rod_2() {
+        let model = plant::Model::default();
+        let c = model.coefficients();
+        let cfg = SupervisorConfig {
+            eps1: 0.25,
+            catch1_eps: 0.5,
+            catch1_energy2: 1.0,
+            ..SupervisorConfig::default()
+        };
+        let start = |cfg: SupervisorConfig| {
+            let mut s = Supervisor::new(cfg);
+            s.set_rod2_kinetic(0.5 * c.d / (c.p2 * c.g));
+            let hanging = Vector6::new(0.0, 0.0, std::f64::consts::PI, 0.0, 3.1, 0.0);
+            s.decide(0.0, &hanging);
+            s
+        };
+        // Outside eps1, inside its own window, rod 2 hanging still: caught.
+        let rising = Vector6::new(0.0, 0.0, 0.4, -3.0, 3.0, 0.0);
+        assert_eq!(start(cfg).decide(1.0, &rising), (Stage::SwingRod2, true));
+        // The same with the window at eps1: not yet.
+        let at_eps1 = SupervisorConfig {
+            catch1_eps: 0.0,
+            ..cfg
+        };
+        assert_eq!(start(at_eps1).decide(1.0, &rising).0, Stage::SwingRod1);
+        // Rod 2 spinning over the top beside it: its energy is above the gate, not caught.
+        let spinning = Vector6::new(0.0, 0.0, 0.4, -3.0, 0.5, 12.0);
+        assert_eq!(start(cfg).decide(1.0, &spinning).0, Stage::SwingRod1);
+        // Through the bottom at a rate that does not bring it near the top: caught.
+        let swinging = Vector6::new(0.0, 0.0, 0.4, -3.0, 3.0, 6.0);
+        assert_eq!(start(cfg).decide(1.0, &swinging), (Stage::SwingRod2, true));
     }
 
     #[test]

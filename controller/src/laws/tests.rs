@@ -154,13 +154,7 @@ fn stage1_drains_rods_that_have_far_too_much_energy() {
     ] {
         assert!(total_energy(&model, &s) > cfg.settle_energy, "{s:?}");
         let u = stage1(&model, &cfg, &mut Stage1State::default(), &s);
-        // The energy's rate under u, by finite difference of the model's own dynamics.
-        let h = 1e-6;
-        let rate = |u: f64| {
-            let next = s + model.derivative(&s, u) * h;
-            (model.energy(&next) - model.energy(&s)) / h
-        };
-        let de = rate(u) - rate(0.0);
+        let de = energy_rate_from_u(&model, &s, u);
         assert!(u != 0.0 && de < 0.0, "{s:?}: u {u}, dE/dt from u {de}");
         let power = c.p1 * s[3] * s[2].cos() + c.p2 * s[5] * s[4].cos();
         assert!(
@@ -168,6 +162,48 @@ fn stage1_drains_rods_that_have_far_too_much_energy() {
             "{de} vs {}",
             u * power
         );
+    }
+}
+
+/// The rate of the rods' energy that `u` adds at `s`, by finite difference of the model's own
+/// dynamics.
+fn energy_rate_from_u(model: &Model, s: &Vector6<f64>, u: f64) -> f64 {
+    let h = 1e-6;
+    let rate = |u: f64| {
+        let next = s + model.derivative(s, u) * h;
+        (model.energy(&next) - model.energy(s)) / h
+    };
+    rate(u) - rate(0.0)
+}
+
+#[test]
+fn stage1_drains_a_spinning_rod_2_over_a_hanging_rod_1() {
+    let model = Model::default();
+    let cfg = Stage1Config {
+        kx: 0.0,
+        kv: 0.0,
+        ..Stage1Config::default()
+    };
+    // Rod 1 low, rod 2 spinning: little of both rods' energy, much of rod 2's.
+    let states = [
+        Vector6::new(0.0, 0.0, 2.8, 1.0, 0.5, 15.0),
+        Vector6::new(0.0, 0.0, -2.6, -2.0, -0.5, -15.0),
+    ];
+    for s in states {
+        assert!(total_energy(&model, &s) < cfg.settle_energy, "{s:?}");
+        assert!(rod2_energy(&model, &s) > cfg.settle_energy2, "{s:?}");
+        let u = stage1(&model, &cfg, &mut Stage1State::default(), &s);
+        let de = energy_rate_from_u(&model, &s, u);
+        assert!(u != 0.0 && de < 0.0, "{s:?}: u {u}, dE/dt from u {de}");
+    }
+    // Without the rule the same states pump rod 1.
+    let off = Stage1Config {
+        settle_energy2: 1e9,
+        ..cfg
+    };
+    for s in states {
+        let u = stage1(&model, &off, &mut Stage1State::default(), &s);
+        assert!(u * s[3] * s[2].cos() > 0.0, "{s:?}: u {u}");
     }
 }
 

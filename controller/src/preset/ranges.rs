@@ -12,7 +12,7 @@ pub(super) const OFF: f64 = 1e9;
 pub(super) const ACCEL: f64 = 1e3;
 
 impl Stage1Config {
-    pub(super) fn ranges(&self) -> [KeyRange; 13] {
+    pub(super) fn ranges(&self) -> [KeyRange; 14] {
         [
             ("stage1.lambda", self.lambda, 0.0, ACCEL),
             ("stage1.energy_target", self.energy_target, -1.0, 10.0),
@@ -26,6 +26,7 @@ impl Stage1Config {
             ("stage1.fade_end", self.fade_end, 0.0, 2.0 * OFF),
             ("stage1.settle_energy", self.settle_energy, 0.0, 100.0),
             ("stage1.settle_gain", self.settle_gain, 0.0, ACCEL),
+            ("stage1.settle_energy2", self.settle_energy2, -2.0, 1e9),
             ("stage1.drain_min_cos", self.drain_min_cos, -1.0, 1.0),
         ]
     }
@@ -116,17 +117,24 @@ const Q_NAMES: [&str; 6] = [
 ];
 
 impl SupervisorConfig {
-    pub(super) fn ranges(&self) -> [KeyRange; 20] {
+    pub(super) fn ranges(&self) -> [KeyRange; 22] {
         // A gate of 1e-6 still lets something through; 0 would let nothing.
         let gate = |name, value| (name, value, 1e-6, OFF);
         [
             ("supervisor.eps1", self.eps1, 1e-6, std::f64::consts::PI),
+            (
+                "supervisor.catch1_eps",
+                self.catch1_eps,
+                0.0,
+                std::f64::consts::PI,
+            ),
             ("supervisor.eps2", self.eps2, 1e-6, std::f64::consts::PI),
             ("supervisor.sigma", self.sigma, 1e-6, std::f64::consts::PI),
             gate("supervisor.catch1_rate", self.catch1_rate),
             gate("supervisor.catch1_x", self.catch1_x),
             ("supervisor.catch1_stop", self.catch1_stop, 0.0, OFF),
             ("supervisor.catch1_decel", self.catch1_decel, 1e-3, ACCEL),
+            ("supervisor.catch1_energy2", self.catch1_energy2, -2.0, 1e9),
             gate("supervisor.catch2_rate", self.catch2_rate),
             gate("supervisor.catch2_rate1", self.catch2_rate1),
             ("supervisor.catch2_horizon", self.catch2_horizon, 0.0, 10.0),
