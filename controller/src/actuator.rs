@@ -11,6 +11,12 @@
 //!   lead filter `(tau s + 1) / (tau_lead s + 1) / k`, so a drive faster than believed gets a
 //!   little phase lead, not instability.
 //!
+//! * **Learning the gain** (`actuator.learn_gain_s`): the cart encoder measures what the drive
+//!   did. From rest, the cart's travel is `k` times the travel a unit-gain drive with the believed
+//!   lag gives under the same commands, plus a term in that drive's velocity for a lag that is
+//!   not the believed one; the least squares of the measured travel on those two over the first
+//!   seconds of the run sets `k`.
+//!
 //! With `tau = 0` and `k = 1` both are the identity, bit for bit.
 
 use plant::Params;
@@ -30,6 +36,101 @@ pub struct Actuator {
     delivered: f64,
     /// Mean delivered acceleration over the last period, m/s^2.
     last_mean: f64,
+    /// Learns `gain` from the cart's travel (`None` = the believed gain stands).
+    learner: Option<GainLearner>,
+}
+
+/// Fewest samples before a learnt gain is used.
+const LEARN_MIN_SAMPLES: u32 = 300;
+/// Least sum of squared unit-gain travel before a learnt gain is used, m^2 (300 samples of
+/// about 1.3 cm: the cart encoder's 0.1 mm is then under 1 % of the travel).
+const LEARN_MIN_TRAVEL2: f64 = 0.05;
+/// The learnt gain is kept inside these (twice the spread of real drives about 1).
+const LEARN_GAIN_RANGE: (f64, f64) = (0.6, 1.4);
+
+/// The least squares of the cart's measured travel `dx` on the unit-gain drive's travel `p`
+/// and velocity `v` (`dx = k p + h v`), from the first sample on.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct GainLearner {
+    dt: f64,
+    /// Samples still to learn from.
+    left: u32,
+    /// Samples taken.
+    n: u32,
+    /// The unit-gain drive: delivered acceleration, velocity and travel from the first sample.
+    delivered: f64,
+    v: f64,
+    p: f64,
+    /// The cart's position at the first sample (`NaN` before it).
+    x0: f64,
+    /// The normal equations' sums.
+    spp: f64,
+    spv: f64,
+    svv: f64,
+    sxp: f64,
+    sxv: f64,
+}
+
+impl GainLearner {
+    fn new(dt: f64, seconds: f64) -> Self {
+        Self {
+            dt,
+            left: (seconds / dt).round() as u32,
+            n: 0,
+            delivered: 0.0,
+            v: 0.0,
+            p: 0.0,
+            x0: f64::NAN,
+            spp: 0.0,
+            spv: 0.0,
+            svv: 0.0,
+            sxp: 0.0,
+            sxv: 0.0,
+        }
+    }
+
+    /// One sample of the cart's position; the gain once the travel decides it.
+    fn observe(&mut self, x: f64) -> Option<f64> {
+        if self.left == 0 || !x.is_finite() {
+            return None;
+        }
+        self.left -= 1;
+        if self.x0.is_nan() {
+            self.x0 = x;
+        }
+        let dx = x - self.x0;
+        self.n += 1;
+        self.spp += self.p * self.p;
+        self.spv += self.p * self.v;
+        self.svv += self.v * self.v;
+        self.sxp += dx * self.p;
+        self.sxv += dx * self.v;
+        let det = self.spp * self.svv - self.spv * self.spv;
+        let decided = self.n >= LEARN_MIN_SAMPLES
+            && self.spp >= LEARN_MIN_TRAVEL2
+            && det > 1e-6 * self.spp * self.svv;
+        let k = (self.sxp * self.svv - self.sxv * self.spv) / det;
+        (decided && k.is_finite()).then(|| k.clamp(LEARN_GAIN_RANGE.0, LEARN_GAIN_RANGE.1))
+    }
+
+    /// One period of the unit-gain drive under the command `u` (`decay`, `mean_weight` of the
+    /// believed lag).
+    fn sent(&mut self, u: f64, decay: f64, mean_weight: f64) {
+        if self.left == 0 {
+            return;
+        }
+        let (mean, next) = if decay > 0.0 {
+            (
+                u + (self.delivered - u) * mean_weight,
+                u + (self.delivered - u) * decay,
+            )
+        } else {
+            (u, u)
+        };
+        self.delivered = next;
+        self.p += self.v * self.dt + 0.5 * mean * self.dt * self.dt;
+        self.v += mean * self.dt;
+    }
 }
 
 impl Actuator {
@@ -54,6 +155,27 @@ impl Actuator {
             },
             delivered: 0.0,
             last_mean: 0.0,
+            learner: None,
+        }
+    }
+
+    /// The same drive, its gain learnt from the cart's travel over the first `seconds` of
+    /// samples ([`Self::observe_cart`]); 0 = the believed gain stands.
+    pub fn learning_gain(mut self, dt: f64, seconds: f64) -> Self {
+        self.learner = (seconds > 0.0).then(|| GainLearner::new(dt, seconds));
+        self
+    }
+
+    /// The believed gain now (learnt, once the cart's travel decides it).
+    pub fn gain(&self) -> f64 {
+        self.gain
+    }
+
+    /// The cart encoder's reading at the sample the next command answers.
+    #[inline]
+    pub fn observe_cart(&mut self, x: f64) {
+        if let Some(k) = self.learner.as_mut().and_then(|l| l.observe(x)) {
+            self.gain = k;
         }
     }
 
@@ -91,6 +213,9 @@ impl Actuator {
     /// Replays one period of the drive under the command `u` actually sent.
     #[inline]
     pub fn sent(&mut self, u: f64) {
+        if let Some(l) = &mut self.learner {
+            l.sent(u, self.decay, self.mean_weight);
+        }
         let target = if self.gain == 1.0 { u } else { self.gain * u };
         if self.decay > 0.0 {
             self.last_mean = target + (self.delivered - target) * self.mean_weight;
@@ -137,5 +262,58 @@ mod tests {
         let t63 = t63.expect("never reached 63 %");
         assert!((t63 - lead).abs() <= 1.5 * dt, "63 % after {t63} s");
         assert!((a.delivered() - 1.0).abs() < 1e-9);
+    }
+
+    /// Drives a cart through `truth` with `believed` learning: the believed drive's commands
+    /// (a two-tone excitation), the cart integrated from the true drive's mean acceleration.
+    fn learn_on(believed: &mut Actuator, truth: &Params, seconds: f64) {
+        let dt = 0.001;
+        let mut drive = Actuator::new(truth, dt, 0.0);
+        let (mut x, mut v) = (0.12, 0.0);
+        for k in 0..(seconds / dt) as usize {
+            believed.observe_cart(x);
+            let t = k as f64 * dt;
+            let wanted = 5.0 * (2.0 * std::f64::consts::PI * 1.3 * t).sin()
+                + 3.0 * (2.0 * std::f64::consts::PI * 3.1 * t).sin();
+            let u = believed.command_for(wanted);
+            believed.sent(u);
+            drive.sent(u);
+            x += v * dt + 0.5 * drive.last_mean() * dt * dt;
+            v += drive.last_mean() * dt;
+        }
+    }
+
+    #[test]
+    fn the_gain_is_learnt_from_the_carts_travel_and_then_kept() {
+        let believed = Params {
+            actuator_tau: 0.017,
+            ..Params::TABLE_1
+        };
+        for (gain, tau) in [(0.85, 0.010), (1.15, 0.020), (0.8, 0.0)] {
+            let truth = Params {
+                actuator_tau: tau,
+                actuator_gain: gain,
+                ..Params::TABLE_1
+            };
+            let mut a = Actuator::new(&believed, 0.001, 0.004).learning_gain(0.001, 3.0);
+            learn_on(&mut a, &truth, 3.0);
+            assert!(
+                (a.gain() - gain).abs() < 0.02,
+                "{gain}, {tau}: {}",
+                a.gain()
+            );
+            // Past its window it learns nothing more, whatever the cart does.
+            let learnt = a.gain();
+            let stuck = Params {
+                actuator_gain: 0.3,
+                ..truth
+            };
+            learn_on(&mut a, &stuck, 1.0);
+            assert_eq!(a.gain().to_bits(), learnt.to_bits());
+        }
+        // Off, the believed gain stands.
+        let mut off = Actuator::new(&believed, 0.001, 0.004).learning_gain(0.001, 0.0);
+        learn_on(&mut off, &Params::TABLE_1, 3.0);
+        assert_eq!(off.gain(), 1.0);
     }
 }

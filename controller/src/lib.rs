@@ -103,7 +103,8 @@ impl Controller {
         Ok(Self {
             supervisor,
             estimator: Estimator::new(model, config.period_s, &config.estimator),
-            actuator: Actuator::new(&config.model, config.period_s, config.actuator.lead_tau),
+            actuator: Actuator::new(&config.model, config.period_s, config.actuator.lead_tau)
+                .learning_gain(config.period_s, config.actuator.learn_gain_s),
             stage1: Stage1State::default(),
             stage2: Stage2State::default(),
             model,
@@ -204,6 +205,7 @@ impl Controller {
         }
         self.foreseen = false;
         self.last_measurement = *m;
+        self.actuator.observe_cart(m.x[0]);
         let estimated = !m.velocities_valid;
         let mut s = if estimated {
             self.estimator

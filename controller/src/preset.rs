@@ -328,11 +328,17 @@ pub struct ActuatorConfig {
     /// The lag the compensated drive is made to have, s: the command leads the believed lag
     /// down to this one (0 = no compensation).
     pub lead_tau: f64,
+    /// Learn the drive's gain from the cart encoder over this much of the run's start, s (0 =
+    /// the model's `actuator_gain` stands).
+    pub learn_gain_s: f64,
 }
 
 impl Default for ActuatorConfig {
     fn default() -> Self {
-        Self { lead_tau: 0.004 }
+        Self {
+            lead_tau: 0.004,
+            learn_gain_s: 3.0,
+        }
     }
 }
 
@@ -500,6 +506,12 @@ impl Config {
             ("period_s", self.period_s, 1e-5, 0.05),
             ("u_max", self.u_max, 1e-2, ACCEL),
             ("actuator.lead_tau", self.actuator.lead_tau, 0.0, 1.0),
+            (
+                "actuator.learn_gain_s",
+                self.actuator.learn_gain_s,
+                0.0,
+                3600.0,
+            ),
         ];
         let checks = self.state_check.named().map(|(n, v)| (n, v, 1e-9, OFF));
         top.into_iter()
