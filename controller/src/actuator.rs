@@ -28,8 +28,10 @@ pub struct Actuator {
     decay: f64,
     /// Mean of the lag's response over a period, relative to its start: `tau / dt (1 - decay)`.
     mean_weight: f64,
-    /// Believed gain `k`.
+    /// Believed gain `k` (learnt, once the cart's travel decides it).
     gain: f64,
+    /// The model's gain, which a reset goes back to.
+    model_gain: f64,
     /// `tau / tau_lead` (1 = no compensation).
     boost: f64,
     /// Replayed delivered acceleration, m/s^2.
@@ -53,6 +55,8 @@ const LEARN_GAIN_RANGE: (f64, f64) = (0.6, 1.4);
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct GainLearner {
     dt: f64,
+    /// Samples to learn from after a start.
+    window: u32,
     /// Samples still to learn from.
     left: u32,
     /// Samples taken.
@@ -73,9 +77,14 @@ struct GainLearner {
 
 impl GainLearner {
     fn new(dt: f64, seconds: f64) -> Self {
+        Self::with_window(dt, (seconds / dt).round() as u32)
+    }
+
+    fn with_window(dt: f64, window: u32) -> Self {
         Self {
             dt,
-            left: (seconds / dt).round() as u32,
+            window,
+            left: window,
             n: 0,
             delivered: 0.0,
             v: 0.0,
@@ -148,6 +157,7 @@ impl Actuator {
             decay,
             mean_weight,
             gain: model.actuator_gain,
+            model_gain: model.actuator_gain,
             boost: if tau > lead_tau && lead_tau > 0.0 {
                 tau / lead_tau
             } else {
@@ -179,10 +189,15 @@ impl Actuator {
         }
     }
 
-    /// Forgets the replayed state (the drive at rest).
+    /// Forgets the replayed state (the drive at rest) and what was learnt: a fresh start may be
+    /// another rig, so the gain is learnt again from the model's.
     pub fn reset(&mut self) {
         self.delivered = 0.0;
         self.last_mean = 0.0;
+        self.gain = self.model_gain;
+        if let Some(l) = &mut self.learner {
+            *l = GainLearner::with_window(l.dt, l.window);
+        }
     }
 
     /// The replayed delivered acceleration now, m/s^2.
@@ -311,6 +326,21 @@ mod tests {
             learn_on(&mut a, &stuck, 1.0);
             assert_eq!(a.gain().to_bits(), learnt.to_bits());
         }
+        // A reset goes back to the model's gain and learns again, from the cart where it is.
+        let mut a = Actuator::new(&believed, 0.001, 0.004).learning_gain(0.001, 3.0);
+        let first = Params {
+            actuator_gain: 0.8,
+            ..Params::TABLE_1
+        };
+        learn_on(&mut a, &first, 3.0);
+        a.reset();
+        assert_eq!(a.gain(), 1.0);
+        let second = Params {
+            actuator_gain: 1.2,
+            ..Params::TABLE_1
+        };
+        learn_on(&mut a, &second, 3.0);
+        assert!((a.gain() - 1.2).abs() < 0.02, "{}", a.gain());
         // Off, the believed gain stands.
         let mut off = Actuator::new(&believed, 0.001, 0.004).learning_gain(0.001, 0.0);
         learn_on(&mut off, &Params::TABLE_1, 3.0);
