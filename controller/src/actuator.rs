@@ -57,10 +57,8 @@ struct GainLearner {
     dt: f64,
     /// Samples to learn from after a start.
     window: u32,
-    /// Samples still to learn from.
+    /// Samples still to learn from (`window - left` taken).
     left: u32,
-    /// Samples taken.
-    n: u32,
     /// The unit-gain drive: delivered acceleration, velocity and travel from the first sample.
     delivered: f64,
     v: f64,
@@ -85,7 +83,6 @@ impl GainLearner {
             dt,
             window,
             left: window,
-            n: 0,
             delivered: 0.0,
             v: 0.0,
             p: 0.0,
@@ -108,14 +105,13 @@ impl GainLearner {
             self.x0 = x;
         }
         let dx = x - self.x0;
-        self.n += 1;
         self.spp += self.p * self.p;
         self.spv += self.p * self.v;
         self.svv += self.v * self.v;
         self.sxp += dx * self.p;
         self.sxv += dx * self.v;
         let det = self.spp * self.svv - self.spv * self.spv;
-        let decided = self.n >= LEARN_MIN_SAMPLES
+        let decided = self.window - self.left >= LEARN_MIN_SAMPLES
             && self.spp >= LEARN_MIN_TRAVEL2
             && det > 1e-6 * self.spp * self.svv;
         let k = (self.sxp * self.svv - self.sxv * self.spv) / det;
