@@ -16,6 +16,9 @@
 //!   lag gives under the same commands, plus a term in that drive's velocity for a lag that is
 //!   not the believed one; the least squares of the measured travel on those two over the first
 //!   seconds of the run sets `k`.
+//! * **Learning a slow lag** (`actuator.learn_lag_above`): the velocity term `h` of the same fit
+//!   is the first order of a lag that differs, `tau - h / k`; it replaces the believed lag only
+//!   when it comes out above the threshold, beyond the lags the compensation was tuned over.
 //!
 //! With `tau = 0` and `k = 1` both are the identity, bit for bit.
 
@@ -40,6 +43,11 @@ pub struct Actuator {
     last_mean: f64,
     /// Learns `gain` from the cart's travel (`None` = the believed gain stands).
     learner: Option<GainLearner>,
+    /// The model's lag and the lag the compensation leads down to, s.
+    model_tau: f64,
+    lead_tau: f64,
+    /// A lag learnt from the same fit replaces the model's only above this, s (0 = never).
+    learn_lag_above: f64,
 }
 
 /// Fewest samples before a learnt gain is used.
@@ -49,6 +57,18 @@ const LEARN_MIN_SAMPLES: u32 = 300;
 const LEARN_MIN_TRAVEL2: f64 = 0.05;
 /// The learnt gain is kept inside these (twice the spread of real drives about 1).
 const LEARN_GAIN_RANGE: (f64, f64) = (0.6, 1.4);
+/// A learnt lag is kept inside these, s.
+const LEARN_LAG_RANGE: (f64, f64) = (0.002, 0.05);
+
+/// Decay and period mean weight of a first-order lag `tau` at period `dt` (zeros without one).
+fn lag_weights(tau: f64, dt: f64) -> (f64, f64) {
+    if tau > 0.0 {
+        let decay = (-dt / tau).exp();
+        (decay, tau / dt * (1.0 - decay))
+    } else {
+        (0.0, 0.0)
+    }
+}
 
 /// The least squares of the cart's measured travel `dx` on the unit-gain drive's travel `p`
 /// and velocity `v` (`dx = k p + h v`), from the first sample on.
@@ -59,7 +79,10 @@ struct GainLearner {
     window: u32,
     /// Samples still to learn from (`window - left` taken).
     left: u32,
-    /// The unit-gain drive: delivered acceleration, velocity and travel from the first sample.
+    /// The unit-gain drive with the model's lag (`decay`, `mean_weight`): delivered
+    /// acceleration, velocity and travel from the first sample.
+    decay: f64,
+    mean_weight: f64,
     delivered: f64,
     v: f64,
     p: f64,
@@ -74,15 +97,18 @@ struct GainLearner {
 }
 
 impl GainLearner {
-    fn new(dt: f64, seconds: f64) -> Self {
-        Self::with_window(dt, (seconds / dt).round() as u32)
+    fn new(dt: f64, seconds: f64, tau: f64) -> Self {
+        Self::with_window(dt, (seconds / dt).round() as u32, tau)
     }
 
-    fn with_window(dt: f64, window: u32) -> Self {
+    fn with_window(dt: f64, window: u32, tau: f64) -> Self {
+        let (decay, mean_weight) = lag_weights(tau, dt);
         Self {
             dt,
             window,
             left: window,
+            decay,
+            mean_weight,
             delivered: 0.0,
             v: 0.0,
             p: 0.0,
@@ -95,8 +121,9 @@ impl GainLearner {
         }
     }
 
-    /// One sample of the cart's position; the gain once the travel decides it.
-    fn observe(&mut self, x: f64) -> Option<f64> {
+    /// One sample of the cart's position; the gain `k` and the velocity term `h` once the
+    /// travel decides them.
+    fn observe(&mut self, x: f64) -> Option<(f64, f64)> {
         if self.left == 0 || !x.is_finite() {
             return None;
         }
@@ -115,15 +142,17 @@ impl GainLearner {
             && self.spp >= LEARN_MIN_TRAVEL2
             && det > 1e-6 * self.spp * self.svv;
         let k = (self.sxp * self.svv - self.sxv * self.spv) / det;
-        (decided && k.is_finite()).then(|| k.clamp(LEARN_GAIN_RANGE.0, LEARN_GAIN_RANGE.1))
+        let h = (self.sxv * self.spp - self.sxp * self.spv) / det;
+        (decided && k.is_finite() && h.is_finite())
+            .then(|| (k.clamp(LEARN_GAIN_RANGE.0, LEARN_GAIN_RANGE.1), h))
     }
 
-    /// One period of the unit-gain drive under the command `u` (`decay`, `mean_weight` of the
-    /// believed lag).
-    fn sent(&mut self, u: f64, decay: f64, mean_weight: f64) {
+    /// One period of the unit-gain drive under the command `u`.
+    fn sent(&mut self, u: f64) {
         if self.left == 0 {
             return;
         }
+        let (decay, mean_weight) = (self.decay, self.mean_weight);
         let (mean, next) = if decay > 0.0 {
             (
                 u + (self.delivered - u) * mean_weight,
@@ -143,33 +172,56 @@ impl Actuator {
     /// compensation when the believed lag is already that short).
     pub fn new(model: &Params, dt: f64, lead_tau: f64) -> Self {
         let tau = model.actuator_tau;
-        let (decay, mean_weight) = if tau > 0.0 {
-            let decay = (-dt / tau).exp();
-            (decay, tau / dt * (1.0 - decay))
-        } else {
-            (0.0, 0.0)
-        };
-        Self {
-            decay,
-            mean_weight,
+        let mut drive = Self {
+            decay: 0.0,
+            mean_weight: 0.0,
             gain: model.actuator_gain,
             model_gain: model.actuator_gain,
-            boost: if tau > lead_tau && lead_tau > 0.0 {
-                tau / lead_tau
-            } else {
-                1.0
-            },
+            boost: 1.0,
             delivered: 0.0,
             last_mean: 0.0,
             learner: None,
-        }
+            model_tau: tau,
+            lead_tau,
+            learn_lag_above: 0.0,
+        };
+        drive.set_lag(tau, dt);
+        drive
+    }
+
+    /// Believes the lag `tau` from now on (the replayed state carries over).
+    fn set_lag(&mut self, tau: f64, dt: f64) {
+        (self.decay, self.mean_weight) = lag_weights(tau, dt);
+        self.boost = if tau > self.lead_tau && self.lead_tau > 0.0 {
+            tau / self.lead_tau
+        } else {
+            1.0
+        };
     }
 
     /// The same drive, its gain learnt from the cart's travel over the first `seconds` of
     /// samples ([`Self::observe_cart`]); 0 = the believed gain stands.
     pub fn learning_gain(mut self, dt: f64, seconds: f64) -> Self {
-        self.learner = (seconds > 0.0).then(|| GainLearner::new(dt, seconds));
+        self.learner = (seconds > 0.0).then(|| GainLearner::new(dt, seconds, self.model_tau));
         self
+    }
+
+    /// The same drive, its lag learnt too, from the same fit (`tau - h / k`), but believed only
+    /// when it comes out above `above` s: the compensation of the model's lag survives the
+    /// lags it was tuned over, and a lag learnt that far beyond them is no noise of the fit.
+    /// 0 = the model's lag stands.
+    pub fn learning_lag_above(mut self, above: f64) -> Self {
+        self.learn_lag_above = above;
+        self
+    }
+
+    /// The believed lag now, s.
+    pub fn lag(&self, dt: f64) -> f64 {
+        if self.decay > 0.0 {
+            -dt / self.decay.ln()
+        } else {
+            0.0
+        }
     }
 
     /// The believed gain now (learnt, once the cart's travel decides it).
@@ -180,8 +232,21 @@ impl Actuator {
     /// The cart encoder's reading at the sample the next command answers.
     #[inline]
     pub fn observe_cart(&mut self, x: f64) {
-        if let Some(k) = self.learner.as_mut().and_then(|l| l.observe(x)) {
+        let Some(l) = self.learner.as_mut() else {
+            return;
+        };
+        let dt = l.dt;
+        if let Some((k, h)) = l.observe(x) {
             self.gain = k;
+            if self.learn_lag_above > 0.0 {
+                let tau = (self.model_tau - h / k).clamp(LEARN_LAG_RANGE.0, LEARN_LAG_RANGE.1);
+                let believed = if tau > self.learn_lag_above {
+                    tau
+                } else {
+                    self.model_tau
+                };
+                self.set_lag(believed, dt);
+            }
         }
     }
 
@@ -192,7 +257,9 @@ impl Actuator {
         self.last_mean = 0.0;
         self.gain = self.model_gain;
         if let Some(l) = &mut self.learner {
-            *l = GainLearner::with_window(l.dt, l.window);
+            let dt = l.dt;
+            *l = GainLearner::with_window(dt, l.window, self.model_tau);
+            self.set_lag(self.model_tau, dt);
         }
     }
 
@@ -225,7 +292,7 @@ impl Actuator {
     #[inline]
     pub fn sent(&mut self, u: f64) {
         if let Some(l) = &mut self.learner {
-            l.sent(u, self.decay, self.mean_weight);
+            l.sent(u);
         }
         let target = if self.gain == 1.0 { u } else { self.gain * u };
         if self.decay > 0.0 {
@@ -341,5 +408,54 @@ mod tests {
         let mut off = Actuator::new(&believed, 0.001, 0.004).learning_gain(0.001, 0.0);
         learn_on(&mut off, &Params::TABLE_1, 3.0);
         assert_eq!(off.gain(), 1.0);
+    }
+
+    #[test]
+    fn a_lag_learnt_beyond_the_threshold_replaces_the_believed_one_and_a_reset_restores_it() {
+        let dt = 0.001;
+        let believed = Params {
+            actuator_tau: 0.017,
+            ..Params::TABLE_1
+        };
+        let learning = || {
+            Actuator::new(&believed, dt, 0.004)
+                .learning_gain(dt, 3.0)
+                .learning_lag_above(0.025)
+        };
+        let drive = |gain: f64, tau: f64| Params {
+            actuator_tau: tau,
+            actuator_gain: gain,
+            ..Params::TABLE_1
+        };
+        // A drive slower than any the lead was tuned over: its lag is learnt to within 10 % (the
+        // fit's velocity term is the first order of a lag that differs), with the gain.
+        for (gain, tau) in [(1.0, 0.040), (0.85, 0.035), (1.2, 0.045)] {
+            let mut a = learning();
+            learn_on(&mut a, &drive(gain, tau), 3.0);
+            assert!(
+                (a.lag(dt) - tau).abs() < 0.1 * tau,
+                "{gain}, {tau}: {}",
+                a.lag(dt)
+            );
+            assert!(
+                (a.gain() - gain).abs() < 0.03,
+                "{gain}, {tau}: {}",
+                a.gain()
+            );
+        }
+        // Inside the range the believed lag stands.
+        for tau in [0.0, 0.010, 0.020] {
+            let mut a = learning();
+            learn_on(&mut a, &drive(1.0, tau), 3.0);
+            assert!((a.lag(dt) - 0.017).abs() < 1e-12, "{tau}: {}", a.lag(dt));
+        }
+        // A reset believes the model's lag again; off, a slow drive changes nothing.
+        let mut a = learning();
+        learn_on(&mut a, &drive(1.0, 0.040), 3.0);
+        a.reset();
+        assert!((a.lag(dt) - 0.017).abs() < 1e-12, "{}", a.lag(dt));
+        let mut off = Actuator::new(&believed, dt, 0.004).learning_gain(dt, 3.0);
+        learn_on(&mut off, &drive(1.0, 0.040), 3.0);
+        assert!((off.lag(dt) - 0.017).abs() < 1e-12, "{}", off.lag(dt));
     }
 }

@@ -104,7 +104,8 @@ impl Controller {
             supervisor,
             estimator: Estimator::new(model, config.period_s, &config.estimator),
             actuator: Actuator::new(&config.model, config.period_s, config.actuator.lead_tau)
-                .learning_gain(config.period_s, config.actuator.learn_gain_s),
+                .learning_gain(config.period_s, config.actuator.learn_gain_s)
+                .learning_lag_above(config.actuator.learn_lag_above),
             stage1: Stage1State::default(),
             stage2: Stage2State::default(),
             model,

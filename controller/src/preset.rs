@@ -331,6 +331,9 @@ pub struct ActuatorConfig {
     /// Learn the drive's gain from the cart encoder over this much of the run's start, s (0 =
     /// the model's `actuator_gain` stands).
     pub learn_gain_s: f64,
+    /// From the same fit, believe a learnt lag instead of the model's when it comes out above
+    /// this, s (0 = the model's `actuator_tau` stands).
+    pub learn_lag_above: f64,
 }
 
 impl Default for ActuatorConfig {
@@ -338,6 +341,7 @@ impl Default for ActuatorConfig {
         Self {
             lead_tau: 0.004,
             learn_gain_s: 3.0,
+            learn_lag_above: 0.025,
         }
     }
 }
@@ -511,6 +515,12 @@ impl Config {
                 self.actuator.learn_gain_s,
                 0.0,
                 3600.0,
+            ),
+            (
+                "actuator.learn_lag_above",
+                self.actuator.learn_lag_above,
+                0.0,
+                1.0,
             ),
         ];
         let checks = self.state_check.named().map(|(n, v)| (n, v, 1e-9, OFF));
