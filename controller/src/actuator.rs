@@ -43,7 +43,8 @@ pub struct Actuator {
     last_mean: f64,
     /// Learns `gain` from the cart's travel (`None` = the believed gain stands).
     learner: Option<GainLearner>,
-    /// The model's lag and the lag the compensation leads down to, s.
+    /// The believed lag, the model's, and the lag the compensation leads down to, s.
+    tau: f64,
     model_tau: f64,
     lead_tau: f64,
     /// A lag learnt from the same fit replaces the model's only above this, s (0 = never).
@@ -181,6 +182,7 @@ impl Actuator {
             delivered: 0.0,
             last_mean: 0.0,
             learner: None,
+            tau: f64::NAN,
             model_tau: tau,
             lead_tau,
             learn_lag_above: 0.0,
@@ -189,8 +191,13 @@ impl Actuator {
         drive
     }
 
-    /// Believes the lag `tau` from now on (the replayed state carries over).
+    /// Believes the lag `tau` from now on (the replayed state carries over); the weights are
+    /// recomputed only when it changes.
     fn set_lag(&mut self, tau: f64, dt: f64) {
+        if tau == self.tau {
+            return;
+        }
+        self.tau = tau;
         (self.decay, self.mean_weight) = lag_weights(tau, dt);
         self.boost = if tau > self.lead_tau && self.lead_tau > 0.0 {
             tau / self.lead_tau
@@ -216,12 +223,8 @@ impl Actuator {
     }
 
     /// The believed lag now, s.
-    pub fn lag(&self, dt: f64) -> f64 {
-        if self.decay > 0.0 {
-            -dt / self.decay.ln()
-        } else {
-            0.0
-        }
+    pub fn lag(&self) -> f64 {
+        self.tau
     }
 
     /// The believed gain now (learnt, once the cart's travel decides it).
@@ -433,9 +436,9 @@ mod tests {
             let mut a = learning();
             learn_on(&mut a, &drive(gain, tau), 3.0);
             assert!(
-                (a.lag(dt) - tau).abs() < 0.1 * tau,
+                (a.lag() - tau).abs() < 0.1 * tau,
                 "{gain}, {tau}: {}",
-                a.lag(dt)
+                a.lag()
             );
             assert!(
                 (a.gain() - gain).abs() < 0.03,
@@ -443,19 +446,19 @@ mod tests {
                 a.gain()
             );
         }
-        // Inside the range the believed lag stands.
+        // Inside the range the believed lag stands, exactly.
         for tau in [0.0, 0.010, 0.020] {
             let mut a = learning();
             learn_on(&mut a, &drive(1.0, tau), 3.0);
-            assert!((a.lag(dt) - 0.017).abs() < 1e-12, "{tau}: {}", a.lag(dt));
+            assert_eq!(a.lag(), 0.017, "{tau}");
         }
         // A reset believes the model's lag again; off, a slow drive changes nothing.
         let mut a = learning();
         learn_on(&mut a, &drive(1.0, 0.040), 3.0);
         a.reset();
-        assert!((a.lag(dt) - 0.017).abs() < 1e-12, "{}", a.lag(dt));
+        assert_eq!(a.lag(), 0.017);
         let mut off = Actuator::new(&believed, dt, 0.004).learning_gain(dt, 3.0);
         learn_on(&mut off, &drive(1.0, 0.040), 3.0);
-        assert!((off.lag(dt) - 0.017).abs() < 1e-12, "{}", off.lag(dt));
+        assert_eq!(off.lag(), 0.017);
     }
 }
