@@ -97,9 +97,7 @@ impl Controller {
             (horizon > 0.0).then(|| Foresight::new(model, config.u_max, horizon, config.period_s));
         let mut supervisor = Supervisor::new(config.supervisor);
         supervisor.set_basin(&cost);
-        supervisor.set_rod1_gain(model.upright_h_g().1[0]);
-        let c = model.coefficients();
-        supervisor.set_rod2_kinetic(0.5 * c.d / (c.p2 * c.g));
+        supervisor.set_model(&model);
         Ok(Self {
             supervisor,
             estimator: Estimator::new(model, config.period_s, &config.estimator),

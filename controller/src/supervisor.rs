@@ -7,7 +7,9 @@
 
 use bus_types::Stage;
 use nalgebra::{Matrix6, Vector6};
+use plant::Model;
 
+use crate::laws;
 use crate::preset::SupervisorConfig;
 
 /// Why the supervisor switched.
@@ -119,8 +121,8 @@ pub struct Supervisor {
     basin: Matrix6<f64>,
     /// Rod 1's upright input gain `th1'' / u`, 1/m (zero until set).
     rod1_gain: f64,
-    /// `d / (2 p2 g)` of the model: rod 2's kinetic energy per squared rate, normalised.
-    rod2_kinetic: f64,
+    /// The controller's model, for rod 2's energy (none until set: potential energy only).
+    model: Option<Model>,
     /// The foresight's verdict for the next state: a balance begun there holds
     /// (`catch2_foresight_s`; consumed by the next decision).
     catch2_clear: bool,
@@ -134,7 +136,7 @@ impl Supervisor {
             log: TransitionLog::default(),
             basin: Matrix6::zeros(),
             rod1_gain: 0.0,
-            rod2_kinetic: 0.0,
+            model: None,
             catch2_clear: false,
         }
     }
@@ -205,21 +207,20 @@ impl Supervisor {
         }
     }
 
-    /// Sets rod 1's upright input gain `th1'' / u` (the model's linearisation), which the
-    /// catch of rod 1 uses to predict the cart's velocity once rod 1 is stopped.
-    pub fn set_rod1_gain(&mut self, gain: f64) {
-        self.rod1_gain = gain;
-    }
-
-    /// Sets rod 2's kinetic energy per squared rate, `d / (2 p2 g)` of the model, for the
-    /// catch of rod 1's gate on rod 2's energy.
-    pub fn set_rod2_kinetic(&mut self, per_rate2: f64) {
-        self.rod2_kinetic = per_rate2;
+    /// Sets the controller's model: rod 1's upright input gain `th1'' / u` (its linearisation),
+    /// which the catch of rod 1 uses to predict the cart's velocity once rod 1 is stopped, and
+    /// rod 2's energy, which that catch waits on.
+    pub fn set_model(&mut self, model: &Model) {
+        self.rod1_gain = model.upright_h_g().1[0];
+        self.model = Some(*model);
     }
 
     /// Rod 2's energy at `s`, normalised by `p2 g` (0 upright at rest, -2 hanging at rest).
     fn rod2_energy(&self, s: &Vector6<f64>) -> f64 {
-        self.rod2_kinetic * s[5] * s[5] + s[4].cos() - 1.0
+        match &self.model {
+            Some(model) => laws::rod2_energy(model, s),
+            None => s[4].cos() - 1.0,
+        }
     }
 
     /// Where the cart would stop if rod 1 were caught now: stopping its rate `th1'` takes a
@@ -381,7 +382,7 @@ mod tests {
             catch1_decel: 1.5,
             ..SupervisorConfig::default()
         });
-        s.set_rod1_gain(6.62);
+        s.set_model(&Model::default());
         let hanging = Vector6::new(0.0, 0.0, std::f64::consts::PI, 0.0, 3.1, 0.0);
         assert_eq!(s.decide(0.0, &hanging).0, Stage::SwingRod1);
         // Rod 1 up, falling back at -4 rad/s: stopping it adds 4 / 6.62 m/s outwards to a cart
@@ -431,8 +432,7 @@ mod tests {
 
     #[test]
     fn rod_1_is_caught_in_its_own_window_and_not_beside_a_spinning_rod_2() {
-        let model = plant::Model::default();
-        let c = model.coefficients();
+        let model = Model::default();
         let cfg = SupervisorConfig {
             eps1: 0.25,
             catch1_eps: 0.5,
@@ -441,7 +441,7 @@ mod tests {
         };
         let start = |cfg: SupervisorConfig| {
             let mut s = Supervisor::new(cfg);
-            s.set_rod2_kinetic(0.5 * c.d / (c.p2 * c.g));
+            s.set_model(&model);
             let hanging = Vector6::new(0.0, 0.0, std::f64::consts::PI, 0.0, 3.1, 0.0);
             s.decide(0.0, &hanging);
             s
