@@ -182,6 +182,7 @@ impl Actuator {
             delivered: 0.0,
             last_mean: 0.0,
             learner: None,
+            // No lag believed yet: the `set_lag` below always computes the weights.
             tau: f64::NAN,
             model_tau: tau,
             lead_tau,
