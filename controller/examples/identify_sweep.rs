@@ -121,6 +121,7 @@ fn main() -> anyhow::Result<()> {
         }
         let mut identified = config.clone();
         identified.model = id.params;
+        identified.model_given = true;
         let s = closed_loop::run(&case.run_config(&identified))?.summary;
         if case.judge(&s) {
             up_id += 1;

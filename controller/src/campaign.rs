@@ -78,6 +78,7 @@ impl Case {
         rc.plant = self.plant();
         if self.told {
             rc.controller.model = rc.plant;
+            rc.controller.model_given = true;
         }
         rc.noise_rad = self.noise_rad;
         rc.estimate_velocities = self.estimate_velocities;

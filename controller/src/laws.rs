@@ -48,20 +48,27 @@ pub fn total_energy(model: &Model, s: &Vector6<f64>) -> f64 {
 /// rods' power changes sign).
 const SETTLE_RATE_BAND: f64 = 0.5;
 
-/// Memory of stage 1: the relay's last sign (for its hysteresis).
+/// Memory of stage 1: the relay's last sign (for its hysteresis), and where it centres the
+/// cart (0 unless the planner moves it).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Stage1State {
     pub relay_sign: f64,
+    /// The cart position the centring pulls towards, m.
+    pub centre: f64,
 }
 
 impl Default for Stage1State {
     fn default() -> Self {
         // sign(0) := +1 so that a start at the exact hanging rest moves.
-        Self { relay_sign: 1.0 }
+        Self {
+            relay_sign: 1.0,
+            centre: 0.0,
+        }
     }
 }
 
-/// Stage 1: `u = lambda1 sat((E* - E1)/band) sign(th1' cos th1) - kx x - kv x'`, the sign with
+/// Stage 1: `u = lambda1 sat((E* - E1)/band) sign(th1' cos th1) - kx (x - c) - kv x'` (`c` the
+/// centre, `st.centre`), the sign with
 /// hysteresis (or a boundary layer when `rate_band > 0`), the `sat` kept from draining where
 /// `cos th1 < drain_min_cos`.
 #[inline]
@@ -101,7 +108,7 @@ pub fn stage1(model: &Model, cfg: &Stage1Config, st: &mut Stage1State, s: &Vecto
     } else {
         1.0
     };
-    fade * pump - cfg.kx * s[0] - cfg.kv * s[1]
+    fade * pump - cfg.kx * (s[0] - st.centre) - cfg.kv * s[1]
 }
 
 /// The cart acceleration that gives rod 1 the angular acceleration `v` (exact partial feedback

@@ -61,6 +61,8 @@ pub struct Controller {
     drive_before_send: f64,
     /// `foresee` ran since the last step (else the next step runs it first).
     foreseen: bool,
+    /// Stage 1's centring planned ahead (`planner.when`).
+    planner: Option<Box<Planner>>,
 }
 
 /// How far outside eps1, eps2 the foresight already judges a catch: a rod moves less than this
@@ -98,6 +100,20 @@ impl Controller {
         let mut supervisor = Supervisor::new(config.supervisor);
         supervisor.set_basin(&cost);
         supervisor.set_model(&model);
+        let plans = match config.planner.when {
+            PlanWhen::Never => false,
+            PlanWhen::ModelGiven => config.model_given,
+            PlanWhen::Always => true,
+        };
+        let planner = if plans {
+            // The simulated controller is this one without a planner of its own.
+            let mut scratch = config.clone();
+            scratch.planner.when = PlanWhen::Never;
+            let scratch = Self::new(scratch)?;
+            Some(Box::new(Planner::new(&config.planner, scratch)))
+        } else {
+            None
+        };
         Ok(Self {
             supervisor,
             estimator: Estimator::new(model, config.period_s, &config.estimator),
@@ -120,6 +136,7 @@ impl Controller {
             foresight,
             drive_before_send: 0.0,
             foreseen: false,
+            planner,
             config,
         })
     }
@@ -141,6 +158,9 @@ impl Controller {
         self.last_state = StateVector::zeros();
         self.drive_before_send = 0.0;
         self.foreseen = false;
+        if let Some(planner) = &mut self.planner {
+            planner.reset();
+        }
     }
 
     /// The configuration.
@@ -180,7 +200,7 @@ impl Controller {
 
     /// Copies what [`Self::step`] changes (not the configuration, model and gains, which
     /// both sides share) without allocating.
-    fn copy_memory_from(&mut self, other: &Controller) {
+    pub(crate) fn copy_memory_from(&mut self, other: &Controller) {
         self.balance_since = other.balance_since;
         self.supervisor.clone_from(&other.supervisor);
         self.stage1 = other.stage1;
@@ -266,11 +286,17 @@ impl Controller {
     }
 
     /// Between states: the foresight's verdict on catching rod 2 at the next state, from the
-    /// state just answered (no-op unless `supervisor.catch2_foresight_s`). Allocation-free, but
-    /// it simulates the horizon's periods of the model, so a loop runs it after the answer is
-    /// sent; [`Self::step`] runs it first when nobody did.
+    /// state just answered (no-op unless `supervisor.catch2_foresight_s`), and the planner's
+    /// share of work. Allocation-free, but it simulates the model, so a loop runs it after the
+    /// answer is sent; [`Self::step`] runs it first when nobody did.
     pub fn foresee(&mut self) {
         self.foreseen = true;
+        if let Some(mut planner) = self.planner.take() {
+            if let Some(centre) = planner.tick(self) {
+                self.stage1.centre = centre;
+            }
+            self.planner = Some(planner);
+        }
         let Some(foresight) = &mut self.foresight else {
             return;
         };
@@ -356,6 +382,7 @@ pub mod judge;
 pub mod laws;
 pub mod levenberg;
 pub mod output_error;
+pub mod planner;
 pub mod preset;
 pub mod state_check;
 pub mod supervisor;
@@ -366,8 +393,10 @@ use actuator::Actuator;
 use estimator::Estimator;
 use foresight::{BalanceLaw, Foresight};
 use laws::{LqrError, Stage1State, Stage2State};
+use planner::Planner;
 use plant::model::wrap_angle;
 use plant::{Model, StateVector};
+use preset::PlanWhen;
 use supervisor::{Supervisor, Why};
 
 pub mod excite_cli;

@@ -75,6 +75,12 @@ pub struct Config {
     pub actuator: ActuatorConfig,
     /// Which bus states the process loop acts on.
     pub state_check: StateCheckConfig,
+    /// Stage 1's centring planned ahead on the controller's own model.
+    pub planner: PlannerConfig,
+    /// The model is a rig's own parameter file (`--model`, or a campaign telling the rig's
+    /// values), not the preset's belief. Set by whoever loads the model, never by a preset.
+    #[serde(skip)]
+    pub model_given: bool,
 }
 
 /// Reads a `[model]` table over the default preset's model (unknown keys still refused).
@@ -346,6 +352,50 @@ impl Default for ActuatorConfig {
     }
 }
 
+/// When the planner runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PlanWhen {
+    Never,
+    /// Only on a model given as the rig's own (`Config::model_given`): on a belief the
+    /// simulation ahead is wrong, and choosing by it costs as many rigs as it saves.
+    ModelGiven,
+    Always,
+}
+
+/// Stage 1's centring planned ahead: every `lead_s` the controller simulates its own model a
+/// `lead_s` on under stage 1 as it runs, and from there each centre of a grid (`step_m` apart,
+/// within `limit_m`, nearest the present centre first) through rod 1's catch; from the end of
+/// the lead the first centre whose catch holds `hold_s` (else the best) is the one stage 1
+/// pulls the cart to.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlannerConfig {
+    pub when: PlanWhen,
+    /// How far ahead a plan begins, and how often one is made, s.
+    pub lead_s: f64,
+    /// How long each centre is simulated from the end of the lead at most, s.
+    pub horizon_s: f64,
+    /// How long rod 1 must stay caught in the simulation, s.
+    pub hold_s: f64,
+    /// The grid of centres: its spacing and its largest |x|, m.
+    pub step_m: f64,
+    pub limit_m: f64,
+}
+
+impl Default for PlannerConfig {
+    fn default() -> Self {
+        Self {
+            when: PlanWhen::ModelGiven,
+            lead_s: 0.1,
+            horizon_s: 2.5,
+            hold_s: 1.0,
+            step_m: 0.05,
+            limit_m: 0.15,
+        }
+    }
+}
+
 /// The velocity observer.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -377,6 +427,8 @@ impl Default for Config {
             estimator: EstimatorConfig::default(),
             actuator: ActuatorConfig::default(),
             state_check: StateCheckConfig::default(),
+            planner: PlannerConfig::default(),
+            model_given: false,
         }
     }
 }
@@ -523,6 +575,14 @@ impl Config {
                 1.0,
             ),
         ];
+        let p = &self.planner;
+        let planner = [
+            ("planner.lead_s", p.lead_s, 1e-3, 10.0),
+            ("planner.horizon_s", p.horizon_s, 1e-3, 10.0),
+            ("planner.hold_s", p.hold_s, 0.0, 10.0),
+            ("planner.step_m", p.step_m, 1e-3, 1.0),
+            ("planner.limit_m", p.limit_m, 0.0, 1.0),
+        ];
         let checks = self.state_check.named().map(|(n, v)| (n, v, 1e-9, OFF));
         top.into_iter()
             .chain(self.stage1.ranges())
@@ -530,6 +590,7 @@ impl Config {
             .chain(self.stage3.ranges())
             .chain(self.supervisor.ranges())
             .chain(self.estimator.ranges())
+            .chain(planner)
             .chain(checks)
             .collect()
     }
@@ -572,6 +633,7 @@ impl Config {
         let mut config = Self::load(name_or_path)?;
         if let Some(path) = model {
             config.model = Params::from_file(path)?;
+            config.model_given = true;
         }
         Ok(config)
     }

@@ -1,5 +1,6 @@
 //! `Controller::step` allocates nothing, in every stage (the swing-up to balance, then the rail
-//! guard) and with the observer on; nor does `Controller::foresee`, the work between states.
+//! guard), with the observer on and with the planner on; nor does `Controller::foresee`, the
+//! work between states.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -82,8 +83,11 @@ fn run(
 
 #[test]
 fn step_never_allocates() {
-    for estimate in [false, true] {
-        let mut controller = Controller::new(Config::preset("default").unwrap()).unwrap();
+    for (estimate, given) in [(false, false), (true, false), (false, true), (true, true)] {
+        let mut config = Config::preset("default").unwrap();
+        // A model given as the rig's turns the planner on.
+        config.model_given = given;
+        let mut controller = Controller::new(config).unwrap();
         let hanging = StateVector::from(plant::model::HANGING);
         let mut sim = Simulator::new(Model::default(), Limits::default(), 4, hanging);
         let mut seen = [false; 5];
@@ -97,7 +101,7 @@ fn step_never_allocates() {
             estimate,
             &mut seen,
         );
-        assert_eq!(during_step, 0, "estimate {estimate}");
+        assert_eq!(during_step, 0, "estimate {estimate}, planner {given}");
         for stage in [
             Stage::SwingRod1,
             Stage::SwingRod2,
