@@ -26,6 +26,8 @@ pub struct Foresight {
     /// Periods simulated under the balance law.
     steps: usize,
     dt: f64,
+    /// Model steps simulated so far (what the work between states cost).
+    simulated: u64,
 }
 
 /// The balance law as the controller runs it: gains, its stage-3 settings, whether the
@@ -50,6 +52,7 @@ impl Foresight {
             sim: Simulator::new(model, limits, 1, StateVector::zeros()),
             steps: (horizon_s / dt).round() as usize,
             dt,
+            simulated: 0,
         }
     }
 
@@ -68,6 +71,7 @@ impl Foresight {
     ) -> bool {
         self.sim.set_state(*s, delivered);
         self.sim.step(u, self.dt);
+        self.simulated += 1;
         let mut drive = *drive;
         for _ in 0..self.steps {
             let mut x = *self.sim.state();
@@ -85,8 +89,14 @@ impl Foresight {
             let u = u.clamp(-law.u_max, law.u_max);
             drive.sent(u);
             self.sim.step(u, self.dt);
+            self.simulated += 1;
         }
         true
+    }
+
+    /// Model steps simulated since this foresight was made.
+    pub fn simulated(&self) -> u64 {
+        self.simulated
     }
 }
 

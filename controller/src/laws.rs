@@ -173,6 +173,8 @@ pub struct Stage2State {
     pub since_apex: f64,
     /// Learnt energy a half swing loses whatever the pump does, `(cos th2 - 1)` units.
     pub loss: f64,
+    /// Where the quasi-car's centring pulls it, m (0 unless the planner moves it).
+    pub centre: f64,
 }
 
 impl Stage2State {
@@ -372,7 +374,7 @@ pub fn stage2(
             cfg.brake_tilt.max(cfg.tilt_max),
         )
     } else {
-        let centring = cfg.kxi * xi + cfg.kxi_dot * xi_dot;
+        let centring = cfg.kxi * (xi - st.centre) + cfg.kxi_dot * xi_dot;
         (fade * pump - centring, cfg.tilt_max)
     };
     // Holding rod 1 at tilt th1r makes the joint accelerate by about -g tan th1r.

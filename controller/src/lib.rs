@@ -292,8 +292,8 @@ impl Controller {
     pub fn foresee(&mut self) {
         self.foreseen = true;
         if let Some(mut planner) = self.planner.take() {
-            if let Some(centre) = planner.tick(self) {
-                self.stage1.centre = centre;
+            if let Some((stage, centre)) = planner.tick(self) {
+                *planner::centre_mut(self, stage) = centre;
             }
             self.planner = Some(planner);
         }
@@ -322,6 +322,11 @@ impl Controller {
             )
         };
         self.supervisor.set_catch2_clear(clear);
+    }
+
+    /// Model steps the foresight has simulated since this controller was made.
+    pub fn simulated(&self) -> u64 {
+        self.foresight.as_ref().map_or(0, Foresight::simulated)
     }
 
     /// The stage-3 gain at time `t`: the catching gains, then (`stage3.hold_r`) the holding

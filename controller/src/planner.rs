@@ -1,18 +1,19 @@
-//! Stage 1's centring planned ahead on the controller's own model.
+//! The centring of stages 1 and 2 planned ahead on the controller's own model.
 //!
 //! Through rod 1's catch the cart keeps the quasi-car's velocity `xi' = x' - (a/p1) th1'`, and
 //! near the top the cart has no lever on it: where the cart runs after the catch, and whether
-//! that meets the rail, is settled by how stage 1 arrived, swings earlier. Which arrival holds
-//! is chaotic in the rig (a few centimetres of centring one way or the other turn a failure
-//! into a success), but on a model the controller can trust it is predictable over a swing or
-//! two. So the planner simulates stage 1 on with each of a few cart centres and keeps the one
-//! whose catch holds.
+//! that meets the rail, is settled by how stage 1 arrived, swings earlier. Rod 2's catch is
+//! settled the same way by stage 2's swings before it. Which arrival holds is chaotic in the
+//! rig (a few centimetres of centring one way or the other turn a failure into a success), but
+//! on a model the controller can trust it is predictable over a swing or two. So the planner
+//! simulates the running stage on with each of a few centres (the cart's in stage 1, the
+//! quasi-car's in stage 2) and keeps the first whose catch holds.
 //!
-//! The work is spread over the periods between states, a fixed number of simulated steps per
-//! period, so a loop's deadline sees a bounded cost and the commands do not depend on timing:
-//! a plan begun after the answer to state `k` starts from that state, simulates the present
-//! centre over the lead (`L` periods, the states until `k + L`), branches there into the
-//! centres, and its choice takes effect at state `k + L`, where the simulation put it.
+//! The work is spread over the periods between states, at most a fixed number of model steps
+//! per period, so a loop's deadline sees a bounded cost and the commands do not depend on
+//! timing: a plan begun after the answer to state `k` starts from that state, simulates the
+//! present centre over the lead (`L` periods, the states until `k + L`), branches there into
+//! the centres, and its choice takes effect at state `k + L`, where the simulation put it.
 
 use plant::{Limits, Simulator, StateVector};
 
@@ -23,13 +24,13 @@ use bus_types::Stage;
 /// How a simulated centre went, worst first.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
 enum Verdict {
-    /// The rail guard took over, or rod 1 was lost again after its catch.
+    /// The rail guard took over, a rod was lost, or the catch did not hold.
     Fails,
-    /// Rod 1 not caught within the horizon.
+    /// The stage's rod not caught within the horizon.
     Open,
-    /// Rod 1 caught and held `hold_s`.
+    /// Caught, and held `hold_s`.
     Holds,
-    /// Both rods caught.
+    /// Stage 1's plan only: rod 2 caught too, within the hold.
     Balances,
 }
 
@@ -39,8 +40,8 @@ enum Phase {
     Idle,
     /// The present centre simulated over the lead: `done` steps of `lead - 1`.
     Lead { done: usize },
-    /// Centre number `index` simulated from the lead's end: `done` steps, rod 1 caught at
-    /// step `caught`.
+    /// Centre number `index` simulated from the lead's end: `done` steps, the stage's rod
+    /// caught at step `caught`.
     Trial {
         index: usize,
         done: usize,
@@ -57,8 +58,8 @@ pub struct Planner {
     lead: usize,
     horizon: usize,
     hold: usize,
-    /// Simulated steps per period.
-    budget: usize,
+    /// Model steps simulated per period (the simulated controllers' own foresight included).
+    budget: u64,
     /// Grid of centres `-n..=n` times `step`.
     n: i32,
     step: f64,
@@ -69,7 +70,10 @@ pub struct Planner {
     /// Periods since this plan began, and the time of the state it began after.
     ticks: usize,
     t0: f64,
-    /// The centre when this plan began.
+    /// Periods simulated, ever.
+    steps: u64,
+    /// The stage this plan is for, and its centre when the plan began.
+    planned: Stage,
     present: f64,
     phase: Phase,
     best: (Verdict, f64),
@@ -83,7 +87,6 @@ impl Planner {
         let periods = |s: f64| ((s / dt).round() as usize).max(1);
         let (lead, horizon) = (periods(cfg.lead_s), periods(cfg.horizon_s));
         let n = (cfg.limit_m / cfg.step_m + 1e-9).floor() as i32;
-        let centres = 2 * n as usize + 1;
         let limits = Limits {
             u_max: scratch.config.u_max,
             ..Limits::default()
@@ -93,7 +96,7 @@ impl Planner {
             lead,
             horizon,
             hold: (cfg.hold_s / dt).round() as usize,
-            budget: (lead - 1 + centres * horizon).div_ceil(lead),
+            budget: cfg.budget,
             n,
             step: cfg.step_m,
             branch: Box::new(scratch.clone()),
@@ -102,6 +105,8 @@ impl Planner {
             trial_sim: sim,
             ticks: 0,
             t0: 0.0,
+            steps: 0,
+            planned: Stage::SwingRod1,
             present: 0.0,
             phase: Phase::Idle,
             best: (Verdict::Fails, 0.0),
@@ -115,19 +120,21 @@ impl Planner {
 
     /// One period's share of the work, after `c` answered a state: the centre `c`'s stage 1
     /// must use from its next state on, when a plan ends there. Allocation-free.
-    pub fn tick(&mut self, c: &Controller) -> Option<f64> {
-        if c.supervisor.stage() != Stage::SwingRod1 {
+    pub fn tick(&mut self, c: &Controller) -> Option<(Stage, f64)> {
+        let stage = c.supervisor.stage();
+        let plans = matches!(stage, Stage::SwingRod1 | Stage::SwingRod2);
+        if !plans || (!matches!(self.phase, Phase::Idle) && stage != self.planned) {
             self.phase = Phase::Idle;
+        }
+        if !plans {
             return None;
         }
         if matches!(self.phase, Phase::Idle) {
             self.begin(c);
         }
         self.ticks += 1;
-        for _ in 0..self.budget {
-            if matches!(self.phase, Phase::Decided(_)) {
-                break;
-            }
+        let start = self.simulated();
+        while self.simulated() - start < self.budget && !matches!(self.phase, Phase::Decided(_)) {
             self.advance();
         }
         if self.ticks < self.lead {
@@ -138,7 +145,13 @@ impl Planner {
             _ => self.best.1,
         };
         self.phase = Phase::Idle;
-        Some(centre)
+        Some((self.planned, centre))
+    }
+
+    /// Model steps the plan has simulated: one per simulated period, and the simulated
+    /// controllers' foresight.
+    fn simulated(&self) -> u64 {
+        self.steps + self.branch.simulated() + self.trial.simulated()
     }
 
     fn begin(&mut self, c: &Controller) {
@@ -147,7 +160,8 @@ impl Planner {
         self.branch_sim.step(c.last_u, c.config.period_s);
         self.ticks = 0;
         self.t0 = c.last_measurement.t;
-        self.present = c.stage1.centre;
+        self.planned = c.supervisor.stage();
+        self.present = centre(c, self.planned);
         self.best = (Verdict::Fails, self.present);
         self.phase = Phase::Lead { done: 0 };
     }
@@ -170,6 +184,7 @@ impl Planner {
 
     /// One simulated step of the plan.
     fn advance(&mut self) {
+        self.steps += 1;
         let dt = self.branch.config.period_s;
         match self.phase {
             Phase::Idle | Phase::Decided(_) => {}
@@ -177,8 +192,8 @@ impl Planner {
             Phase::Lead { done } => {
                 let t = self.t0 + (done + 1) as f64 * dt;
                 let stage = step(&mut self.branch, &mut self.branch_sim, t);
-                // Rod 1 caught (or the guard) within the lead: this plan is moot.
-                self.phase = if stage == Stage::SwingRod1 {
+                // The stage over (or the guard) within the lead: this plan is moot.
+                self.phase = if stage == self.planned {
                     Phase::Lead { done: done + 1 }
                 } else {
                     Phase::Decided(self.present)
@@ -191,15 +206,8 @@ impl Planner {
             } => {
                 let t = self.t0 + (self.lead + done) as f64 * dt;
                 let stage = step(&mut self.trial, &mut self.trial_sim, t);
-                let caught = caught.or((stage == Stage::SwingRod2).then_some(done));
-                let verdict = match stage {
-                    Stage::RailGuard => Some(Verdict::Fails),
-                    Stage::Balance => Some(Verdict::Balances),
-                    Stage::SwingRod1 | Stage::Idle if caught.is_some() => Some(Verdict::Fails),
-                    _ if caught.is_some_and(|c| done - c >= self.hold) => Some(Verdict::Holds),
-                    _ if done + 1 >= self.horizon => Some(Verdict::Open),
-                    _ => None,
-                };
+                let caught = caught.or((stage as u8 > self.planned as u8).then_some(done));
+                let verdict = self.verdict(stage, done, caught);
                 match verdict {
                     None => {
                         self.phase = Phase::Trial {
@@ -214,13 +222,27 @@ impl Planner {
         }
     }
 
+    /// How the trial stands after its step `done` into `stage`, rod caught at step `caught`.
+    fn verdict(&self, stage: Stage, done: usize, caught: Option<usize>) -> Option<Verdict> {
+        let lower = (stage as u8) < self.planned as u8 || stage == Stage::Idle;
+        match stage {
+            Stage::RailGuard => Some(Verdict::Fails),
+            // Rod 1 lost again after its catch, or the balance lost.
+            _ if lower || (caught.is_some() && stage == self.planned) => Some(Verdict::Fails),
+            Stage::Balance if self.planned == Stage::SwingRod1 => Some(Verdict::Balances),
+            _ if caught.is_some_and(|c| done - c >= self.hold) => Some(Verdict::Holds),
+            _ if done + 1 >= self.horizon => Some(Verdict::Open),
+            _ => None,
+        }
+    }
+
     fn start_trial(&mut self, index: usize) {
         let Some(centre) = self.centre(index) else {
             self.phase = Phase::Decided(self.best.1);
             return;
         };
         self.trial.copy_memory_from(&self.branch);
-        self.trial.stage1.centre = centre;
+        *centre_mut(&mut self.trial, self.planned) = centre;
         self.trial_sim.clone_from(&self.branch_sim);
         self.phase = Phase::Trial {
             index,
@@ -230,7 +252,7 @@ impl Planner {
     }
 
     fn judge(&mut self, index: usize, verdict: Verdict) {
-        let centre = self.trial.stage1.centre;
+        let centre = centre(&self.trial, self.planned);
         if index == 0 || verdict > self.best.0 {
             self.best = (verdict, centre);
         }
@@ -239,6 +261,22 @@ impl Planner {
         } else {
             self.start_trial(index + 1);
         }
+    }
+}
+
+/// The centre the plan of `stage` moves: the cart's in stage 1, the quasi-car's in stage 2.
+fn centre(c: &Controller, stage: Stage) -> f64 {
+    match stage {
+        Stage::SwingRod2 => c.stage2.centre,
+        _ => c.stage1.centre,
+    }
+}
+
+/// The centre of [`centre`], to set.
+pub(crate) fn centre_mut(c: &mut Controller, stage: Stage) -> &mut f64 {
+    match stage {
+        Stage::SwingRod2 => &mut c.stage2.centre,
+        _ => &mut c.stage1.centre,
     }
 }
 
@@ -297,7 +335,9 @@ mod tests {
     #[test]
     fn the_budget_finishes_every_centre_within_the_lead() {
         let p = planner(0.0);
-        assert_eq!((p.lead, p.horizon), (100, 2500));
-        assert!(p.budget * p.lead >= p.lead - 1 + 7 * p.horizon);
+        assert_eq!((p.lead, p.horizon), (200, 2500));
+        // Stage 1's trials simulate no foresight of their own until rod 1 is caught.
+        let (lead, horizon) = (p.lead as u64, p.horizon as u64);
+        assert!(p.budget * lead >= lead - 1 + 7 * horizon);
     }
 }

@@ -75,7 +75,7 @@ pub struct Config {
     pub actuator: ActuatorConfig,
     /// Which bus states the process loop acts on.
     pub state_check: StateCheckConfig,
-    /// Stage 1's centring planned ahead on the controller's own model.
+    /// The centring of stages 1 and 2 planned ahead on the controller's own model.
     pub planner: PlannerConfig,
     /// The model is a rig's own parameter file (`--model`, or a campaign telling the rig's
     /// values), not the preset's belief. Set by whoever loads the model, never by a preset.
@@ -363,11 +363,12 @@ pub enum PlanWhen {
     Always,
 }
 
-/// Stage 1's centring planned ahead: every `lead_s` the controller simulates its own model a
-/// `lead_s` on under stage 1 as it runs, and from there each centre of a grid (`step_m` apart,
-/// within `limit_m`, nearest the present centre first) through rod 1's catch; from the end of
-/// the lead the first centre whose catch holds `hold_s` (else the best) is the one stage 1
-/// pulls the cart to.
+/// The centring of stages 1 and 2 planned ahead: every `lead_s` the controller simulates its
+/// own model a `lead_s` on under the running stage, and from there each centre of a grid
+/// (`step_m` apart, within `limit_m`, nearest the present centre first) through the stage's
+/// catch (rod 1's in stage 1, rod 2's in stage 2); from the end of the lead the first centre
+/// whose catch holds `hold_s` (else the best) is the one the stage pulls the cart (stage 1) or
+/// the quasi-car (stage 2) to.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PlannerConfig {
@@ -381,17 +382,21 @@ pub struct PlannerConfig {
     /// The grid of centres: its spacing and its largest |x|, m.
     pub step_m: f64,
     pub limit_m: f64,
+    /// Model steps simulated per period at most (the work between two states); a plan not
+    /// finished at the lead's end keeps the best centre it found.
+    pub budget: u64,
 }
 
 impl Default for PlannerConfig {
     fn default() -> Self {
         Self {
             when: PlanWhen::ModelGiven,
-            lead_s: 0.1,
+            lead_s: 0.2,
             horizon_s: 2.5,
             hold_s: 1.0,
             step_m: 0.05,
             limit_m: 0.15,
+            budget: 400,
         }
     }
 }
@@ -582,6 +587,7 @@ impl Config {
             ("planner.hold_s", p.hold_s, 0.0, 10.0),
             ("planner.step_m", p.step_m, 1e-3, 1.0),
             ("planner.limit_m", p.limit_m, 0.0, 1.0),
+            ("planner.budget", p.budget as f64, 1.0, 1e6),
         ];
         let checks = self.state_check.named().map(|(n, v)| (n, v, 1e-9, OFF));
         top.into_iter()
