@@ -118,8 +118,9 @@ impl Planner {
         self.phase = Phase::Idle;
     }
 
-    /// One period's share of the work, after `c` answered a state: the centre `c`'s stage 1
-    /// must use from its next state on, when a plan ends there. Allocation-free.
+    /// One period's share of the work, after `c` answered a state: when a plan ends there, the
+    /// stage it was for and the centre that stage must use from `c`'s next state on.
+    /// Allocation-free.
     pub fn tick(&mut self, c: &Controller) -> Option<(Stage, f64)> {
         let stage = c.supervisor.stage();
         let plans = matches!(stage, Stage::SwingRod1 | Stage::SwingRod2);

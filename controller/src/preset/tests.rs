@@ -51,6 +51,8 @@ fn a_model_file_replaces_the_presets_model_only() {
     assert_eq!(told.model.l1, Params::TABLE_1.l1);
     assert_eq!(told.model.actuator_gain, 1.0);
     assert_eq!(told.stage2, preset.stage2);
+    // A model given as the rig's turns the planner on; the preset's own belief does not.
+    assert!(told.model_given && !preset.model_given);
     assert_eq!(Config::load_with_model("default", None).unwrap(), preset);
     std::fs::write(&path, "actuator_gain = 0\n").unwrap();
     let err = Config::load_with_model("default", Some(&path)).unwrap_err();
@@ -175,4 +177,16 @@ fn a_preset_whose_stage3_gain_does_not_stabilise_its_model_is_refused() {
     let err = crate::Controller::new(config).unwrap_err().to_string();
     assert!(err.contains("does not stabilise"), "{err}");
     assert!(crate::Controller::new(Config::preset("default").unwrap()).is_ok());
+}
+
+#[test]
+fn no_preset_file_can_claim_its_model_is_a_rigs() {
+    let err = Config::from_toml_str("model_given = true\n", "t").unwrap_err();
+    assert!(err.to_string().contains("model_given"), "{err}");
+    assert_eq!(
+        Config::preset("paper").unwrap().planner.when,
+        crate::preset::PlanWhen::Never
+    );
+    let err = Config::from_toml_str("[planner]\nbudget = 0\n", "t").unwrap_err();
+    assert!(err.to_string().contains("planner.budget"), "{err}");
 }
