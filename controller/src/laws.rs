@@ -67,10 +67,9 @@ impl Default for Stage1State {
     }
 }
 
-/// Stage 1: `u = lambda1 sat((E* - E1)/band) sign(th1' cos th1) - kx (x - c) - kv x'` (`c` the
-/// centre, `st.centre`), the sign with
-/// hysteresis (or a boundary layer when `rate_band > 0`), the `sat` kept from draining where
-/// `cos th1 < drain_min_cos`.
+/// Stage 1: `u = lambda1 sat((E* - E1)/band) sign(th1' cos th1) - kx (x - c) - kv x'` with `c`
+/// the centre (`st.centre`), the sign with hysteresis (or a boundary layer when
+/// `rate_band > 0`), the `sat` kept from draining where `cos th1 < drain_min_cos`.
 #[inline]
 pub fn stage1(model: &Model, cfg: &Stage1Config, st: &mut Stage1State, s: &Vector6<f64>) -> f64 {
     let e = rod1_energy(model, s);

@@ -61,7 +61,7 @@ pub struct Controller {
     drive_before_send: f64,
     /// `foresee` ran since the last step (else the next step runs it first).
     foreseen: bool,
-    /// Stage 1's centring planned ahead (`planner.when`).
+    /// The centring of stages 1 and 2 planned ahead (`planner.when`).
     planner: Option<Box<Planner>>,
 }
 
