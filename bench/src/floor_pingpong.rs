@@ -290,14 +290,7 @@ pub fn pong_main(args: PongArgs) -> anyhow::Result<()> {
                 if state.flags & StateFlags::END_OF_RUN != 0 {
                     return Ok(());
                 }
-                let mut cmd = Command::zeroed();
-                cmd.seq = state.seq;
-                cmd.t_state_sampled_ns = state.t_sampled_ns;
-                cmd.t_state_published_ns = state.t_published_ns;
-                cmd.t_state_received_ns = received;
-                cmd.t_computed_ns = monotonic_ns();
-                cmd.t_published_ns = monotonic_ns();
-                pong.send(cmd)?;
+                pong.send(plant::runtime::bus::echo(&state, received))?;
                 last_ping = Instant::now();
             }
             None => {

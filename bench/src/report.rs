@@ -151,6 +151,10 @@ pub struct LoopReport {
     pub floors: Floors,
     pub ratios: FloorRatios,
     pub targets: Targets,
+    /// The loop against the ping-pong floor measured inside it, tick by tick
+    /// (`--probe-floor`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub paired_floor: Option<crate::loop_cmd::paired::PairedFloor>,
     /// The plant's and controller's own summaries (counters, granted settings), as written.
     pub plant_summary: serde_json::Value,
     pub controller_summary: serde_json::Value,
@@ -246,6 +250,9 @@ pub fn table(r: &LoopReport) -> String {
     settings_lines(&mut out, r);
     figure_rows(&mut out, r);
     budget_lines(&mut out, r);
+    if let Some(p) = &r.paired_floor {
+        out += &p.lines();
+    }
     out
 }
 
@@ -621,6 +628,7 @@ mod tests {
             floors,
             ratios,
             targets,
+            paired_floor: None,
             plant_summary: serde_json::json!({}),
             controller_summary: serde_json::json!({}),
             files: BTreeMap::new(),

@@ -83,6 +83,9 @@ pub fn run(args: SweepArgs) -> anyhow::Result<ExitCode> {
     for &rate in &args.rates {
         plant::runner::ticks_for("--seconds", args.opts.seconds + args.opts.warmup, rate)?;
     }
+    if args.opts.probe_floor && args.waits.contains(&WaitMode::Event) {
+        anyhow::bail!("--probe-floor needs --waits spin (the probe busy-polls)");
+    }
     let out_dir = args.outputs.prepare("sweep")?;
     let started_utc = crate::report::utc_now();
     let mut points = Vec::new();

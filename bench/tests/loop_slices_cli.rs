@@ -21,7 +21,8 @@ fn bench_loop(args: &[&str], out_dir: &std::path::Path) -> (Option<i32>, String)
 fn slices_too_short_for_a_p50_or_beside_the_monitor_are_refused_up_front() {
     let dir = std::env::temp_dir().join(format!("dip-bench-slices-{}", std::process::id()));
     let out_dir = dir.join("out");
-    let cases: [(&[&str], &str); 4] = [
+    let cases: [(&[&str], &str); 5] = [
+        (&["--probe-floor", "--wait", "event"], "--probe-floor"),
         (&["--slices", "100", "--seconds", "1"], "--slices 100"),
         (&["--slices", "2", "--with-monitor"], "--with-monitor"),
         (&["--slices", "0"], "--slices"),

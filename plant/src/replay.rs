@@ -165,6 +165,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         // A replay feeds back exactly what was recorded: no faults on top.
         faults: Default::default(),
         bus: args.bus.clone(),
+        probe_floor: false,
     };
     let mut cfg = PlantConfig::from_args(&run_args)?;
     // The recorded run's length, exactly (the duration above may round).

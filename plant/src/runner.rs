@@ -137,6 +137,12 @@ pub struct RunArgs {
     pub bus: BusArgs,
     #[command(flatten)]
     pub faults: FaultArgs,
+    /// Also measure the transport's floor inside the loop: a bare ping in the middle of every
+    /// period on the loop `<loop>-probe`, echoed by a controller run with the same flag; its
+    /// round trip goes in `plant-ticks.csv` (`probe_round_trip_ns`) beside the loop's own.
+    /// Needs `--clock realtime --wait spin`.
+    #[arg(long)]
+    pub probe_floor: bool,
 }
 
 /// The range of each `--init` entry: (name, largest magnitude, unit). The cart starts on the
@@ -203,6 +209,7 @@ mod intake;
 mod outputs;
 mod pacing;
 mod plant_loop;
+mod probe;
 mod publishing;
 mod records;
 mod tick;
@@ -427,6 +434,8 @@ pub struct PlantLoop<B: Backend> {
     held_at_tick_start: Held,
     last_applied_u: f64,
     events: Vec<PlantEvent>,
+    /// The in-loop floor, with `--probe-floor`.
+    probe: Option<probe::Probe>,
 }
 
 impl<B: Backend> std::fmt::Debug for PlantLoop<B> {
@@ -493,14 +502,31 @@ pub fn execute<B: Backend>(
     backend: B,
     keep_records: bool,
 ) -> anyhow::Result<(PlantLoop<B>, PlantSummary)> {
+    if args.probe_floor && (cfg.clock != ClockMode::Realtime || cfg.wait != WaitMode::Spin) {
+        bail!(
+            "--probe-floor needs --clock realtime and --wait spin (got {} and {})",
+            cfg.clock.as_str(),
+            cfg.wait.as_str()
+        );
+    }
     let faults = args.faults.resolve_within(args.duration)?;
     // Before the bus and the peer: a path that cannot be written is refused now, not after
     // the run, when everything recorded would be lost.
     let mut outputs = PlantOutputs::open(args.out_dir.as_deref(), args.record.as_deref())?;
     shutdown::install();
     let (rt_granted, mlock_granted) = setup_process(args.cpu, args.rt.rt_priority, args.rt.mlock)?;
+    let probe = args
+        .probe_floor
+        .then(|| {
+            let name = crate::runtime::bus::probe_loop_name(&cfg.loop_name)?;
+            PlantEndpoint::plant(&name, &args.bus, cfg.wait)
+        })
+        .transpose()?;
     let bus = PlantEndpoint::plant(&cfg.loop_name, &args.bus, cfg.wait)?;
     let mut plant = PlantLoop::new(cfg.clone(), backend, bus)?;
+    if let Some(probe) = probe {
+        plant.attach_probe(probe)?;
+    }
     if keep_records {
         plant.keep_records();
     }
@@ -516,6 +542,7 @@ pub fn execute<B: Backend>(
         plant.enable_recording(&source);
     }
     plant.wait_for_peer()?;
+    plant.wait_for_probe_peer()?;
     let info = RunInfo::running(
         cfg.loop_name.as_str(),
         cfg.wait,

@@ -344,3 +344,42 @@ fn a_fault_timed_after_the_run_is_refused_naming_the_flag_and_the_duration() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// The in-loop floor busy-polls between real-time ticks: asked for with another clock or
+/// wake-up, it is refused in one line before the bus is opened.
+#[test]
+fn the_in_loop_floor_is_refused_outside_real_time_spin() {
+    for (bin, args, needs) in [
+        (
+            "plant",
+            &[
+                "run",
+                "--probe-floor",
+                "--clock",
+                "lockstep",
+                "--wait",
+                "spin",
+            ][..],
+            "--clock realtime and --wait spin",
+        ),
+        (
+            "plant",
+            &["run", "--probe-floor", "--wait", "event"][..],
+            "--clock realtime and --wait spin",
+        ),
+        (
+            "controller",
+            &["run", "--probe-floor", "--wait", "event"][..],
+            "--wait spin",
+        ),
+    ] {
+        let out = Command::new(tests::bin(bin)).args(args).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{bin} {args:?}: {err}");
+        assert!(
+            err.contains("--probe-floor needs") && err.contains(needs),
+            "{bin} {args:?}: {err}"
+        );
+        assert_eq!(err.trim().lines().count(), 1, "{bin} {args:?}: {err}");
+    }
+}

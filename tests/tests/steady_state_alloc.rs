@@ -117,19 +117,30 @@ fn stream_to(p: &mut PlantLoop<plant::backend::SimBackend>, out: &Path) -> strea
     writer
 }
 
-/// Runs the plant to the end, streaming its records to `out`; returns the allocations of the
-/// measured ticks and the counters.
+/// Runs the plant to the end, streaming its records to `out` (pinging the in-loop floor with
+/// `probe`); returns the allocations of the measured ticks, the counters, and the samples it
+/// sent in the measured ticks (states and pings).
 fn run_plant(
     cfg: PlantConfig,
     args: BusArgs,
     out: PathBuf,
-) -> (u64, plant::runtime::timing::PlantCounters) {
+    probe: bool,
+) -> (u64, plant::runtime::timing::PlantCounters, u64) {
+    let probe_bus = probe.then(|| {
+        let name = plant::runtime::bus::probe_loop_name(&cfg.loop_name).unwrap();
+        PlantEndpoint::plant(&name, &args, cfg.wait).unwrap()
+    });
     let bus = PlantEndpoint::plant(&cfg.loop_name, &args, cfg.wait).unwrap();
     let backend = cfg.sim_backend();
     let mut p = PlantLoop::new(cfg, backend, bus).unwrap();
+    if let Some(probe_bus) = probe_bus {
+        p.attach_probe(probe_bus).unwrap();
+    }
     let writer = stream_to(&mut p, &out);
     p.wait_for_peer().unwrap();
+    p.wait_for_probe_peer().unwrap();
     p.start().unwrap();
+    let sent = |p: &PlantLoop<_>| p.counters().states_published + p.counters().probes_sent;
     let tick = |p: &mut PlantLoop<_>| match p.tick() {
         Ok(TickStatus::Running) => true,
         Ok(TickStatus::Ended) => false,
@@ -138,11 +149,12 @@ fn run_plant(
     for _ in 0..WARMUP {
         assert!(tick(&mut p));
     }
-    let before = allocations();
+    let (before, sent_before) = (allocations(), sent(&p));
     for _ in 0..MEASURED {
         assert!(tick(&mut p));
     }
     let measured = allocations() - before;
+    let window_sends = sent(&p) - sent_before;
     while tick(&mut p) {}
     // Closes the rings: the writer drains them and ends.
     p.collect_final_answer();
@@ -163,7 +175,7 @@ fn run_plant(
         text.lines().count() as u64,
         1 + c.ticks + 1 - c.records_lost
     );
-    (measured, c)
+    (measured, c, window_sends)
 }
 
 /// Streams `c`'s periodic summary to `out` as `controller run --out-dir` does (the writer
@@ -199,10 +211,18 @@ fn run_controller<L: BusLaw>(
     answer_limit: Option<(u64, mpsc::Receiver<()>)>,
     out: PathBuf,
     law: L,
-) -> (u64, u64, u64) {
+    probe: bool,
+) -> (u64, u64, u64, u64) {
     let loop_name = LoopName::new(name).unwrap();
+    let probe_bus = probe.then(|| {
+        let name = plant::runtime::bus::probe_loop_name(&loop_name).unwrap();
+        ControllerEndpoint::controller(&name, &args, wait).unwrap()
+    });
     let bus = ControllerEndpoint::controller(&loop_name, &args, wait).unwrap();
     let mut c = ControllerLoop::new(bus, law, false, Duration::from_secs(30));
+    if let Some(probe_bus) = probe_bus {
+        c.attach_probe(probe_bus);
+    }
     // In real time the law is rehearsed before each state is due (lockstep never does).
     c.set_rehearsal(Duration::from_micros(100));
     c.wait_for_peer().unwrap();
@@ -223,6 +243,7 @@ fn run_controller<L: BusLaw>(
         .collect();
     let writer = controller_stream_to(&mut c, &out);
     let rehearsed_before = c.counters().rehearsals;
+    let echoed_before = c.counters().probes_echoed;
     let before = allocations();
     let measured_n = MEASURED.min(limit - warm - 1);
     for _ in 0..measured_n {
@@ -230,6 +251,7 @@ fn run_controller<L: BusLaw>(
     }
     let measured = allocations() - before;
     let rehearsed = c.counters().rehearsals - rehearsed_before;
+    let echoed = c.counters().probes_echoed - echoed_before;
     match answer_limit {
         None => while next(&mut c) {},
         // Stay connected but silent until the plant is done: a peer leaving changes the
@@ -251,7 +273,7 @@ fn run_controller<L: BusLaw>(
         timing::read_json(&timing::summary_path(&out, timing::Role::Controller)).unwrap();
     assert_eq!(s.run.outcome, timing::Outcome::Running);
     assert!(s.counters.states_received > warm, "{:?}", s.counters);
-    (measured, measured_n, rehearsed)
+    (measured, measured_n, rehearsed, echoed)
 }
 
 /// Allocations of one `Endpoint::send` (iceoryx2's per-loan box), measured on a scratch loop.
@@ -279,12 +301,13 @@ fn lockstep_case<L: BusLaw + Send + 'static>(tag: &str, wait: WaitMode, law: L) 
     let cfg = plant_config(&name, ClockMode::Lockstep, wait, ticks, 1000.0);
     let (pa, ca) = (bus_args(&fx), bus_args(&fx));
     let out = fx.out_dir("p");
-    let plant = std::thread::spawn(move || run_plant(cfg, pa, out));
+    let plant = std::thread::spawn(move || run_plant(cfg, pa, out, false));
     let ctl_name = name.clone();
     let ctl_out = fx.out_dir("c");
-    let ctl = std::thread::spawn(move || run_controller(&ctl_name, ca, wait, None, ctl_out, law));
-    let (plant_allocs, counters) = plant.join().unwrap();
-    let (ctl_allocs, ctl_measured, rehearsed) = ctl.join().unwrap();
+    let ctl =
+        std::thread::spawn(move || run_controller(&ctl_name, ca, wait, None, ctl_out, law, false));
+    let (plant_allocs, counters, _) = plant.join().unwrap();
+    let (ctl_allocs, ctl_measured, rehearsed, _) = ctl.join().unwrap();
     assert_eq!(ctl_measured, MEASURED);
     assert_eq!(rehearsed, 0, "a lockstep loop rehearsed");
     assert_eq!(counters.ticks, ticks);
@@ -332,7 +355,7 @@ fn realtime_plant_allocates_nothing_through_misses_and_the_safe_state() {
     let out = fx.out_dir("p");
     let (done, plant_done) = mpsc::channel();
     let plant = std::thread::spawn(move || {
-        let result = run_plant(cfg, pa, out);
+        let result = run_plant(cfg, pa, out, false);
         let _ = done.send(());
         result
     });
@@ -346,10 +369,11 @@ fn realtime_plant_allocates_nothing_through_misses_and_the_safe_state() {
             Some((300, plant_done)),
             ctl_out,
             Controller::default(),
+            false,
         )
     });
-    let (plant_allocs, counters) = plant.join().unwrap();
-    let (ctl_allocs, ctl_measured, rehearsed) = ctl.join().unwrap();
+    let (plant_allocs, counters, _) = plant.join().unwrap();
+    let (ctl_allocs, ctl_measured, rehearsed, _) = ctl.join().unwrap();
     assert_eq!(counters.ticks, ticks);
     assert_eq!(counters.answered + counters.missed, ticks);
     // Rehearsed between the answered states, inside the measured window.
@@ -364,6 +388,57 @@ fn realtime_plant_allocates_nothing_through_misses_and_the_safe_state() {
         ctl_allocs,
         ctl_measured * per_send,
         "controller allocated beyond its sends"
+    );
+}
+
+#[test]
+fn the_in_loop_floor_allocates_nothing_beyond_its_sends() {
+    let fx = Fixture::new("allocprobe");
+    let name = fx.loop_name("a");
+    let per_send = allocations_per_send(&fx);
+    // Room for the states a busy host makes the controller skip (it answers the newest).
+    let ticks = WARMUP + MEASURED + 1000;
+    let cfg = plant_config(&name, ClockMode::Realtime, WaitMode::Spin, ticks, 1000.0);
+    let (pa, ca) = (bus_args(&fx), bus_args(&fx));
+    let out = fx.out_dir("p");
+    let plant = std::thread::spawn(move || run_plant(cfg, pa, out, true));
+    let ctl_name = name.clone();
+    let ctl_out = fx.out_dir("c");
+    let ctl = std::thread::spawn(move || {
+        let law = Controller::default();
+        run_controller(&ctl_name, ca, WaitMode::Spin, None, ctl_out, law, true)
+    });
+    let (plant_allocs, counters, plant_sends) = plant.join().unwrap();
+    let (ctl_allocs, ctl_measured, _, echoed) = ctl.join().unwrap();
+    assert_eq!(counters.ticks, ticks);
+    // At most a ping a period; an answer counted only once echoed.
+    assert!(counters.probes_sent <= ticks, "{counters:?}");
+    assert!(counters.probes_answered <= counters.probes_sent);
+    // One state and at most one ping per tick; one command per state and one echo per ping:
+    // the probe's sends are all it adds.
+    assert!((MEASURED..=2 * MEASURED).contains(&plant_sends));
+    assert_eq!(
+        plant_allocs,
+        plant_sends * per_send,
+        "plant allocated beyond its states and pings"
+    );
+    assert_eq!(
+        ctl_allocs,
+        (ctl_measured + echoed) * per_send,
+        "controller allocated beyond its commands and echoes"
+    );
+    // Every answered ping left its round trip in the per-tick file (but rows the writer's
+    // ring lost), and no other row has one.
+    let text = std::fs::read_to_string(timing::ticks_path(&fx.out_dir("p"))).unwrap();
+    let rows = text
+        .lines()
+        .skip(1)
+        .filter(|l| l.rsplit(',').next() != Some("0"))
+        .count() as u64;
+    assert!(
+        rows <= counters.probes_answered
+            && rows + counters.records_lost >= counters.probes_answered,
+        "{rows} rows with a probe, {counters:?}"
     );
 }
 
@@ -430,10 +505,11 @@ fn lockstep_plant_allocates_nothing_while_injecting_faults() {
             None,
             ctl_out,
             Controller::default(),
+            false,
         )
     });
     let (plant_allocs, published, counters) = plant.join().unwrap();
-    let (ctl_allocs, ctl_measured, _) = ctl.join().unwrap();
+    let (ctl_allocs, ctl_measured, _, _) = ctl.join().unwrap();
     assert_eq!(counters.fault_kicks, 1);
     assert!(counters.fault_states_dropped > 5 && counters.fault_commands_dropped > 4);
     assert_eq!(

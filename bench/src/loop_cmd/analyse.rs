@@ -179,6 +179,11 @@ pub struct PerTick {
     pub misses_missing: u64,
     pub misses_late: u64,
     pub overrun: u64,
+    /// With the in-loop floor (`--probe-floor`): per answered tick whose probe came back,
+    /// the loop's round trip and the probe's, ns, in tick order; and the answered ticks whose
+    /// probe did not come back.
+    pub probe_pairs: Vec<(u64, u64)>,
+    pub probes_missing: u64,
 }
 
 /// Analyses `plant-ticks.csv` ([`timing::TICKS_HEADER`]): rows with `seq >= 1 + warmup`
@@ -200,6 +205,8 @@ pub fn analyse_ticks(
             .position(|c| *c == name)
             .with_context(|| format!("the per-tick file has no column {name:?}"))
     };
+    // Older files have no probe column; a run without the probe writes 0 in it.
+    let c_probe = cols.iter().position(|c| *c == "probe_round_trip_ns");
     let (c_seq, c_deadline, c_wake, c_pub, c_recv, c_cseq) = (
         col("seq")?,
         col("deadline_ns")?,
@@ -219,6 +226,8 @@ pub fn analyse_ticks(
         misses_missing: 0,
         misses_late: 0,
         overrun: 0,
+        probe_pairs: Vec::new(),
+        probes_missing: 0,
     };
     let mut previous_wake: Option<u64> = None;
     for (i, line) in lines.enumerate() {
@@ -237,6 +246,7 @@ pub fn analyse_ticks(
         let published = get(c_pub)? as u64;
         let received = get(c_recv)? as u64;
         let command_seq = get(c_cseq)?;
+        let probe = c_probe.map(get).transpose()?.unwrap_or(0) as u64;
         if seq == 0 || deadline == 0 {
             previous_wake = Some(wake);
             continue;
@@ -260,7 +270,12 @@ pub fn analyse_ticks(
         previous_wake = Some(wake);
         let answered = received > 0 && command_seq == seq as i128;
         if answered {
-            stats::record(&mut out.round_trip, received.saturating_sub(published));
+            let round_trip = received.saturating_sub(published);
+            stats::record(&mut out.round_trip, round_trip);
+            match probe {
+                0 => out.probes_missing += 1,
+                p => out.probe_pairs.push((round_trip, p)),
+            }
         }
         if lateness >= deadline_ns {
             out.misses_tick_late += 1;
@@ -280,7 +295,7 @@ mod tests {
     const P: u64 = 1_000_000;
 
     /// A per-tick file of `n` ticks, every answer 5 us after its state, with `edit` applied.
-    fn ticks_csv(n: u64, edit: impl Fn(u64, &mut [i128; 7])) -> String {
+    fn ticks_csv(n: u64, edit: impl Fn(u64, &mut [i128; 8])) -> String {
         let mut out = String::from(timing::TICKS_HEADER);
         out.push('\n');
         let t0 = 1_000_000_000u64;
@@ -295,6 +310,7 @@ mod tests {
                 published as i128,
                 (published + 5_000) as i128,
                 seq as i128,
+                0,
                 0,
             ];
             edit(seq, &mut row);

@@ -23,6 +23,7 @@ pub mod analyse;
 pub mod collect;
 mod monitor_compare;
 mod orchestrate;
+pub mod paired;
 pub mod render;
 pub mod slices;
 
@@ -66,6 +67,15 @@ pub struct LoopOptions {
     /// [0, 1000000] us (0: off).
     #[arg(long, value_name = "US", default_value_t = 0.0, value_parser = within(0.0, 1e6))]
     pub rehearse_us: f64,
+    /// Also measure the ping-pong floor inside the loop, tick by tick (`plant run` and
+    /// `controller run --probe-floor`: a bare ping in the middle of every period between the
+    /// loop's own processes), and report the loop against it (`paired_floor`). Spin only.
+    #[arg(long)]
+    pub probe_floor: bool,
+    /// Stretches of consecutive ticks the paired ratio is also given for, with their spread
+    /// [1, 1000].
+    #[arg(long, default_value_t = 10, value_parser = within(1u32, 1000))]
+    pub probe_slices: u32,
 }
 
 /// Arguments of `bench loop`.
@@ -128,6 +138,9 @@ pub fn run_once(
     if !(opts.seconds > 0.0 && opts.warmup >= 0.0) {
         bail!("--seconds must be > 0 and --warmup >= 0");
     }
+    if opts.probe_floor && wait != WaitMode::Spin {
+        bail!("--probe-floor needs --wait spin");
+    }
     std::fs::create_dir_all(out_dir)
         .with_context(|| format!("cannot create {}", out_dir.display()))?;
     let binaries = crate::harness::Binaries::locate(crate::harness::Build::WhenStale)?;
@@ -171,6 +184,15 @@ pub fn run_once(
     let figures = analyse::loop_figures(&per_tick, &written);
     let budget = analyse::budget(&per_tick, &figures, period_ns, deadline_ns);
     let ratios = FloorRatios::of(&figures, &budget, &floors.summaries);
+    let paired_floor = if opts.probe_floor {
+        paired::paired_floor(
+            &per_tick.probe_pairs,
+            per_tick.probes_missing,
+            opts.probe_slices,
+        )
+    } else {
+        None
+    };
     let targets = Targets::of(&figures, &ratios);
     let environment =
         environment::capture(Some(opts.plant_cpu), Some(opts.controller_cpu), granted);
@@ -199,6 +221,7 @@ pub fn run_once(
         floors: floors.summaries,
         ratios,
         targets,
+        paired_floor,
         plant_summary: serde_json::to_value(&written.plant_summary)?,
         controller_summary: serde_json::to_value(&written.controller_summary)?,
         files: BTreeMap::new(),
@@ -227,6 +250,9 @@ fn run_slices(args: &LoopArgs, out_dir: &Path) -> anyhow::Result<ExitCode> {
 /// Runs `bench loop`.
 pub fn run(args: LoopArgs) -> anyhow::Result<ExitCode> {
     plant::runner::ticks_for("--seconds", args.opts.seconds + args.opts.warmup, args.rate)?;
+    if args.opts.probe_floor && args.wait != WaitMode::Spin {
+        bail!("--probe-floor needs --wait spin");
+    }
     if args.slices > 1 {
         if args.with_monitor {
             bail!("--slices and --with-monitor: give one of them");

@@ -216,12 +216,18 @@ pub fn run_loop(
                 .map(|(started, _)| started)
         })
         .transpose()?;
+    let probe: &[&str] = if opts.probe_floor {
+        &["--probe-floor"]
+    } else {
+        &[]
+    };
     let mut lp = launcher.launch(
-        &flags.apply(plant_opts, Some(opts.plant_cpu)),
+        &flags.apply(plant_opts.args(probe), Some(opts.plant_cpu)),
         &flags.apply(
             ControllerOptions::new(out_dir)
                 .preset(&opts.preset)
-                .args(["--rehearse-us".to_owned(), opts.rehearse_us.to_string()]),
+                .args(["--rehearse-us".to_owned(), opts.rehearse_us.to_string()])
+                .args(probe),
             Some(opts.controller_cpu),
         ),
     )?;

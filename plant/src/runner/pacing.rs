@@ -28,6 +28,7 @@ impl<B: Backend> PlantLoop<B> {
             }
             ClockMode::Realtime => {
                 let deadline = self.deadline(k + 1);
+                self.schedule_probe(deadline);
                 self.wait_until(deadline);
                 let wake = monotonic_ns();
                 self.collect();
@@ -90,9 +91,11 @@ impl<B: Backend> PlantLoop<B> {
         match self.cfg.wait {
             WaitMode::Spin => loop {
                 self.collect();
-                if monotonic_ns() >= deadline_ns || shutdown::requested() {
+                let now = monotonic_ns();
+                if now >= deadline_ns || shutdown::requested() {
                     return;
                 }
+                self.probe_if_due(now, deadline_ns);
                 core::hint::spin_loop();
             },
             WaitMode::Event => {

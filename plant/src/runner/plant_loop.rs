@@ -76,6 +76,7 @@ impl<B: Backend> PlantLoop<B> {
             },
             last_applied_u: 0.0,
             events: Vec::with_capacity(MAX_EVENTS),
+            probe: None,
         })
     }
 

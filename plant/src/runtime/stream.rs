@@ -70,6 +70,9 @@ pub struct TickRecord {
     pub command_received_ns: u64,
     /// Seq of the command answering this state, if it came in time.
     pub command_seq: Option<u64>,
+    /// The in-loop floor's round trip in this period (`--probe-floor`), ns; 0 when none was
+    /// measured.
+    pub probe_round_trip_ns: u64,
 }
 
 impl Default for TickRecord {
@@ -84,6 +87,7 @@ impl Default for TickRecord {
             published_ns: 0,
             command_received_ns: 0,
             command_seq: None,
+            probe_round_trip_ns: 0,
         }
     }
 }
@@ -499,8 +503,13 @@ pub fn ticks_row(out: &mut Vec<u8>, seq: u64, r: &TickRecord) {
     let cseq = r.command_seq.map_or(-1, |s| s as i64);
     let _ = writeln!(
         out,
-        "{seq},{},{},{},{},{cseq},{}",
-        r.deadline_ns, r.wake_ns, r.published_ns, r.command_received_ns, r.flags
+        "{seq},{},{},{},{},{cseq},{},{}",
+        r.deadline_ns,
+        r.wake_ns,
+        r.published_ns,
+        r.command_received_ns,
+        r.flags,
+        r.probe_round_trip_ns
     );
 }
 

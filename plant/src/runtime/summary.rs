@@ -181,6 +181,12 @@ pub struct PlantCounters {
     /// Events not kept because the event list's reserved room was full.
     #[serde(default)]
     pub events_lost: u64,
+    /// Pings of the in-loop floor sent (`--probe-floor`), and those whose echo came within a
+    /// quarter period (each one a `probe_round_trip_ns` in the per-tick file).
+    #[serde(default)]
+    pub probes_sent: u64,
+    #[serde(default)]
+    pub probes_answered: u64,
     /// Real time: trajectory and tick rows not written because the ring to the file writer was
     /// full (the loop never waits for the disk); the files then skip those seqs.
     #[serde(default)]
@@ -289,6 +295,9 @@ pub struct ControllerCounters {
     /// Rehearsals of the law before a state was due (`controller run --rehearse-us`).
     #[serde(default)]
     pub rehearsals: u64,
+    /// Pings of the in-loop floor echoed (`controller run --probe-floor`).
+    #[serde(default)]
+    pub probes_echoed: u64,
 }
 
 /// `controller-summary.json`.

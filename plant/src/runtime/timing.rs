@@ -173,9 +173,13 @@ pub const TRAJECTORY_HEADER: &str = "t,x,x_dot,theta1,theta1_dot,theta2,theta2_d
 /// * `wake_ns`: when the plant started the tick;
 /// * `state_published_ns`: when the state with this `seq` was handed to the bus;
 /// * `command_received_ns`: when the command answering this state was taken off the bus;
-/// * `flags`: the state's `StateFlags` bits.
-pub const TICKS_HEADER: &str =
-    "seq,deadline_ns,wake_ns,state_published_ns,command_received_ns,command_seq,flags";
+/// * `flags`: the state's `StateFlags` bits;
+/// * `probe_round_trip_ns`: with `--probe-floor`, the round trip of the bare ping sent in the
+///   middle of this period over the loop's own endpoint types, on a loop of its own, and
+///   echoed by the controller with nothing in between: the transport's floor, measured in the
+///   same processes a few hundred microseconds from the loop's own round trip (0: no probe, or
+///   its echo did not come within a quarter period).
+pub const TICKS_HEADER: &str = "seq,deadline_ns,wake_ns,state_published_ns,command_received_ns,command_seq,flags,probe_round_trip_ns";
 
 /// The complete lines of a streamed CSV file: a last line without its newline (a process killed
 /// in the middle of a write) is left out.
