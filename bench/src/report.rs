@@ -628,7 +628,11 @@ mod tests {
             floors,
             ratios,
             targets,
-            paired_floor: None,
+            paired_floor: crate::loop_cmd::paired::paired_floor(
+                &[(3_000, 2_500), (2_800, 2_600)],
+                1,
+                2,
+            ),
             plant_summary: serde_json::json!({}),
             controller_summary: serde_json::json!({}),
             files: BTreeMap::new(),

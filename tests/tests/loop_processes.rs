@@ -81,12 +81,21 @@ fn realtime_under_way(fx: &Fixture) -> Loop {
     )
 }
 
+/// The `flags` field of a row of the plant's per-tick file.
+fn tick_flags(row: &str) -> u32 {
+    let at = plant::runtime::timing::TICKS_HEADER
+        .split(',')
+        .position(|c| c == "flags")
+        .unwrap();
+    row.split(',').nth(at).unwrap().parse().unwrap()
+}
+
 /// The last tick's flags in the plant's per-tick file.
 fn last_tick_flags(fx: &Fixture, out: &str) -> u32 {
     let ticks =
         std::fs::read_to_string(plant::runtime::timing::ticks_path(&fx.out_dir(out))).unwrap();
     let last = ticks.lines().last().unwrap();
-    last.rsplit(',').next().unwrap().parse().unwrap()
+    tick_flags(last)
 }
 
 #[test]
@@ -205,7 +214,7 @@ fn realtime_counts(tag: &str, plant_wait: bench::WaitMode) {
         std::fs::read_to_string(plant::runtime::timing::ticks_path(&fx.out_dir("p"))).unwrap();
     let mut missed_flags = 0;
     for line in ticks.lines().skip(1) {
-        let flags: u32 = line.rsplit(',').next().unwrap().parse().unwrap();
+        let flags = tick_flags(line);
         if flags & StateFlags::COMMAND_MISSED != 0 {
             missed_flags += 1;
         }

@@ -177,7 +177,7 @@ fn missing_parents_of_every_output_are_created() {
     assert_eq!(recording.states().count(), 201);
 }
 
-/// Parses the tick CSV: header, then `rows` rows of 7 integer fields.
+/// Parses the tick CSV: header, then `rows` rows of integer fields, one per column.
 fn assert_ticks_complete(path: &Path, rows: usize) {
     let text = fs::read_to_string(path).expect("ticks csv");
     let mut lines = text.lines();
@@ -186,7 +186,11 @@ fn assert_ticks_complete(path: &Path, rows: usize) {
     assert_eq!(body.len(), rows);
     for line in body {
         let fields: Vec<&str> = line.split(',').collect();
-        assert_eq!(fields.len(), 7, "{line:?}");
+        assert_eq!(
+            fields.len(),
+            timing::TICKS_HEADER.split(',').count(),
+            "{line:?}"
+        );
         assert!(fields.iter().all(|f| f.parse::<i64>().is_ok()), "{line:?}");
     }
 }

@@ -107,7 +107,11 @@ fn a_killed_plant_leaves_its_summary_and_rows_so_far() {
 
     // At least the rows the summary counts (0..last_seq) are on disk, each one parseable.
     let traj = rows(&timing::trajectory_path(&dir), timing::TRAJECTORY_HEADER, 9);
-    let ticks = rows(&timing::ticks_path(&dir), timing::TICKS_HEADER, 7);
+    let ticks = rows(
+        &timing::ticks_path(&dir),
+        timing::TICKS_HEADER,
+        timing::TICKS_HEADER.split(',').count(),
+    );
     assert!(traj.len() as u64 >= s.last_seq, "{} rows", traj.len());
     assert!(ticks.len() as u64 >= s.last_seq, "{} rows", ticks.len());
     let dt = 1.0 / s.rate_hz;

@@ -564,7 +564,11 @@ mod tests {
         let lines: Vec<&str> = text.lines().collect();
         assert_eq!(lines.len(), 2);
         assert_eq!(lines[0].split(',').count(), 9);
-        assert_eq!(lines[1], "3,0,0,0,0,-1,0");
+        assert_eq!(lines[1], "3,0,0,0,0,-1,0,0");
+        assert_eq!(
+            lines[1].split(',').count(),
+            timing::TICKS_HEADER.split(',').count()
+        );
         assert!(text.ends_with('\n'));
     }
 }
