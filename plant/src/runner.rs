@@ -502,12 +502,8 @@ pub fn execute<B: Backend>(
     backend: B,
     keep_records: bool,
 ) -> anyhow::Result<(PlantLoop<B>, PlantSummary)> {
-    if args.probe_floor && (cfg.clock != ClockMode::Realtime || cfg.wait != WaitMode::Spin) {
-        bail!(
-            "--probe-floor needs --clock realtime and --wait spin (got {} and {})",
-            cfg.clock.as_str(),
-            cfg.wait.as_str()
-        );
+    if args.probe_floor {
+        probe::check_settings(cfg.clock, cfg.wait)?;
     }
     let faults = args.faults.resolve_within(args.duration)?;
     // Before the bus and the peer: a path that cannot be written is refused now, not after

@@ -28,17 +28,23 @@ pub(super) struct Probe {
     due_ns: u64,
 }
 
+/// The in-loop floor runs only in real time with a spinning wait.
+pub(super) fn check_settings(clock: ClockMode, wait: WaitMode) -> anyhow::Result<()> {
+    if clock != ClockMode::Realtime || wait != WaitMode::Spin {
+        bail!(
+            "--probe-floor needs --clock realtime and --wait spin (got {} and {})",
+            clock.as_str(),
+            wait.as_str()
+        );
+    }
+    Ok(())
+}
+
 impl<B: Backend> PlantLoop<B> {
     /// Pings the controller on `bus` in the middle of every period from now on (before
     /// [`PlantLoop::start`]); refused unless the loop runs in real time and spins.
     pub fn attach_probe(&mut self, bus: PlantEndpoint) -> anyhow::Result<()> {
-        if self.cfg.clock != ClockMode::Realtime || self.cfg.wait != WaitMode::Spin {
-            bail!(
-                "--probe-floor needs --clock realtime and --wait spin (got {} and {})",
-                self.cfg.clock.as_str(),
-                self.cfg.wait.as_str()
-            );
-        }
+        check_settings(self.cfg.clock, self.cfg.wait)?;
         self.probe = Some(Probe {
             bus,
             seq: 0,
