@@ -82,6 +82,7 @@ pub struct SweepReport {
 pub fn run(args: SweepArgs) -> anyhow::Result<ExitCode> {
     for &rate in &args.rates {
         plant::runner::ticks_for("--seconds", args.opts.seconds + args.opts.warmup, rate)?;
+        crate::loop_cmd::check_phase(&args.opts, rate)?;
     }
     if args.opts.probe_floor && args.waits.contains(&WaitMode::Event) {
         anyhow::bail!("--probe-floor needs --waits spin (the probe busy-polls)");

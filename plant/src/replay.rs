@@ -148,6 +148,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         clock: ClockMode::Lockstep,
         rate: 1.0 / period,
         duration: ticks as f64 * period,
+        phase_us: None,
         init: "0,0,0,0,0,0".to_owned(),
         params: None,
         // The replay backend is neither engine; these only fill the flags.

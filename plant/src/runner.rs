@@ -90,6 +90,12 @@ pub struct RunArgs {
     /// Run length [0.001, 86400] s of plant time (rounded to whole periods).
     #[arg(long, default_value_t = 10.0, value_parser = within(0.001, 86_400.0))]
     pub duration: f64,
+    /// Real time: each deadline falls this long after a whole period of the monotonic clock,
+    /// below one period [0, 1000000] us. Default: a quarter period, off the grid of whole
+    /// milliseconds on which the kernel's scheduler tick fires (at 250 Hz its interrupt would
+    /// meet every 4th deadline of a 1 kHz loop, and delay it).
+    #[arg(long, value_name = "US", value_parser = within(0.0, 1_000_000.0))]
+    pub phase_us: Option<f64>,
     /// Initial state "x,x_dot,theta1,theta1_dot,theta2,theta2_dot" (`pi`, `-pi`, `pi/N` allowed;
     /// |x| <= 0.5 m (on the rail), |x_dot| <= 10 m/s, |theta| <= 1000 rad,
     /// |theta_dot| <= 100 rad/s).
@@ -233,6 +239,28 @@ pub struct PlantConfig {
     /// Periods an answer may be older than the newest state and still count.
     pub command_max_age: u64,
     pub peer_timeout: Duration,
+    /// Real time: where the deadlines fall within the period ([`schedule_phase_ns`]), ns.
+    pub phase_ns: u64,
+}
+
+/// The default phase of the real-time schedule: a quarter period past each whole period of the
+/// monotonic clock. The kernel's scheduler tick fires on whole milliseconds (every 1, 4 or 10
+/// ms as it is built); its interrupt costs a guest tens of microseconds, so a deadline on that
+/// grid starts late whenever the two meet. A quarter period keeps the deadline, the answer
+/// after it and the in-loop floor at mid-period all clear of the grid at 1 kHz and at every
+/// rate whose period divides a millisecond.
+pub fn schedule_phase_ns(period_ns: u64, phase_us: Option<f64>) -> anyhow::Result<u64> {
+    let Some(us) = phase_us else {
+        return Ok(period_ns / 4);
+    };
+    let ns = (us * 1e3).round();
+    if !(ns >= 0.0 && ns < period_ns as f64) {
+        bail!(
+            "--phase-us {us}: must be below the period, {} us",
+            period_ns as f64 / 1e3
+        );
+    }
+    Ok(ns as u64)
 }
 
 /// In lockstep, how long an answer may be overdue before the controller's liveness is checked
@@ -322,6 +350,8 @@ impl PlantConfig {
             None => Params::default(),
         };
         params.validate()?;
+        let period_ns = (1.0e9 / args.rate).round().max(1.0) as u64;
+        let phase_ns = schedule_phase_ns(period_ns, args.phase_us)?;
         Ok(Self {
             loop_name,
             clock: args.clock,
@@ -335,6 +365,7 @@ impl PlantConfig {
             watchdog_periods: args.watchdog_periods,
             command_max_age: args.command_max_age,
             peer_timeout,
+            phase_ns,
         })
     }
 
@@ -683,6 +714,21 @@ mod tests {
         }
         let argv = ["plant", "--loop", "a"].iter().chain(words);
         <Cli as clap::Parser>::try_parse_from(argv).unwrap().run
+    }
+
+    #[test]
+    fn the_schedule_keeps_a_quarter_period_off_the_whole_periods_unless_told() {
+        let at = |words: &[&str]| PlantConfig::from_args(&run_args(words)).map(|c| c.phase_ns);
+        assert_eq!(at(&[]).unwrap(), 250_000);
+        assert_eq!(at(&["--rate", "4000"]).unwrap(), 62_500);
+        assert_eq!(at(&["--phase-us", "0"]).unwrap(), 0);
+        assert_eq!(at(&["--phase-us", "999.5"]).unwrap(), 999_500);
+        let e = at(&["--phase-us", "1000"]).unwrap_err().to_string();
+        assert_eq!(e, "--phase-us 1000: must be below the period, 1000 us");
+        let e = at(&["--rate", "2000", "--phase-us", "600"])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("must be below the period, 500 us"), "{e}");
     }
 
     #[test]

@@ -14,6 +14,7 @@ const SUBCOMMANDS: &[(&str, &str, &[&str])] = &[
         &[
             "rate",
             "duration",
+            "phase-us",
             "substeps",
             "engine-substeps",
             "cpu",
@@ -82,6 +83,7 @@ const SUBCOMMANDS: &[(&str, &str, &[&str])] = &[
             "rt-priority",
             "cpu-dma-latency",
             "deadline-us",
+            "phase-us",
             "rate",
         ],
     ),
@@ -233,6 +235,25 @@ fn a_watchdog_longer_than_a_quarter_second_is_refused() {
         err.contains("--watchdog-periods 30") && err.contains("0.25 s"),
         "{err}"
     );
+}
+
+#[test]
+fn a_phase_of_a_whole_period_or_more_is_refused_before_the_bus() {
+    for (bin, args) in [
+        ("plant", &["run", "--rate", "2000", "--phase-us", "500"][..]),
+        (
+            "bench",
+            &["loop", "--rate", "2000", "--phase-us", "500"][..],
+        ),
+    ] {
+        let out = Command::new(tests::bin(bin)).args(args).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{bin}: {err}");
+        assert!(
+            err.contains("--phase-us 500: must be below the period, 500 us"),
+            "{bin}: {err}"
+        );
+    }
 }
 
 /// `--init` states a range per entry (the cart on the rail, the rest believable): a start

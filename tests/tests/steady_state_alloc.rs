@@ -98,6 +98,7 @@ fn plant_config(
         watchdog_periods: 20,
         command_max_age: 0,
         peer_timeout: Duration::from_secs(30),
+        phase_ns: plant::runner::schedule_phase_ns((1e9 / rate).round() as u64, None).unwrap(),
     }
 }
 

@@ -76,6 +76,10 @@ pub struct LoopOptions {
     /// [1, 1000].
     #[arg(long, default_value_t = 10, value_parser = within(1u32, 1000))]
     pub probe_slices: u32,
+    /// `plant run --phase-us`: where the deadlines fall within the period, below one period
+    /// [0, 1000000] us (default: the plant's, a quarter period).
+    #[arg(long, value_name = "US", value_parser = within(0.0, 1_000_000.0))]
+    pub phase_us: Option<f64>,
 }
 
 /// Arguments of `bench loop`.
@@ -120,6 +124,11 @@ pub struct LoopRun {
     pub histograms: BTreeMap<String, Histogram<u64>>,
     /// What the MCAP recorder took, when the run was recorded.
     pub recording: Option<crate::monitor::Recording>,
+}
+
+/// `--phase-us` within the period at `rate` (what the plant would refuse), checked up front.
+pub fn check_phase(opts: &LoopOptions, rate: f64) -> anyhow::Result<()> {
+    plant::runner::schedule_phase_ns((1e9 / rate).round() as u64, opts.phase_us).map(drop)
 }
 
 /// Runs the floors and the loop once, writing the processes' files to `out_dir`; the loop is
@@ -250,6 +259,7 @@ fn run_slices(args: &LoopArgs, out_dir: &Path) -> anyhow::Result<ExitCode> {
 /// Runs `bench loop`.
 pub fn run(args: LoopArgs) -> anyhow::Result<ExitCode> {
     plant::runner::ticks_for("--seconds", args.opts.seconds + args.opts.warmup, args.rate)?;
+    check_phase(&args.opts, args.rate)?;
     if args.opts.probe_floor && args.wait != WaitMode::Spin {
         bail!("--probe-floor needs --wait spin");
     }

@@ -221,8 +221,14 @@ pub fn run_loop(
     } else {
         &[]
     };
+    let phase = opts
+        .phase_us
+        .map(|us| ["--phase-us".to_owned(), us.to_string()]);
     let mut lp = launcher.launch(
-        &flags.apply(plant_opts.args(probe), Some(opts.plant_cpu)),
+        &flags.apply(
+            plant_opts.args(probe).args(phase.into_iter().flatten()),
+            Some(opts.plant_cpu),
+        ),
         &flags.apply(
             ControllerOptions::new(out_dir)
                 .preset(&opts.preset)

@@ -80,7 +80,7 @@ impl<B: Backend> PlantLoop<B> {
         }
         // The schedule from here on: state 0 stands at the start of the current period.
         let now = monotonic_ns();
-        self.t0_ns = now / self.period_ns * self.period_ns;
+        self.t0_ns = self.period_start(now);
         self.last_wake_ns = now;
         self.cur.deadline_ns = self.t0_ns;
     }

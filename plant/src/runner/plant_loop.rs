@@ -136,6 +136,12 @@ impl<B: Backend> PlantLoop<B> {
             .wait_for_peer(self.cfg.peer_timeout, shutdown::flag())
     }
 
+    /// The start of the schedule's period that holds `now` (its deadlines fall
+    /// [`PlantConfig::phase_ns`] after whole periods of the monotonic clock).
+    pub(super) fn period_start(&self, now: u64) -> u64 {
+        period_start(now, self.period_ns, self.cfg.phase_ns)
+    }
+
     pub(super) fn deadline(&self, k: u64) -> u64 {
         self.t0_ns + k * self.period_ns
     }
@@ -150,7 +156,7 @@ impl<B: Backend> PlantLoop<B> {
         // Real time starts on a whole period a little ahead, so state 0 is on the schedule too;
         // lockstep has no schedule and starts now (its steps per second count from here).
         self.t0_ns = match self.cfg.clock {
-            ClockMode::Realtime => (now / self.period_ns + 2) * self.period_ns,
+            ClockMode::Realtime => self.period_start(now) + 2 * self.period_ns,
             ClockMode::Lockstep => now,
         };
         self.rec.begin_intervals(self.t0_ns);
@@ -244,6 +250,10 @@ impl<B: Backend> PlantLoop<B> {
             clock: self.cfg.clock,
             rate_hz: self.cfg.rate_hz,
             period_ns: self.period_ns,
+            phase_ns: match self.cfg.clock {
+                ClockMode::Realtime => self.cfg.phase_ns,
+                ClockMode::Lockstep => 0,
+            },
             substeps: self.cfg.substeps,
             watchdog_periods: self.cfg.watchdog_periods,
             command_max_age: self.cfg.command_max_age,
@@ -260,5 +270,38 @@ impl<B: Backend> PlantLoop<B> {
             },
             events: self.events.clone(),
         }
+    }
+}
+
+/// The latest instant at or before `now` of the grid `k * period_ns + phase_ns` (the grid's
+/// first instant when `now` precedes it).
+pub fn period_start(now: u64, period_ns: u64, phase_ns: u64) -> u64 {
+    now.saturating_sub(phase_ns) / period_ns * period_ns + phase_ns
+}
+
+#[cfg(test)]
+mod tests {
+    use super::period_start;
+
+    #[test]
+    fn a_period_starts_on_the_phased_grid_at_or_before_now() {
+        const MS: u64 = 1_000_000;
+        // On the grid itself, and anywhere up to the next point.
+        assert_eq!(
+            period_start(7 * MS + 250_000, MS, 250_000),
+            7 * MS + 250_000
+        );
+        assert_eq!(
+            period_start(8 * MS + 249_999, MS, 250_000),
+            7 * MS + 250_000
+        );
+        assert_eq!(
+            period_start(8 * MS + 250_000, MS, 250_000),
+            8 * MS + 250_000
+        );
+        // No phase: whole periods.
+        assert_eq!(period_start(8 * MS + 5, MS, 0), 8 * MS);
+        // Before the grid's first point: that point.
+        assert_eq!(period_start(100, MS, 250_000), 250_000);
     }
 }

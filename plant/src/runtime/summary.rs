@@ -233,6 +233,10 @@ pub struct PlantSummary {
     /// The period of the schedule, ns (rounded from `1 / rate_hz`); the integration step is
     /// exactly `1 / rate_hz` s.
     pub period_ns: u64,
+    /// Real time: the deadlines fall this long after whole periods of the monotonic clock,
+    /// ns (`--phase-us`); 0 in lockstep.
+    #[serde(default)]
+    pub phase_ns: u64,
     pub substeps: u32,
     pub watchdog_periods: u64,
     /// How many periods older than the newest state an answer may be and still count
