@@ -558,8 +558,15 @@ impl<L: BusLaw> ControllerLoop<L> {
                     core::hint::spin_loop();
                 }
                 WaitMode::Event => {
-                    // Bounded slices so a signal is seen soon even if the wait is retried.
+                    // Bounded slices so a signal is seen soon even if the wait is retried, and,
+                    // in real time, a wake-up iceoryx2 lost (the wait clears it when it times
+                    // out) costs at most two of the plant's periods, not a whole slice.
                     let slice = (timeout_ns - quiet).min(50_000_000);
+                    let slice = if self.lockstep {
+                        slice
+                    } else {
+                        slice.min(2 * self.period_ns.max(1))
+                    };
                     let slice = rehearsal.map_or(slice, |due| slice.min(due.saturating_sub(now)));
                     self.bus.wait_event(Duration::from_nanos(slice.max(1)))?;
                 }

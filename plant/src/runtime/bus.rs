@@ -527,13 +527,20 @@ where
         let (Some(listener), Some(fd)) = (&self.listener, self.listener_fd) else {
             return Ok(Wake::TimedOut);
         };
-        match poll_readable(fd, timeout)
-            .map_err(|err| anyhow!("cannot wait for the peer's event: {err}"))?
-        {
-            Wake::Notified => {}
-            other => return Ok(other),
+        let woke = poll_readable(fd, timeout)
+            .map_err(|err| anyhow!("cannot wait for the peer's event: {err}"))?;
+        if woke == Wake::Interrupted {
+            return Ok(woke);
         }
-        match listener.try_wait(|_| {}) {
+        // Taken after a timeout too: iceoryx2's listener marks its notifications taken before it
+        // empties its socket, so one sent in between is emptied unseen while its notifier, finding
+        // the mark set, sends no more; only taking the notifications again clears the mark, or
+        // the descriptor would stay quiet for the rest of the run.
+        let taken = listener.try_wait(|_| {});
+        if woke == Wake::TimedOut {
+            return Ok(woke);
+        }
+        match taken {
             Ok(_) => Ok(Wake::Notified),
             Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => {
                 Ok(Wake::Interrupted)
