@@ -243,8 +243,9 @@ pub struct PlantConfig {
     pub phase_ns: u64,
 }
 
-/// The default phase of the real-time schedule: a quarter period past each whole period of the
-/// monotonic clock. The kernel's scheduler tick fires on whole milliseconds (every 1, 4 or 10
+/// The phase of the real-time schedule, ns: `--phase-us` (`phase_us`), refused unless below the
+/// period, or by default a quarter period past each whole period of the monotonic clock. The
+/// kernel's scheduler tick fires on whole milliseconds (every 1, 4 or 10
 /// ms as it is built); its interrupt costs a guest tens of microseconds, so a deadline on that
 /// grid starts late whenever the two meet. A quarter period keeps the deadline, the answer
 /// after it and the in-loop floor at mid-period all clear of the grid at 1 kHz and at every
@@ -350,9 +351,7 @@ impl PlantConfig {
             None => Params::default(),
         };
         params.validate()?;
-        let period_ns = (1.0e9 / args.rate).round().max(1.0) as u64;
-        let phase_ns = schedule_phase_ns(period_ns, args.phase_us)?;
-        Ok(Self {
+        let mut cfg = Self {
             loop_name,
             clock: args.clock,
             rate_hz: args.rate,
@@ -365,8 +364,10 @@ impl PlantConfig {
             watchdog_periods: args.watchdog_periods,
             command_max_age: args.command_max_age,
             peer_timeout,
-            phase_ns,
-        })
+            phase_ns: 0,
+        };
+        cfg.phase_ns = schedule_phase_ns(cfg.period_ns(), args.phase_us)?;
+        Ok(cfg)
     }
 
     /// The integration step, s (exactly `1 / rate`).
