@@ -560,7 +560,7 @@ impl<L: BusLaw> ControllerLoop<L> {
                 WaitMode::Event => {
                     // Bounded slices so a signal is seen soon even if the wait is retried, and,
                     // in real time, a wake-up iceoryx2 lost (the wait clears it when it times
-                    // out) costs at most two of the plant's periods, not a whole slice.
+                    // out) costs at most two periods, not a whole slice.
                     let slice = (timeout_ns - quiet).min(50_000_000);
                     let slice = if self.lockstep {
                         slice

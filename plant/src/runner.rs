@@ -243,6 +243,11 @@ pub struct PlantConfig {
     pub phase_ns: u64,
 }
 
+/// The schedule's period at `rate_hz`, ns (rounded, at least 1).
+pub fn period_ns_at(rate_hz: f64) -> u64 {
+    (1.0e9 / rate_hz).round().max(1.0) as u64
+}
+
 /// The phase of the real-time schedule, ns: `--phase-us` (`phase_us`), refused unless below the
 /// period, or by default a quarter period past each whole period of the monotonic clock. The
 /// kernel's scheduler tick fires on whole milliseconds (every 1, 4 or 10
@@ -377,7 +382,7 @@ impl PlantConfig {
 
     /// The schedule's period, ns.
     pub fn period_ns(&self) -> u64 {
-        (1.0e9 / self.rate_hz).round().max(1.0) as u64
+        period_ns_at(self.rate_hz)
     }
 
     /// The simulator backend this configuration describes.

@@ -128,7 +128,7 @@ pub struct LoopRun {
 
 /// `--phase-us` within the period at `rate` (what the plant would refuse), checked up front.
 pub fn check_phase(opts: &LoopOptions, rate: f64) -> anyhow::Result<()> {
-    plant::runner::schedule_phase_ns((1e9 / rate).round() as u64, opts.phase_us).map(drop)
+    plant::runner::schedule_phase_ns(plant::runner::period_ns_at(rate), opts.phase_us).map(drop)
 }
 
 /// Runs the floors and the loop once, writing the processes' files to `out_dir`; the loop is
