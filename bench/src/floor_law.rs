@@ -6,6 +6,13 @@
 //! back to back (the law hot, in the same run). What the law costs here beyond its hot figure
 //! is what the wait leaves of its caches; what the loop's law costs beyond this floor is the
 //! loop's own (the bus's receive between the rehearsal and the step, the records).
+//!
+//! A spinning loop's plant busy-polls the other core the whole period, while this floor runs
+//! beside an idle one. So, in spin mode with the plant's core known, the paced steps are timed
+//! once more with a thread busy-polling that core: the law with the same wait, the same
+//! rehearsal and no bus, beside the neighbour the loop has.
+
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use controller::closed_loop::{RunConfig, run};
 use controller::{Config, Controller, Measurement};
@@ -36,6 +43,9 @@ pub struct LawFloorConfig {
     /// Rehearse this long before each state (0: never, as the loop without `--rehearse-us`).
     pub rehearse_lead_ns: u64,
     pub samples: u64,
+    /// The plant's core: in spin mode the paced steps are timed again beside a thread
+    /// busy-polling it (`None`: not).
+    pub neighbour_cpu: Option<usize>,
 }
 
 /// The report entry of the law floor.
@@ -56,6 +66,13 @@ pub struct LawFloorSummary {
     /// The steps [`SHORT_GAP_NS`] apart, waited the loop's way, not rehearsed.
     pub short_gap_ns: u64,
     pub after_short_wait: Stats,
+    /// The core busy-polled beside [`Self::beside_spin`] (`None`: not measured).
+    #[serde(default)]
+    pub neighbour_cpu: Option<usize>,
+    /// The steps one period apart as [`Self::after_wait`], with the neighbour core
+    /// busy-polling as a spinning plant does.
+    #[serde(default)]
+    pub beside_spin: Option<Stats>,
 }
 
 /// The bus states of the nominal swing-up, as the controller sees them (measured rates).
@@ -121,6 +138,14 @@ pub fn measure(cfg: &LawFloorConfig) -> anyhow::Result<LawFloorSummary> {
     let after_wait = Stats::of(&time_steps(&template, &states, cfg.wait, paced));
     let short = Some((SHORT_GAP_NS, 0));
     let after_short_wait = Stats::of(&time_steps(&template, &states, cfg.wait, short));
+    let neighbour_cpu = cfg.neighbour_cpu.filter(|_| cfg.wait == WaitMode::Spin);
+    let beside_spin = neighbour_cpu
+        .map(|cpu| {
+            beside_spinner(cpu, || {
+                Stats::of(&time_steps(&template, &states, cfg.wait, paced))
+            })
+        })
+        .transpose()?;
     if cfg.rehearse_lead_ns > 0 {
         // Back to the default slack (0 restores the thread's initial value).
         // SAFETY: as above.
@@ -136,6 +161,30 @@ pub fn measure(cfg: &LawFloorConfig) -> anyhow::Result<LawFloorSummary> {
         after_wait,
         short_gap_ns: SHORT_GAP_NS,
         after_short_wait,
+        neighbour_cpu,
+        beside_spin,
+    })
+}
+
+/// Runs `work` here while a thread pinned to `cpu` busy-polls a flag, as a spinning plant
+/// polls its bus; the thread is stopped and joined before this returns.
+fn beside_spinner<T>(cpu: usize, work: impl FnOnce() -> T) -> anyhow::Result<T> {
+    let stop = AtomicBool::new(false);
+    std::thread::scope(|scope| {
+        let spinner = scope.spawn(|| -> anyhow::Result<()> {
+            let _pin = crate::environment::PinGuard::pin(Some(cpu))?;
+            while !stop.load(Ordering::Relaxed) {
+                core::hint::spin_loop();
+            }
+            Ok(())
+        });
+        let out = work();
+        stop.store(true, Ordering::Relaxed);
+        let pinned = spinner
+            .join()
+            .map_err(|_| anyhow::anyhow!("the law floor's neighbour thread panicked"))?;
+        pinned.map_err(|e| e.context(format!("the law floor's neighbour on CPU {cpu}")))?;
+        Ok(out)
     })
 }
 
@@ -152,11 +201,31 @@ mod tests {
             period_ns: 20_000,
             rehearse_lead_ns: 5_000,
             samples: 50,
+            neighbour_cpu: None,
         })
         .unwrap();
         assert_eq!((s.samples, s.hot.n, s.after_wait.n), (50, 50, 50));
+        assert!(s.beside_spin.is_none() && s.neighbour_cpu.is_none());
         assert_eq!((s.short_gap_ns, s.after_short_wait.n), (SHORT_GAP_NS, 50));
         assert_eq!(s.rehearse_lead_ns, 5_000);
+    }
+
+    #[test]
+    fn beside_a_spinning_neighbour_the_paced_steps_are_timed_again_in_spin_mode_only() {
+        let cfg = |wait| LawFloorConfig {
+            cpu: None,
+            wait,
+            preset: "default".into(),
+            period_ns: 20_000,
+            rehearse_lead_ns: 0,
+            samples: 20,
+            neighbour_cpu: Some(0),
+        };
+        let s = measure(&cfg(WaitMode::Spin)).unwrap();
+        assert_eq!(s.neighbour_cpu, Some(0));
+        assert_eq!(s.beside_spin.expect("measured").n, 20);
+        let s = measure(&cfg(WaitMode::Event)).unwrap();
+        assert!(s.beside_spin.is_none() && s.neighbour_cpu.is_none());
     }
 
     #[test]

@@ -390,6 +390,14 @@ fn figure_rows(out: &mut String, r: &LoopReport) {
             format!("law floor, a period {wait}")
         };
         row(out, &name, &l.after_wait, None);
+        if let (Some(cpu), Some(beside)) = (l.neighbour_cpu, &l.beside_spin) {
+            row(
+                out,
+                &format!("  ... beside CPU {cpu} spinning"),
+                beside,
+                None,
+            );
+        }
         let name = format!("law floor, {} us {wait}", fmt_us(l.short_gap_ns));
         row(out, &name, &l.after_short_wait, None);
     }
@@ -591,6 +599,8 @@ mod tests {
                 after_wait: stats_of_values([300, 400, 1500]),
                 short_gap_ns: 50_000,
                 after_short_wait: stats_of_values([120, 150, 300]),
+                neighbour_cpu: Some(0),
+                beside_spin: Some(stats_of_values([300, 900, 2500])),
             }),
         };
         let budget = Budget {
@@ -629,7 +639,15 @@ mod tests {
             ratios,
             targets,
             paired_floor: crate::loop_cmd::paired::paired_floor(
-                &[(3_000, 2_500), (2_800, 2_600)],
+                &[
+                    crate::loop_cmd::paired::Pair {
+                        loop_round_trip: 3_000,
+                        probe_round_trip: 2_500,
+                        loop_turn: Some(400),
+                        probe_turn: Some(20),
+                    },
+                    crate::loop_cmd::paired::Pair::round_trips(2_800, 2_600),
+                ],
                 1,
                 2,
             ),

@@ -9,6 +9,7 @@ use plant::runtime::timing::{self, Metric, Stats};
 
 use super::collect::Written;
 use super::orchestrate::MeasuredFloors;
+use super::paired::Pair;
 use crate::report::{Budget, LoopFigures, Warmup};
 use crate::stats;
 
@@ -180,9 +181,10 @@ pub struct PerTick {
     pub misses_late: u64,
     pub overrun: u64,
     /// With the in-loop floor (`--probe-floor`): per answered tick whose probe came back,
-    /// the loop's round trip and the probe's, ns, in tick order; and the answered ticks whose
-    /// probe did not come back.
-    pub probe_pairs: Vec<(u64, u64)>,
+    /// the loop's round trip and the probe's (and the controller's turn in each, when the
+    /// file has its stamps), in tick order; and the answered ticks whose probe did not come
+    /// back.
+    pub probe_pairs: Vec<Pair>,
     pub probes_missing: u64,
 }
 
@@ -205,8 +207,16 @@ pub fn analyse_ticks(
             .position(|c| *c == name)
             .with_context(|| format!("the per-tick file has no column {name:?}"))
     };
-    // Older files have no probe column; a run without the probe writes 0 in it.
-    let c_probe = cols.iter().position(|c| *c == "probe_round_trip_ns");
+    // Older files have no probe column, nor the controller's stamps; a run without the probe
+    // writes 0 in it.
+    let optional = |name: &str| cols.iter().position(|c| *c == name);
+    let c_probe = optional("probe_round_trip_ns");
+    let c_turns = [
+        optional("state_received_ns"),
+        optional("command_published_ns"),
+        optional("probe_received_ns"),
+        optional("probe_echoed_ns"),
+    ];
     let (c_seq, c_deadline, c_wake, c_pub, c_recv, c_cseq) = (
         col("seq")?,
         col("deadline_ns")?,
@@ -247,6 +257,10 @@ pub fn analyse_ticks(
         let received = get(c_recv)? as u64;
         let command_seq = get(c_cseq)?;
         let probe = c_probe.map(get).transpose()?.unwrap_or(0) as u64;
+        let mut stamps = [0u64; 4];
+        for (stamp, c) in stamps.iter_mut().zip(c_turns) {
+            *stamp = c.map(get).transpose()?.unwrap_or(0) as u64;
+        }
         if seq == 0 || deadline == 0 {
             previous_wake = Some(wake);
             continue;
@@ -274,7 +288,12 @@ pub fn analyse_ticks(
             stats::record(&mut out.round_trip, round_trip);
             match probe {
                 0 => out.probes_missing += 1,
-                p => out.probe_pairs.push((round_trip, p)),
+                p => out.probe_pairs.push(Pair {
+                    loop_round_trip: round_trip,
+                    probe_round_trip: p,
+                    loop_turn: turn(stamps[0], stamps[1]),
+                    probe_turn: turn(stamps[2], stamps[3]),
+                }),
             }
         }
         if lateness >= deadline_ns {
@@ -288,6 +307,11 @@ pub fn analyse_ticks(
     Ok(out)
 }
 
+/// The controller's turn from its stamps `taken` and `sent`, when both were written.
+fn turn(taken: u64, sent: u64) -> Option<u64> {
+    (taken > 0 && sent >= taken).then(|| sent - taken)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -295,7 +319,7 @@ mod tests {
     const P: u64 = 1_000_000;
 
     /// A per-tick file of `n` ticks, every answer 5 us after its state, with `edit` applied.
-    fn ticks_csv(n: u64, edit: impl Fn(u64, &mut [i128; 8])) -> String {
+    fn ticks_csv(n: u64, edit: impl Fn(u64, &mut [i128; 13])) -> String {
         let mut out = String::from(timing::TICKS_HEADER);
         out.push('\n');
         let t0 = 1_000_000_000u64;
@@ -310,6 +334,11 @@ mod tests {
                 published as i128,
                 (published + 5_000) as i128,
                 seq as i128,
+                0,
+                0,
+                0,
+                0,
+                0,
                 0,
                 0,
             ];
@@ -360,6 +389,37 @@ mod tests {
         // The skipped tick is recorded with its true lateness, not dropped.
         assert_eq!(t.lateness.len(), 990);
         assert_eq!(Stats::of(&t.round_trip).n, 989);
+    }
+
+    #[test]
+    fn probed_ticks_pair_up_with_the_controllers_turns_when_stamped() {
+        let csv = ticks_csv(10, |seq, row| {
+            if seq % 2 == 0 {
+                return;
+            }
+            // The probe: 3 us round trip, echoed 20 ns after it came; the loop's answer left
+            // 400 ns after its state came.
+            row[7] = 3_000;
+            if seq < 9 {
+                row[8] = row[3] + 2_000;
+                row[9] = row[8] + 400;
+                row[10] = row[1] - 500_000;
+                row[11] = row[10] + 1_500;
+                row[12] = row[11] + 20;
+            }
+        });
+        let t = analyse_ticks(&csv, 0, P, P).unwrap();
+        assert_eq!((t.probe_pairs.len(), t.probes_missing), (5, 5));
+        let stamped: Vec<&Pair> = t
+            .probe_pairs
+            .iter()
+            .filter(|p| p.loop_turn.is_some())
+            .collect();
+        assert_eq!(stamped.len(), 4, "tick 9 has no stamps");
+        for p in stamped {
+            assert_eq!((p.loop_round_trip, p.probe_round_trip), (5_000, 3_000));
+            assert_eq!((p.loop_turn, p.probe_turn), (Some(400), Some(20)));
+        }
     }
 
     #[test]

@@ -160,6 +160,7 @@ fn measure_law_floor(
             0
         },
         samples: schedule.ticks,
+        neighbour_cpu: Some(opts.plant_cpu),
     };
     say(
         progress,

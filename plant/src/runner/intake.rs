@@ -60,6 +60,8 @@ impl<B: Backend> PlantLoop<B> {
         }
         // The answer to state k.
         self.cur.command_received_ns = received_ns;
+        self.cur.state_received_ns = c.t_state_received_ns;
+        self.cur.command_published_ns = c.t_published_ns;
         self.cur.command_seq = Some(c.seq);
         match sorted {
             Sorted::Hold => {

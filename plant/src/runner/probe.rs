@@ -97,7 +97,7 @@ impl<B: Backend> PlantLoop<B> {
                 if let Some(echo) = p.bus.try_receive()?
                     && echo.seq == ping.seq
                 {
-                    break Ok(Some(monotonic_ns() - ping.t_published_ns));
+                    break Ok(Some((monotonic_ns(), echo)));
                 }
                 if monotonic_ns() >= until {
                     break Ok(None);
@@ -107,8 +107,11 @@ impl<B: Backend> PlantLoop<B> {
         });
         self.counters.probes_sent += 1;
         match outcome {
-            Ok(Some(round_trip)) => {
-                self.cur.probe_round_trip_ns = round_trip;
+            Ok(Some((received, echo))) => {
+                self.cur.probe_round_trip_ns = received - ping.t_published_ns;
+                self.cur.probe_published_ns = ping.t_published_ns;
+                self.cur.probe_received_ns = echo.t_state_received_ns;
+                self.cur.probe_echoed_ns = echo.t_published_ns;
                 self.counters.probes_answered += 1;
             }
             Ok(None) => {}

@@ -68,11 +68,20 @@ pub struct TickRecord {
     pub wake_ns: u64,
     pub published_ns: u64,
     pub command_received_ns: u64,
+    /// The controller's own stamps on that command: when it took this state off the bus, and
+    /// when it handed the command to the bus (0 when no command answered).
+    pub state_received_ns: u64,
+    pub command_published_ns: u64,
     /// Seq of the command answering this state, if it came in time.
     pub command_seq: Option<u64>,
     /// The in-loop floor's round trip in this period (`--probe-floor`), ns; 0 when none was
     /// measured.
     pub probe_round_trip_ns: u64,
+    /// The same ping's legs (0 when no echo came): when the plant sent it, and the
+    /// controller's stamps on its echo (when it took the ping, when it sent the echo).
+    pub probe_published_ns: u64,
+    pub probe_received_ns: u64,
+    pub probe_echoed_ns: u64,
 }
 
 impl Default for TickRecord {
@@ -86,8 +95,13 @@ impl Default for TickRecord {
             wake_ns: 0,
             published_ns: 0,
             command_received_ns: 0,
+            state_received_ns: 0,
+            command_published_ns: 0,
             command_seq: None,
             probe_round_trip_ns: 0,
+            probe_published_ns: 0,
+            probe_received_ns: 0,
+            probe_echoed_ns: 0,
         }
     }
 }
@@ -503,13 +517,18 @@ pub fn ticks_row(out: &mut Vec<u8>, seq: u64, r: &TickRecord) {
     let cseq = r.command_seq.map_or(-1, |s| s as i64);
     let _ = writeln!(
         out,
-        "{seq},{},{},{},{},{cseq},{},{}",
+        "{seq},{},{},{},{},{cseq},{},{},{},{},{},{},{}",
         r.deadline_ns,
         r.wake_ns,
         r.published_ns,
         r.command_received_ns,
         r.flags,
-        r.probe_round_trip_ns
+        r.probe_round_trip_ns,
+        r.state_received_ns,
+        r.command_published_ns,
+        r.probe_published_ns,
+        r.probe_received_ns,
+        r.probe_echoed_ns
     );
 }
 
@@ -564,7 +583,7 @@ mod tests {
         let lines: Vec<&str> = text.lines().collect();
         assert_eq!(lines.len(), 2);
         assert_eq!(lines[0].split(',').count(), 9);
-        assert_eq!(lines[1], "3,0,0,0,0,-1,0,0");
+        assert_eq!(lines[1], "3,0,0,0,0,-1,0,0,0,0,0,0,0");
         assert_eq!(
             lines[1].split(',').count(),
             timing::TICKS_HEADER.split(',').count()

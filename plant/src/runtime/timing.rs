@@ -178,8 +178,13 @@ pub const TRAJECTORY_HEADER: &str = "t,x,x_dot,theta1,theta1_dot,theta2,theta2_d
 ///   middle of this period over the loop's own endpoint types, on a loop of its own, and
 ///   echoed by the controller with nothing in between: the transport's floor, measured in the
 ///   same processes a few hundred microseconds from the loop's own round trip (0: no probe, or
-///   its echo did not come within a quarter period).
-pub const TICKS_HEADER: &str = "seq,deadline_ns,wake_ns,state_published_ns,command_received_ns,command_seq,flags,probe_round_trip_ns";
+///   its echo did not come within a quarter period);
+/// * `state_received_ns`, `command_published_ns`: the controller's stamps on the command
+///   answering this state (when it took the state off the bus, when it handed the command to
+///   it), so the round trip splits into the way out, the controller's turn and the way back;
+/// * `probe_published_ns`, `probe_received_ns`, `probe_echoed_ns`: the same three stamps for
+///   the probe's ping and its echo.
+pub const TICKS_HEADER: &str = "seq,deadline_ns,wake_ns,state_published_ns,command_received_ns,command_seq,flags,probe_round_trip_ns,state_received_ns,command_published_ns,probe_published_ns,probe_received_ns,probe_echoed_ns";
 
 /// The complete lines of a streamed CSV file: a last line without its newline (a process killed
 /// in the middle of a write) is left out.
