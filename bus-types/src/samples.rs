@@ -48,6 +48,11 @@ impl StateFlags {
     pub const COMMAND_MISSED: u32 = 1 << 6;
     /// The plant ends the run after this sample; the controller answers it and exits.
     pub const END_OF_RUN: u32 = 1 << 7;
+    /// Not a sample: a bare ping of the simulator's in-loop floor (`plant run
+    /// --probe-floor`), sent in the middle of a period on the loop's own services. The
+    /// controller answers it at once with its echo ([`CommandFlags::PROBE`]) and takes nothing
+    /// else from it. A hardware driver never sets it.
+    pub const PROBE: u32 = 1 << 8;
 }
 
 /// Bit flags carried in [`Command::flags`].
@@ -62,6 +67,8 @@ impl CommandFlags {
     pub const HOLD: u32 = 1 << 1;
     /// The controller asks the plant to end the run (lockstep and benchmark runs).
     pub const SHUTDOWN: u32 = 1 << 2;
+    /// Not a command: the echo of a [`StateFlags::PROBE`] ping (its `seq` and stamps; `u` 0).
+    pub const PROBE: u32 = 1 << 3;
 }
 
 /// A `u32` enum of the wire: its variants with their wire values, and `from_wire`, the

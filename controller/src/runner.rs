@@ -97,11 +97,6 @@ pub struct ProcessArgs {
     /// command stays as it was [0, 1000000] us (0: off).
     #[arg(long, value_name = "US", default_value_t = 0.0, value_parser = within(0.0, 1e6))]
     pub rehearse_us: f64,
-    /// Echo the plant's in-loop floor (`plant run --probe-floor`): answer the bare pings on the
-    /// loop `<loop>-probe` while waiting for states, with nothing in between. Needs `--wait
-    /// spin`.
-    #[arg(long)]
-    pub probe_floor: bool,
     #[command(flatten)]
     pub rt: RtArgs,
     #[command(flatten)]
@@ -123,7 +118,6 @@ impl ProcessArgs {
             state_timeout: self.state_timeout,
             out_dir: self.out_dir.as_deref(),
             rehearse_lead: Duration::from_secs_f64(self.rehearse_us * 1e-6),
-            probe_floor: self.probe_floor,
             estimate_velocities,
             rt_priority: self.rt.rt_priority,
             mlock: self.rt.mlock,
@@ -206,8 +200,6 @@ pub struct ControllerLoop<L: BusLaw = Controller> {
     rehearse_lead_ns: u64,
     period_ns: u64,
     rehearsed_after_ns: u64,
-    /// The echo side of the plant's in-loop floor (`--probe-floor`).
-    probe: Option<ControllerEndpoint>,
 }
 
 impl<L: BusLaw> std::fmt::Debug for ControllerLoop<L> {
@@ -254,7 +246,6 @@ impl<L: BusLaw> ControllerLoop<L> {
             rehearse_lead_ns: 0,
             period_ns,
             rehearsed_after_ns: 0,
-            probe: None,
         }
     }
 
@@ -509,11 +500,18 @@ impl<L: BusLaw> ControllerLoop<L> {
         }
     }
 
-    /// Handles the newest state if one is waiting; returns at once otherwise. Allocation-free.
+    /// Handles the newest state if one is waiting; returns at once otherwise. A ping of the
+    /// plant's in-loop floor is echoed at once and taken for nothing else. Allocation-free.
     pub fn try_handle(&mut self) -> anyhow::Result<Handled> {
         match self.bus.try_receive()? {
             Some(state) => {
                 let received_ns = monotonic_ns();
+                if is_ping(&state) {
+                    self.bus
+                        .send(plant::runtime::bus::echo(&state, received_ns))?;
+                    self.counters.probes_echoed += 1;
+                    return Ok(Handled::Nothing);
+                }
                 self.handle(&state, received_ns)
             }
             None => Ok(Handled::Nothing),
@@ -553,10 +551,7 @@ impl<L: BusLaw> ControllerLoop<L> {
                 WaitMode::Spin if self.lockstep && quiet >= LOCKSTEP_YIELD_AFTER_NS => {
                     std::thread::yield_now();
                 }
-                WaitMode::Spin => {
-                    self.echo_probe()?;
-                    core::hint::spin_loop();
-                }
+                WaitMode::Spin => core::hint::spin_loop(),
                 WaitMode::Event => {
                     // Bounded slices so a signal is seen soon even if the wait is retried, and,
                     // in real time, a wake-up iceoryx2 lost (the wait clears it when it times
@@ -572,27 +567,6 @@ impl<L: BusLaw> ControllerLoop<L> {
                 }
             }
         }
-    }
-
-    /// Echoes the plant's in-loop floor on `probe` from now on (`--probe-floor`; real time
-    /// and spin only, where [`Self::handle_next`] busy-polls).
-    pub fn attach_probe(&mut self, probe: ControllerEndpoint) {
-        self.probe = Some(probe);
-    }
-
-    /// Echoes the in-loop floor's ping if one is waiting (`--probe-floor`): nothing between
-    /// taking it and answering it. Allocation-free.
-    #[inline]
-    fn echo_probe(&mut self) -> anyhow::Result<()> {
-        let Some(probe) = &self.probe else {
-            return Ok(());
-        };
-        if let Some(ping) = probe.try_receive()? {
-            let received = monotonic_ns();
-            probe.send(plant::runtime::bus::echo(&ping, received))?;
-            self.counters.probes_echoed += 1;
-        }
-        Ok(())
     }
 
     /// No state for `--state-timeout`: count the outage once, and (at most once per
@@ -700,12 +674,16 @@ pub struct ProcessFlags<'a> {
     pub out_dir: Option<&'a Path>,
     /// `--rehearse-us` (zero: off).
     pub rehearse_lead: Duration,
-    /// `--probe-floor`.
-    pub probe_floor: bool,
     pub estimate_velocities: bool,
     pub rt_priority: Option<i32>,
     pub mlock: bool,
     pub bus: &'a BusArgs,
+}
+
+/// A ping of the plant's in-loop floor (`plant run --probe-floor`): flagged so, in this
+/// contract. (Another contract's state is refused whatever its flags.)
+fn is_ping(state: &State) -> bool {
+    state.contract_version == CONTRACT_VERSION && state.flags & StateFlags::PROBE != 0
 }
 
 /// The loop name of `--loop`, checked.
@@ -724,20 +702,9 @@ pub fn serve<L: BusLaw>(
     what: &str,
     law: L,
 ) -> anyhow::Result<ControllerSummary> {
-    if flags.probe_floor && flags.wait != WaitMode::Spin {
-        bail!("--probe-floor needs --wait spin");
-    }
     let mut outputs = flags.out_dir.map(ControllerOutputs::open).transpose()?;
     shutdown::install();
     let (rt_granted, mlock_granted) = setup_process(flags.cpu, flags.rt_priority, flags.mlock)?;
-    // Before the loop's own endpoint: a plant that finds the loop's peer finds this one too.
-    let probe = flags
-        .probe_floor
-        .then(|| {
-            let name = plant::runtime::bus::probe_loop_name(flags.loop_name)?;
-            ControllerEndpoint::controller(&name, flags.bus, flags.wait)
-        })
-        .transpose()?;
     let bus = ControllerEndpoint::controller(flags.loop_name, flags.bus, flags.wait)?;
     let mut ctl = ControllerLoop::new(
         bus,
@@ -747,9 +714,6 @@ pub fn serve<L: BusLaw>(
     );
     ctl.set_state_timeout(Duration::from_secs_f64(flags.state_timeout));
     ctl.set_rehearsal(flags.rehearse_lead);
-    if let Some(probe) = probe {
-        ctl.attach_probe(probe);
-    }
     ctl.wait_for_peer()?;
     let mut info = RunInfo::running(
         flags.loop_name.as_str(),
@@ -816,4 +780,20 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         }
     }
     Ok(exit_code(&summary))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_ping_is_a_probe_flagged_state_of_this_contract_only() {
+        let mut s = State::zeroed();
+        assert!(!is_ping(&s));
+        s.flags = StateFlags::PROBE | StateFlags::SIMULATED;
+        assert!(is_ping(&s));
+        // Another contract's state is refused as such, whatever its flags say.
+        s.contract_version = CONTRACT_VERSION + 1;
+        assert!(!is_ping(&s));
+    }
 }

@@ -143,10 +143,10 @@ pub struct RunArgs {
     pub bus: BusArgs,
     #[command(flatten)]
     pub faults: FaultArgs,
-    /// Also measure the transport's floor inside the loop: a bare ping in the middle of every
-    /// period on the loop `<loop>-probe`, echoed by a controller run with the same flag; its
-    /// round trip goes in `plant-ticks.csv` (`probe_round_trip_ns`) beside the loop's own.
-    /// Needs `--clock realtime --wait spin`.
+    /// Also measure the transport's floor inside the loop: a bare ping (a state flagged
+    /// PROBE) in the middle of every period on the loop's own services, which the controller
+    /// echoes at once; its round trip goes in `plant-ticks.csv` (`probe_round_trip_ns`) beside
+    /// the loop's own. Needs `--clock realtime --wait spin`.
     #[arg(long)]
     pub probe_floor: bool,
 }
@@ -548,17 +548,10 @@ pub fn execute<B: Backend>(
     let mut outputs = PlantOutputs::open(args.out_dir.as_deref(), args.record.as_deref())?;
     shutdown::install();
     let (rt_granted, mlock_granted) = setup_process(args.cpu, args.rt.rt_priority, args.rt.mlock)?;
-    let probe = args
-        .probe_floor
-        .then(|| {
-            let name = crate::runtime::bus::probe_loop_name(&cfg.loop_name)?;
-            PlantEndpoint::plant(&name, &args.bus, cfg.wait)
-        })
-        .transpose()?;
     let bus = PlantEndpoint::plant(&cfg.loop_name, &args.bus, cfg.wait)?;
     let mut plant = PlantLoop::new(cfg.clone(), backend, bus)?;
-    if let Some(probe) = probe {
-        plant.attach_probe(probe)?;
+    if args.probe_floor {
+        plant.attach_probe()?;
     }
     if keep_records {
         plant.keep_records();
@@ -575,7 +568,6 @@ pub fn execute<B: Backend>(
         plant.enable_recording(&source);
     }
     plant.wait_for_peer()?;
-    plant.wait_for_probe_peer()?;
     let info = RunInfo::running(
         cfg.loop_name.as_str(),
         cfg.wait,

@@ -388,11 +388,6 @@ fn the_in_loop_floor_is_refused_outside_real_time_spin() {
             &["run", "--probe-floor", "--wait", "event"][..],
             "--clock realtime and --wait spin",
         ),
-        (
-            "controller",
-            &["run", "--probe-floor", "--wait", "event"][..],
-            "--wait spin",
-        ),
     ] {
         let out = Command::new(tests::bin(bin)).args(args).output().unwrap();
         let err = String::from_utf8_lossy(&out.stderr);

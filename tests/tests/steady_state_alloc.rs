@@ -127,19 +127,14 @@ fn run_plant(
     out: PathBuf,
     probe: bool,
 ) -> (u64, plant::runtime::timing::PlantCounters, u64) {
-    let probe_bus = probe.then(|| {
-        let name = plant::runtime::bus::probe_loop_name(&cfg.loop_name).unwrap();
-        PlantEndpoint::plant(&name, &args, cfg.wait).unwrap()
-    });
     let bus = PlantEndpoint::plant(&cfg.loop_name, &args, cfg.wait).unwrap();
     let backend = cfg.sim_backend();
     let mut p = PlantLoop::new(cfg, backend, bus).unwrap();
-    if let Some(probe_bus) = probe_bus {
-        p.attach_probe(probe_bus).unwrap();
+    if probe {
+        p.attach_probe().unwrap();
     }
     let writer = stream_to(&mut p, &out);
     p.wait_for_peer().unwrap();
-    p.wait_for_probe_peer().unwrap();
     p.start().unwrap();
     let sent = |p: &PlantLoop<_>| p.counters().states_published + p.counters().probes_sent;
     let tick = |p: &mut PlantLoop<_>| match p.tick() {
@@ -212,18 +207,10 @@ fn run_controller<L: BusLaw>(
     answer_limit: Option<(u64, mpsc::Receiver<()>)>,
     out: PathBuf,
     law: L,
-    probe: bool,
 ) -> (u64, u64, u64, u64) {
     let loop_name = LoopName::new(name).unwrap();
-    let probe_bus = probe.then(|| {
-        let name = plant::runtime::bus::probe_loop_name(&loop_name).unwrap();
-        ControllerEndpoint::controller(&name, &args, wait).unwrap()
-    });
     let bus = ControllerEndpoint::controller(&loop_name, &args, wait).unwrap();
     let mut c = ControllerLoop::new(bus, law, false, Duration::from_secs(30));
-    if let Some(probe_bus) = probe_bus {
-        c.attach_probe(probe_bus);
-    }
     // In real time the law is rehearsed before each state is due (lockstep never does).
     c.set_rehearsal(Duration::from_micros(100));
     c.wait_for_peer().unwrap();
@@ -305,8 +292,7 @@ fn lockstep_case<L: BusLaw + Send + 'static>(tag: &str, wait: WaitMode, law: L) 
     let plant = std::thread::spawn(move || run_plant(cfg, pa, out, false));
     let ctl_name = name.clone();
     let ctl_out = fx.out_dir("c");
-    let ctl =
-        std::thread::spawn(move || run_controller(&ctl_name, ca, wait, None, ctl_out, law, false));
+    let ctl = std::thread::spawn(move || run_controller(&ctl_name, ca, wait, None, ctl_out, law));
     let (plant_allocs, counters, _) = plant.join().unwrap();
     let (ctl_allocs, ctl_measured, rehearsed, _) = ctl.join().unwrap();
     assert_eq!(ctl_measured, MEASURED);
@@ -370,7 +356,6 @@ fn realtime_plant_allocates_nothing_through_misses_and_the_safe_state() {
             Some((300, plant_done)),
             ctl_out,
             Controller::default(),
-            false,
         )
     });
     let (plant_allocs, counters, _) = plant.join().unwrap();
@@ -407,7 +392,7 @@ fn the_in_loop_floor_allocates_nothing_beyond_its_sends() {
     let ctl_out = fx.out_dir("c");
     let ctl = std::thread::spawn(move || {
         let law = Controller::default();
-        run_controller(&ctl_name, ca, WaitMode::Spin, None, ctl_out, law, true)
+        run_controller(&ctl_name, ca, WaitMode::Spin, None, ctl_out, law)
     });
     let (plant_allocs, counters, plant_sends) = plant.join().unwrap();
     let (ctl_allocs, ctl_measured, _, echoed) = ctl.join().unwrap();
@@ -415,6 +400,10 @@ fn the_in_loop_floor_allocates_nothing_beyond_its_sends() {
     // At most a ping a period; an answer counted only once echoed.
     assert!(counters.probes_sent <= ticks, "{counters:?}");
     assert!(counters.probes_answered <= counters.probes_sent);
+    assert!(counters.probes_answered > 0, "no ping echoed: {counters:?}");
+    // The echoes come on the loop's own command service: none was taken for a command.
+    assert_eq!(counters.unexpected_commands, 0, "{counters:?}");
+    assert!(counters.commands_received <= counters.states_published);
     // One state and at most one ping per tick; one command per state and one echo per ping:
     // the probe's sends are all it adds.
     assert!((MEASURED..=2 * MEASURED).contains(&plant_sends));
@@ -426,7 +415,7 @@ fn the_in_loop_floor_allocates_nothing_beyond_its_sends() {
     assert_eq!(
         ctl_allocs,
         (ctl_measured + echoed) * per_send,
-        "controller allocated beyond its commands and echoes"
+        "controller allocated beyond its commands and echoes ({ctl_measured} states, {echoed} echoes, {per_send} per send)"
     );
     // Every answered ping left its round trip in the per-tick file (but rows the writer's
     // ring lost), and no other row has one.
@@ -506,7 +495,6 @@ fn lockstep_plant_allocates_nothing_while_injecting_faults() {
             None,
             ctl_out,
             Controller::default(),
-            false,
         )
     });
     let (plant_allocs, published, counters) = plant.join().unwrap();

@@ -67,9 +67,9 @@ pub struct LoopOptions {
     /// [0, 1000000] us (0: off).
     #[arg(long, value_name = "US", default_value_t = 0.0, value_parser = within(0.0, 1e6))]
     pub rehearse_us: f64,
-    /// Also measure the ping-pong floor inside the loop, tick by tick (`plant run` and
-    /// `controller run --probe-floor`: a bare ping in the middle of every period between the
-    /// loop's own processes), and report the loop against it (`paired_floor`). Spin only.
+    /// Also measure the ping-pong floor inside the loop, tick by tick (`plant run
+    /// --probe-floor`: a bare ping in the middle of every period on the loop's own services,
+    /// echoed by the controller), and report the loop against it (`paired_floor`). Spin only.
     #[arg(long)]
     pub probe_floor: bool,
     /// Stretches of consecutive ticks the paired ratio is also given for, with their spread

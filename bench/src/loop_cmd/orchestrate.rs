@@ -233,8 +233,7 @@ pub fn run_loop(
         &flags.apply(
             ControllerOptions::new(out_dir)
                 .preset(&opts.preset)
-                .args(["--rehearse-us".to_owned(), opts.rehearse_us.to_string()])
-                .args(probe),
+                .args(["--rehearse-us".to_owned(), opts.rehearse_us.to_string()]),
             Some(opts.controller_cpu),
         ),
     )?;

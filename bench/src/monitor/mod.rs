@@ -21,7 +21,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use bus_types::{Command, LoopName, State, StateFlags};
+use bus_types::{Command, CommandFlags, LoopName, State, StateFlags};
 use plant::runtime::bus::{BusArgs, LoopObserver, shutdown};
 use plant::runtime::flags::within;
 
@@ -216,7 +216,11 @@ pub fn record(
         // Read before draining: whatever came before the flag was set is still taken.
         let stopping = stop.load(Ordering::Relaxed);
         let mut failed = None;
+        // The in-loop floor's pings and echoes (`--probe-floor`) are not samples of the loop.
         observer.drain_states(|s| {
+            if s.flags & StateFlags::PROBE != 0 {
+                return;
+            }
             if failed.is_none() {
                 failed = recorder.state(&s).err();
             }
@@ -226,6 +230,9 @@ pub fn record(
         })?;
         let mut answered = false;
         observer.drain_commands(|c| {
+            if c.flags & CommandFlags::PROBE != 0 {
+                return;
+            }
             if failed.is_none() {
                 failed = recorder.command(&c).err();
             }

@@ -1,6 +1,6 @@
 //! Commands off the bus: taken, sorted by the pure [`command_intake::sort`], counted, timed.
 
-use bus_types::Command;
+use bus_types::{Command, CommandFlags};
 
 use super::{Held, PlantLoop};
 use crate::backend::Backend;
@@ -23,6 +23,10 @@ impl<B: Backend> PlantLoop<B> {
                 }
             };
             let received_ns = monotonic_ns();
+            if command.flags & CommandFlags::PROBE != 0 {
+                // The echo of an in-loop floor's ping that came after its wait: not a command.
+                continue;
+            }
             self.counters.commands_received += 1;
             self.take_command(command, received_ns);
         }

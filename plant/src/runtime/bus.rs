@@ -19,7 +19,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use anyhow::{Context, anyhow, bail};
-use bus_types::{Command, LoopName, ServiceNames, State};
+use bus_types::{Command, CommandFlags, LoopName, ServiceNames, State};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -229,22 +229,18 @@ pub struct Endpoint<
 }
 
 /// The answer of a bare ping-pong to `state`, taken off the bus at `received_ns`: its seq and
-/// the echoes of its timestamps, no law in between (the floor's pong and the in-loop probe's).
+/// the echoes of its timestamps, flagged [`CommandFlags::PROBE`], no law in between (the
+/// floor's pong and the in-loop probe's).
 pub fn echo(state: &State, received_ns: u64) -> Command {
     let mut cmd = Command::zeroed();
     cmd.seq = state.seq;
+    cmd.flags = CommandFlags::PROBE;
     cmd.t_state_sampled_ns = state.t_sampled_ns;
     cmd.t_state_published_ns = state.t_published_ns;
     cmd.t_state_received_ns = received_ns;
     cmd.t_computed_ns = crate::runtime::timing::monotonic_ns();
     cmd.t_published_ns = cmd.t_computed_ns;
     cmd
-}
-
-/// The loop name of `loop_name`'s in-loop floor (`--probe-floor`): `<loop>-probe`.
-pub fn probe_loop_name(loop_name: &LoopName) -> anyhow::Result<LoopName> {
-    let name = format!("{}-probe", loop_name.as_str());
-    LoopName::new(&name).map_err(|e| anyhow!("--probe-floor needs the loop name {name:?}: {e}"))
 }
 
 /// The plant's endpoint.

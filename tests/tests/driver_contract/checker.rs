@@ -7,6 +7,7 @@ use tests::TIMEOUT;
 
 use super::good_command;
 
+/// The flags a driver may set (`PROBE` is the simulator's in-loop floor's, never a driver's).
 const DEFINED_STATE_FLAGS: u32 = StateFlags::VELOCITIES_VALID
     | StateFlags::RAIL_END_STOP
     | StateFlags::SAFE_STATE
@@ -74,7 +75,7 @@ impl Checker {
         assert_eq!(
             s.flags & !DEFINED_STATE_FLAGS,
             0,
-            "undefined flag bits in {s:?}"
+            "flag bits a driver does not set in {s:?}"
         );
         assert!(
             s.t_sampled_ns > 0 && s.t_published_ns >= s.t_sampled_ns,
