@@ -92,9 +92,9 @@ impl<B: Backend> PlantLoop<B> {
     }
 
     /// Pings once the ping is due at `now`, if the period's answer has come, and waits
-    /// (busy-polling) for its echo, at most a quarter period and never past `deadline_ns`; records the round trip and the echo's
-    /// stamps in the tick's record. A command of the loop's taken meanwhile goes to its
-    /// intake. Allocation-free.
+    /// (busy-polling) for its echo, at most a quarter period and never past `deadline_ns`;
+    /// records the round trip and the echo's stamps in the tick's record. A command of the
+    /// loop's taken meanwhile goes to its intake. Allocation-free.
     #[inline]
     pub(super) fn probe_if_due(&mut self, now: u64, deadline_ns: u64) {
         let answered = self.cur.command_seq.is_some();
