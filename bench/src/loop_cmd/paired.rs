@@ -144,16 +144,14 @@ pub fn paired_floor(pairs: &[Pair], probes_missing: u64, slices: u32) -> Option<
 
 /// The split figures over the pairs that have both turns stamped.
 fn legs(pairs: &[Pair], slices: &[PairedSlice]) -> Option<PairedLegs> {
-    let stamped: Vec<&Pair> = pairs.iter().filter(|p| p.transports().is_some()).collect();
-    let (loop_turn, probe_turn) = stats_of_some(
-        stamped
-            .iter()
-            .filter_map(|p| Some((p.loop_turn?, p.probe_turn?))),
-    )?;
+    let turns = pairs
+        .iter()
+        .filter_map(|p| Some((p.loop_turn?, p.probe_turn?)));
+    let (loop_turn, probe_turn) = stats_of_some(turns)?;
     let (loop_transport, probe_transport) =
-        stats_of_some(stamped.iter().filter_map(|p| p.transports()))?;
+        stats_of_some(pairs.iter().filter_map(Pair::transports))?;
     Some(PairedLegs {
-        pairs: stamped.len() as u64,
+        pairs: loop_turn.n,
         transport_ratio_p50: ratio(loop_transport.p50, probe_transport.p50),
         loop_turn,
         probe_turn,
