@@ -22,14 +22,19 @@ impl<B: Backend> PlantLoop<B> {
                     return;
                 }
             };
-            let received_ns = monotonic_ns();
-            if command.flags & CommandFlags::PROBE != 0 {
-                // The echo of an in-loop floor's ping that came after its wait: not a command.
-                continue;
-            }
-            self.counters.commands_received += 1;
-            self.take_command(command, received_ns);
+            self.receive_command(command, monotonic_ns());
         }
+    }
+
+    /// Counts and takes command `c`, taken off the bus at `received_ns`; the echo of an
+    /// in-loop floor's ping that came after its wait is not a command, and is dropped.
+    #[inline]
+    pub(super) fn receive_command(&mut self, c: Command, received_ns: u64) {
+        if c.flags & CommandFlags::PROBE != 0 {
+            return;
+        }
+        self.counters.commands_received += 1;
+        self.take_command(c, received_ns);
     }
 
     /// Sorts command `c`, received at `received_ns` ([`command_intake::sort`]), counts it and

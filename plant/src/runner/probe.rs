@@ -41,24 +41,10 @@ pub(super) fn check_settings(clock: ClockMode, wait: WaitMode) -> anyhow::Result
     Ok(())
 }
 
-/// What a command taken while waiting for the echo of ping `seq` is.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(super) enum Echo {
-    /// The echo of this ping.
-    Ours,
-    /// The echo of an earlier ping, come too late: dropped.
-    Stale,
-    /// Not an echo: the loop's own command (a late answer), for the loop's intake.
-    Command,
-}
-
-/// Sorts command `c` taken while waiting for the echo of ping `seq`. Pure.
-pub(super) fn sort_echo(c: &Command, seq: u64) -> Echo {
-    match (c.flags & CommandFlags::PROBE != 0, c.seq == seq) {
-        (false, _) => Echo::Command,
-        (true, true) => Echo::Ours,
-        (true, false) => Echo::Stale,
-    }
+/// Command `c` is the echo of ping `seq` (anything else taken meanwhile goes to the loop's
+/// intake, which drops the late echoes of earlier pings). Pure.
+pub(super) fn is_echo_of(c: &Command, seq: u64) -> bool {
+    c.flags & CommandFlags::PROBE != 0 && c.seq == seq
 }
 
 /// The ping number `seq`, stamped now.
@@ -130,21 +116,16 @@ impl<B: Backend> PlantLoop<B> {
                 Err(e) => return self.fail(e.context("the in-loop floor (--probe-floor)")),
             };
             let received = monotonic_ns();
-            match sort_echo(&c, ping.seq) {
-                Echo::Ours => {
-                    self.cur.probe_round_trip_ns = received - ping.t_published_ns;
-                    self.cur.probe_published_ns = ping.t_published_ns;
-                    self.cur.probe_received_ns = c.t_state_received_ns;
-                    self.cur.probe_echoed_ns = c.t_published_ns;
-                    self.counters.probes_answered += 1;
-                    return;
-                }
-                Echo::Stale => {}
-                Echo::Command => {
-                    self.counters.commands_received += 1;
-                    self.take_command(c, received);
-                }
+            if !is_echo_of(&c, ping.seq) {
+                self.receive_command(c, received);
+                continue;
             }
+            self.cur.probe_round_trip_ns = received - ping.t_published_ns;
+            self.cur.probe_published_ns = ping.t_published_ns;
+            self.cur.probe_received_ns = c.t_state_received_ns;
+            self.cur.probe_echoed_ns = c.t_published_ns;
+            self.counters.probes_answered += 1;
+            return;
         }
     }
 }
@@ -157,10 +138,10 @@ mod tests {
     fn an_echo_is_told_from_a_late_echo_and_from_the_loops_command() {
         let mut c = Command::zeroed();
         c.seq = 7;
-        assert_eq!(sort_echo(&c, 7), Echo::Command, "no flag: the loop's");
+        assert!(!is_echo_of(&c, 7), "no flag: the loop's");
         c.flags = CommandFlags::PROBE;
-        assert_eq!(sort_echo(&c, 7), Echo::Ours);
-        assert_eq!(sort_echo(&c, 8), Echo::Stale);
+        assert!(is_echo_of(&c, 7));
+        assert!(!is_echo_of(&c, 8), "an earlier ping's");
     }
 
     #[test]
